@@ -1,0 +1,208 @@
+//! Decoding images from disk, safely.
+//!
+//! [`load_rgb`] reads a JPEG or PNG (any bit depth, grey, RGB or RGBA), refuses
+//! files whose header claims more pixels than [`DecodeLimits`] allow *before*
+//! allocating the pixel buffer (decompression bombs), honours the EXIF
+//! orientation tag so that the returned pixels are the image as displayed
+//! (labels follow the displayed image), and converts to 8-bit RGB.
+//!
+//! Errors name the file and the problem. This module does not resize or
+//! build pyramids; the feature code does that.
+
+use std::io::BufReader;
+use std::path::{Path, PathBuf};
+
+use image::{DynamicImage, ImageDecoder, ImageReader, RgbImage};
+
+/// Limits applied before an image is decoded.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DecodeLimits {
+    /// Largest accepted width or height, pixels.
+    pub max_side: u32,
+    /// Largest accepted width x height.
+    pub max_pixels: u64,
+    /// Largest decoder allocation in bytes.
+    pub max_alloc: u64,
+}
+
+impl Default for DecodeLimits {
+    /// 16384 px a side, 100 megapixels (a 20 MP drone still is 5472x3648), 1 GiB of buffers.
+    fn default() -> Self {
+        Self {
+            max_side: 16_384,
+            max_pixels: 100_000_000,
+            max_alloc: 1 << 30,
+        }
+    }
+}
+
+/// Why an image could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum ImageLoadError {
+    #[error("{path}: cannot read file: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: file is empty")]
+    Empty { path: PathBuf },
+    #[error("{path}: not a supported image (JPEG or PNG): {reason}")]
+    Format { path: PathBuf, reason: String },
+    #[error("{path}: image is {width}x{height}, over the limit of {max_side} px a side or {max_pixels} pixels")]
+    TooLarge {
+        path: PathBuf,
+        width: u32,
+        height: u32,
+        max_side: u32,
+        max_pixels: u64,
+    },
+    #[error("{path}: image data is corrupt or truncated: {reason}")]
+    Decode { path: PathBuf, reason: String },
+}
+
+/// Reads an image file as 8-bit RGB, as displayed (EXIF orientation applied).
+///
+/// # Errors
+/// [`ImageLoadError`] naming the file: unreadable, empty, not an image, over the
+/// limits, or corrupt.
+pub fn load_rgb(path: &Path, limits: &DecodeLimits) -> Result<RgbImage, ImageLoadError> {
+    load_dynamic(path, limits).map(|d| d.into_rgb8())
+}
+
+/// Reads an image file as decoded, with orientation applied but no colour conversion.
+pub fn load_dynamic(path: &Path, limits: &DecodeLimits) -> Result<DynamicImage, ImageLoadError> {
+    let p = || path.to_path_buf();
+    let meta = std::fs::metadata(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
+    if meta.len() == 0 {
+        return Err(ImageLoadError::Empty { path: p() });
+    }
+    let file = std::fs::File::open(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
+    let reader = ImageReader::new(BufReader::new(file))
+        .with_guessed_format()
+        .map_err(|source| ImageLoadError::Io { path: p(), source })?;
+    if reader.format().is_none() {
+        return Err(ImageLoadError::Format {
+            path: p(),
+            reason: "unrecognised file signature".into(),
+        });
+    }
+    let mut decoder = reader.into_decoder().map_err(|e| classify(path, e))?;
+    let (width, height) = decoder.dimensions();
+    if width == 0
+        || height == 0
+        || width > limits.max_side
+        || height > limits.max_side
+        || u64::from(width) * u64::from(height) > limits.max_pixels
+    {
+        return Err(ImageLoadError::TooLarge {
+            path: p(),
+            width,
+            height,
+            max_side: limits.max_side,
+            max_pixels: limits.max_pixels,
+        });
+    }
+    let mut lim = image::Limits::default();
+    lim.max_image_width = Some(limits.max_side);
+    lim.max_image_height = Some(limits.max_side);
+    lim.max_alloc = Some(limits.max_alloc);
+    decoder.set_limits(lim).map_err(|e| classify(path, e))?;
+    let orientation = decoder.orientation().ok();
+    let mut img = DynamicImage::from_decoder(decoder).map_err(|e| classify(path, e))?;
+    if let Some(o) = orientation {
+        img.apply_orientation(o);
+    }
+    Ok(img)
+}
+
+/// Reads only the header: `(width, height)` as displayed (EXIF rotation swaps them).
+pub fn dimensions(path: &Path) -> Result<(u32, u32), ImageLoadError> {
+    let p = || path.to_path_buf();
+    let file = std::fs::File::open(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
+    let reader = ImageReader::new(BufReader::new(file))
+        .with_guessed_format()
+        .map_err(|source| ImageLoadError::Io { path: p(), source })?;
+    if reader.format().is_none() {
+        return Err(ImageLoadError::Format {
+            path: p(),
+            reason: "unrecognised file signature".into(),
+        });
+    }
+    let mut decoder = reader.into_decoder().map_err(|e| classify(path, e))?;
+    let (w, h) = decoder.dimensions();
+    let swap = matches!(
+        decoder.orientation(),
+        Ok(image::metadata::Orientation::Rotate90
+            | image::metadata::Orientation::Rotate270
+            | image::metadata::Orientation::Rotate90FlipH
+            | image::metadata::Orientation::Rotate270FlipH)
+    );
+    Ok(if swap { (h, w) } else { (w, h) })
+}
+
+fn classify(path: &Path, e: image::ImageError) -> ImageLoadError {
+    use image::ImageError as E;
+    let path = path.to_path_buf();
+    match e {
+        E::Unsupported(u) => ImageLoadError::Format {
+            path,
+            reason: u.to_string(),
+        },
+        E::Limits(l) => ImageLoadError::Decode {
+            path,
+            reason: format!("decoder limit exceeded: {l}"),
+        },
+        E::IoError(io) => ImageLoadError::Decode {
+            path,
+            reason: io.to_string(),
+        },
+        other => ImageLoadError::Decode {
+            path,
+            reason: other.to_string(),
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_and_garbage_files_are_named_errors() {
+        let dir = tempfile::tempdir().unwrap();
+        let empty = dir.path().join("empty.jpg");
+        std::fs::write(&empty, b"").unwrap();
+        let e = load_rgb(&empty, &DecodeLimits::default()).unwrap_err();
+        assert!(matches!(e, ImageLoadError::Empty { .. }));
+        assert!(e.to_string().contains("empty.jpg"));
+
+        let text = dir.path().join("notes.jpg");
+        std::fs::write(&text, b"this is not an image at all").unwrap();
+        let e = load_rgb(&text, &DecodeLimits::default()).unwrap_err();
+        assert!(matches!(e, ImageLoadError::Format { .. }), "{e}");
+    }
+
+    #[test]
+    fn grey_png_is_converted_to_rgb() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("g.png");
+        image::GrayImage::from_pixel(3, 2, image::Luma([77])).save(&path).unwrap();
+        let rgb = load_rgb(&path, &DecodeLimits::default()).unwrap();
+        assert_eq!(rgb.dimensions(), (3, 2));
+        assert_eq!(rgb.get_pixel(1, 1).0, [77, 77, 77]);
+    }
+
+    #[test]
+    fn limits_refuse_large_images() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("big.png");
+        image::RgbImage::new(64, 64).save(&path).unwrap();
+        let lim = DecodeLimits {
+            max_side: 32,
+            ..Default::default()
+        };
+        let e = load_rgb(&path, &lim).unwrap_err();
+        assert!(matches!(e, ImageLoadError::TooLarge { width: 64, .. }), "{e}");
+    }
+}

@@ -1,0 +1,1 @@
+//! railwatch-data: see Cargo.toml description. Under construction.

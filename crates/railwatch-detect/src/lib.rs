@@ -1,0 +1,1 @@
+//! railwatch-detect: see Cargo.toml description. Under construction.

@@ -1,0 +1,1 @@
+//! railwatch-floors: see Cargo.toml description. Under construction.

@@ -1,0 +1,1 @@
+//! railwatch-report: see Cargo.toml description. Under construction.

@@ -1,0 +1,1 @@
+//! railwatch-spacing: see Cargo.toml description. Under construction.

@@ -1,0 +1,1 @@
+//! railwatch-synth: see Cargo.toml description. Under construction.

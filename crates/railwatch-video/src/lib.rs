@@ -1,0 +1,1 @@
+//! railwatch-video: see Cargo.toml description. Under construction.
