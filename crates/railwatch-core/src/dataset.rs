@@ -108,7 +108,9 @@ fn de_flag<'de, D: Deserializer<'de>>(d: D) -> Result<bool, D::Error> {
         Value::Number(n) => match n.as_f64() {
             Some(x) if x == 0.0 => Ok(false),
             Some(x) if x == 1.0 => Ok(true),
-            _ => Err(serde::de::Error::custom(format!("flag must be 0 or 1, got {n}"))),
+            _ => Err(serde::de::Error::custom(format!(
+                "flag must be 0 or 1, got {n}"
+            ))),
         },
         other => Err(serde::de::Error::custom(format!(
             "flag must be 0, 1, true or false, got {other}"

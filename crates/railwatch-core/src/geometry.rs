@@ -10,8 +10,8 @@
 
 use serde::{Deserialize, Serialize};
 
-/// A point in pixel coordinates.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+/// A point in pixel coordinates. Serialised as `[x, y]`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Point {
     pub x: f32,
     pub y: f32,
@@ -26,6 +26,19 @@ impl Point {
     /// Euclidean distance to `other`.
     pub fn distance(self, other: Point) -> f32 {
         ((self.x - other.x).powi(2) + (self.y - other.y).powi(2)).sqrt()
+    }
+}
+
+impl Serialize for Point {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        [self.x, self.y].serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Point {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let [x, y] = <[f32; 2]>::deserialize(d)?;
+        Ok(Point::new(x, y))
     }
 }
 
@@ -333,7 +346,11 @@ mod tests {
         let b = BBox::new(5.0, 0.0, 10.0, 10.0);
         // intersection 50, union 150
         assert!((a.iou(&b) - 1.0 / 3.0).abs() < 1e-6);
-        assert_eq!(a.iou(&BBox::new(10.0, 0.0, 5.0, 5.0)), 0.0, "touching is not overlapping");
+        assert_eq!(
+            a.iou(&BBox::new(10.0, 0.0, 5.0, 5.0)),
+            0.0,
+            "touching is not overlapping"
+        );
         assert!(!a.intersects(&BBox::new(10.0, 0.0, 5.0, 5.0)));
     }
 

@@ -73,11 +73,13 @@ pub fn load_rgb(path: &Path, limits: &DecodeLimits) -> Result<RgbImage, ImageLoa
 /// Reads an image file as decoded, with orientation applied but no colour conversion.
 pub fn load_dynamic(path: &Path, limits: &DecodeLimits) -> Result<DynamicImage, ImageLoadError> {
     let p = || path.to_path_buf();
-    let meta = std::fs::metadata(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
+    let meta =
+        std::fs::metadata(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
     if meta.len() == 0 {
         return Err(ImageLoadError::Empty { path: p() });
     }
-    let file = std::fs::File::open(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
+    let file =
+        std::fs::File::open(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
     let reader = ImageReader::new(BufReader::new(file))
         .with_guessed_format()
         .map_err(|source| ImageLoadError::Io { path: p(), source })?;
@@ -119,7 +121,8 @@ pub fn load_dynamic(path: &Path, limits: &DecodeLimits) -> Result<DynamicImage, 
 /// Reads only the header: `(width, height)` as displayed (EXIF rotation swaps them).
 pub fn dimensions(path: &Path) -> Result<(u32, u32), ImageLoadError> {
     let p = || path.to_path_buf();
-    let file = std::fs::File::open(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
+    let file =
+        std::fs::File::open(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
     let reader = ImageReader::new(BufReader::new(file))
         .with_guessed_format()
         .map_err(|source| ImageLoadError::Io { path: p(), source })?;
@@ -187,7 +190,9 @@ mod tests {
     fn grey_png_is_converted_to_rgb() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("g.png");
-        image::GrayImage::from_pixel(3, 2, image::Luma([77])).save(&path).unwrap();
+        image::GrayImage::from_pixel(3, 2, image::Luma([77]))
+            .save(&path)
+            .unwrap();
         let rgb = load_rgb(&path, &DecodeLimits::default()).unwrap();
         assert_eq!(rgb.dimensions(), (3, 2));
         assert_eq!(rgb.get_pixel(1, 1).0, [77, 77, 77]);
@@ -203,6 +208,9 @@ mod tests {
             ..Default::default()
         };
         let e = load_rgb(&path, &lim).unwrap_err();
-        assert!(matches!(e, ImageLoadError::TooLarge { width: 64, .. }), "{e}");
+        assert!(
+            matches!(e, ImageLoadError::TooLarge { width: 64, .. }),
+            "{e}"
+        );
     }
 }

@@ -13,6 +13,8 @@ pub mod dataset;
 pub mod fsutil;
 pub mod geometry;
 pub mod image_io;
+pub mod inspection;
 
 pub use dataset::{Annotation, Category, Dataset, ImageRecord, LabelledImage};
 pub use geometry::{BBox, Detection, DetectorKind, FloorLine, Point, Stage, VanishingPoint};
+pub use inspection::{Inspection, Removed};

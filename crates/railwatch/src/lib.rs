@@ -25,7 +25,9 @@ pub use railwatch_spacing as spacing;
 pub use railwatch_synth as synth;
 pub use railwatch_video as video;
 
-pub use railwatch_core::{BBox, Dataset, Detection, DetectorKind, FloorLine, ImageRecord, Point, Stage};
+pub use railwatch_core::{
+    BBox, Dataset, Detection, DetectorKind, FloorLine, ImageRecord, Point, Stage,
+};
 
 /// The version of this crate, recorded in every model file.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
