@@ -14,7 +14,9 @@ pub mod fsutil;
 pub mod geometry;
 pub mod image_io;
 pub mod inspection;
+pub mod progress;
 
 pub use dataset::{Annotation, Category, Dataset, ImageRecord, LabelledImage};
 pub use geometry::{BBox, Detection, DetectorKind, FloorLine, Point, Stage, VanishingPoint};
+pub use progress::{NoProgress, Progress};
 pub use inspection::{Inspection, Removed};

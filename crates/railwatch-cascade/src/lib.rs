@@ -1,0 +1,1 @@
+//! railwatch-cascade: under construction.
