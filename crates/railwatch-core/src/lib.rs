@@ -18,5 +18,5 @@ pub mod progress;
 
 pub use dataset::{Annotation, Category, Dataset, ImageRecord, LabelledImage};
 pub use geometry::{BBox, Detection, DetectorKind, FloorLine, Point, Stage, VanishingPoint};
-pub use progress::{NoProgress, Progress};
 pub use inspection::{Inspection, Removed};
+pub use progress::{NoProgress, Progress};
