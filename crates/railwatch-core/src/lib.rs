@@ -15,6 +15,7 @@ pub mod geometry;
 pub mod image_io;
 pub mod inspection;
 pub mod progress;
+pub mod rng;
 
 pub use dataset::{Annotation, Category, Dataset, ImageRecord, LabelledImage};
 pub use geometry::{BBox, Detection, DetectorKind, FloorLine, Point, Stage, VanishingPoint};
