@@ -1,1 +1,3 @@
-//! railwatch-spacing: see Cargo.toml description. Under construction.
+//! railwatch-spacing: step 3 of the method.
+pub mod gmm;
+mod rng;
