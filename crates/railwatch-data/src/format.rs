@@ -29,3 +29,22 @@ impl std::fmt::Display for Format {
         })
     }
 }
+
+/// How labels are read.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LoadOptions {
+    /// Folder the images are in, when it is not the format's usual place (the
+    /// label file's folder for COCO and CVAT; `JPEGImages/` or the annotation
+    /// folder for VOC; `images/` or the label folder for YOLO).
+    pub images_dir: Option<std::path::PathBuf>,
+    /// Check that every image file exists and has the labelled size.
+    pub check_files: bool,
+}
+
+/// A data set as read, with what was repaired on the way.
+#[derive(Debug, Clone)]
+pub struct Loaded {
+    pub dataset: railwatch_core::Dataset,
+    /// Repairs made while reading (boxes clipped to their image, shapes skipped, ...).
+    pub warnings: Vec<crate::validate::Warning>,
+}

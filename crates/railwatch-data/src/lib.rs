@@ -1,18 +1,23 @@
 //! Label formats, validation and detection evaluation for railwatch.
 //!
+//! * [`coco`]: COCO detection JSON, railwatch's reference format.
+//! * [`validate`]: the checks every reader runs (ids, sizes, boxes, files).
 //! * [`results`]: the COCO detection results list (`detections.json`).
 //! * [`eval`]: strict (PASCAL VOC) and loose (the paper's) matching,
 //!   precision/recall/F1/AP, the best operating threshold, missing-post matching.
 //!
 //! Every error is a [`DataError`] naming the file, the record and the problem.
 
+pub mod coco;
 pub mod error;
 pub mod eval;
 pub mod format;
 mod json;
 pub mod results;
+pub mod validate;
 
 pub use error::{DataError, Problem};
 pub use eval::{best_threshold, evaluate, evaluate_dataset, EvalMetrics, ImageEval};
-pub use format::Format;
+pub use format::{Format, LoadOptions, Loaded};
 pub use results::{load_results, save_results, CocoResult};
+pub use validate::Warning;
