@@ -60,9 +60,35 @@ pub enum Node {
 }
 
 /// A weak learner: a small regression tree whose root is node 0.
+///
+/// Deserialisation checks the node links (see [`Tree::from_nodes`]), so a
+/// tree read from a model file cannot loop or index out of range.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "TreeNodes", into = "TreeNodes")]
 pub struct Tree {
     nodes: Vec<Node>,
+}
+
+/// The serialised form of a [`Tree`].
+#[derive(Serialize, Deserialize)]
+struct TreeNodes {
+    nodes: Vec<Node>,
+}
+
+impl TryFrom<TreeNodes> for Tree {
+    type Error = String;
+    fn try_from(t: TreeNodes) -> Result<Self, String> {
+        Tree::from_nodes(t.nodes).ok_or_else(|| {
+            "invalid tree: empty, or a child index that is out of range or not after its parent"
+                .to_string()
+        })
+    }
+}
+
+impl From<Tree> for TreeNodes {
+    fn from(t: Tree) -> Self {
+        TreeNodes { nodes: t.nodes }
+    }
 }
 
 impl Tree {
@@ -458,5 +484,7 @@ mod tests {
             right: 1
         }])
         .is_none());
+        let bad = r#"{"nodes":[{"split":{"feature":0,"threshold":0.5,"left":0,"right":0}}]}"#;
+        assert!(serde_json::from_str::<Tree>(bad).is_err());
     }
 }
