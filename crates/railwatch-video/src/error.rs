@@ -13,6 +13,10 @@ pub enum VideoError {
         #[source]
         source: ffmpeg_next::Error,
     },
+    /// FFmpeg opens the file, but only as something that is not camera video
+    /// (plain text read as ANSI art, a still image, ...).
+    #[error("{path}: not a video file: {reason}")]
+    NotAVideo { path: PathBuf, reason: String },
     /// The file is a media file but holds no video stream (e.g. audio only).
     #[error("{path}: no video stream (the file holds {streams})")]
     NoVideoStream { path: PathBuf, streams: String },

@@ -7,10 +7,25 @@
 //! - [`write_keyframes`]: the same, saving JPEG frames and a `keyframes.json` index.
 //!
 //! Nothing here detects anything; it only moves pixels between video files and images.
+//! FFmpeg's own log output is silenced; problems come back as [`VideoError`] or in
+//! [`KeyframeSummary`].
 
 mod error;
+mod export;
 mod ffmpeg_init;
+mod keyframes;
+mod select;
+mod source;
 mod writer;
 
 pub use error::VideoError;
+pub use export::{
+    keyframe_file_name, write_keyframes, KeyframeEntry, KeyframeIndex, KEYFRAME_INDEX_FILE,
+    KEYFRAME_JPEG_QUALITY,
+};
+pub use keyframes::{
+    for_each_keyframe, for_each_keyframe_with_progress, Keyframe, KeyframeSummary,
+};
+pub use select::KeyframeConfig;
+pub use source::{probe, VideoInfo};
 pub use writer::{EncoderConfig, VideoWriter};
