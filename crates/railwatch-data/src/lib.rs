@@ -9,12 +9,16 @@
 //! Every error is a [`DataError`] naming the file, the record and the problem.
 
 pub mod coco;
+mod common;
+pub mod cvat;
 pub mod error;
 pub mod eval;
 pub mod format;
 mod json;
 pub mod results;
 pub mod validate;
+pub mod voc;
+mod xml;
 
 pub use error::{DataError, Problem};
 pub use eval::{best_threshold, evaluate, evaluate_dataset, EvalMetrics, ImageEval};
