@@ -14,7 +14,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::rng::SplitMix64;
+use railwatch_core::rng::SplitMix64;
 
 const LN_SQRT_2PI: f64 = 0.918_938_533_204_672_8;
 
@@ -179,7 +179,7 @@ impl Gmm {
         let mut bic = Vec::new();
         let mut best: Option<(f64, Gmm)> = None;
         for k in lo..=hi {
-            if 3 * k - 1 >= data.len() && k > lo {
+            if 3 * k > data.len() && k > lo {
                 break;
             }
             let g = Gmm::fit(data, k, cfg)?;
@@ -253,12 +253,12 @@ fn mean_sd(data: &[f64]) -> (f64, f64) {
 
 fn init_kmeanspp(data: &[f64], k: usize, cfg: &GmmConfig, rng: &mut SplitMix64) -> Vec<Component> {
     let (_, sd) = mean_sd(data);
-    let mut means = vec![data[rng.index(data.len())]];
+    let mut means = vec![data[rng.below(data.len())]];
     let mut d2: Vec<f64> = data.iter().map(|x| (x - means[0]).powi(2)).collect();
     while means.len() < k {
         let total: f64 = d2.iter().sum();
         let pick = if total <= 0.0 {
-            rng.index(data.len())
+            rng.below(data.len())
         } else {
             let mut r = rng.next_f64() * total;
             let mut idx = data.len() - 1;
@@ -399,7 +399,10 @@ mod tests {
         let data = sample(&[(300, 1.0, 0.1), (100, 2.0, 0.2)], 5);
         let g = Gmm::fit(&data, 2, &GmmConfig::default()).unwrap();
         // The density integrates to one (Riemann sum on a fine grid).
-        let integral: f64 = (0..6000).map(|i| g.pdf(-1.0 + i as f64 * 0.001)).sum::<f64>() * 0.001;
+        let integral: f64 = (0..6000)
+            .map(|i| g.pdf(-1.0 + i as f64 * 0.001))
+            .sum::<f64>()
+            * 0.001;
         assert!((integral - 1.0).abs() < 1e-3, "integral {integral}");
         let r = g.responsibilities(1.0);
         assert!((r.iter().sum::<f64>() - 1.0).abs() < 1e-12);
@@ -420,9 +423,18 @@ mod tests {
     #[test]
     fn bad_input_is_an_error() {
         let cfg = GmmConfig::default();
-        assert!(matches!(Gmm::fit(&[1.0, f64::NAN], 1, &cfg), Err(GmmError::NonFinite { index: 1, .. })));
-        assert!(matches!(Gmm::fit(&[1.0], 2, &cfg), Err(GmmError::TooFewData { .. })));
-        assert!(matches!(Gmm::fit(&[1.0], 0, &cfg), Err(GmmError::BadK { .. })));
+        assert!(matches!(
+            Gmm::fit(&[1.0, f64::NAN], 1, &cfg),
+            Err(GmmError::NonFinite { index: 1, .. })
+        ));
+        assert!(matches!(
+            Gmm::fit(&[1.0], 2, &cfg),
+            Err(GmmError::TooFewData { .. })
+        ));
+        assert!(matches!(
+            Gmm::fit(&[1.0], 0, &cfg),
+            Err(GmmError::BadK { .. })
+        ));
         #[allow(clippy::reversed_empty_ranges)]
         let r = Gmm::fit_bic(&[1.0, 2.0], 3..=1, &cfg);
         assert!(matches!(r, Err(GmmError::BadK { .. })));

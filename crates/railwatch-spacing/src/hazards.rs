@@ -1,0 +1,328 @@
+//! The point of the tool: where a post is missing and which edge is unprotected.
+//!
+//! * **Missing posts** ([`missing_posts`]): a gap between two kept neighbours that
+//!   the mixture explains as two or more modules (the components with a mean of
+//!   at least 1.5 modules hold most of its responsibility, or it lies beyond the
+//!   mixture but within `max_missing + 1` modules) means `n - 1` posts are
+//!   missing, `n = round(gap / module)`. Each is placed at the `j/n` point of
+//!   the gap in the rectified coordinate (so the placement is
+//!   perspective-correct), its size interpolated between the neighbours, its
+//!   bottom centre on the floor line.
+//! * **Open spans** ([`open_spans`]): longer post-free gaps, and the stretches
+//!   between the line's ends and the first/last post, of at least
+//!   `end_min_modules`; a floor without posts is one span.
+//! * **Unprotected edges** ([`unprotected_edges`]): the open spans behind which
+//!   the floor is open according to [`crate::openness::edge_openness`], so that
+//!   floors already closed by a facade are not flagged.
+
+use image::RgbImage;
+use railwatch_core::{BBox, FloorLine, Point, VanishingPoint};
+use serde::{Deserialize, Serialize};
+
+use crate::gaps::{ordered_positions, LineFrame};
+use crate::model::SpacingModel;
+use crate::openness::{edge_openness, Openness};
+
+/// Parameters of hazard finding. Stored in the model file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct HazardConfig {
+    /// At most this many posts missing in one gap; longer gaps are open spans.
+    pub max_missing: usize,
+    /// Responsibility of the multi-module components needed to call a gap missing posts.
+    pub min_responsibility: f64,
+    /// Shortest open stretch (modules) reported at the ends of a line.
+    pub end_min_modules: f64,
+}
+
+impl Default for HazardConfig {
+    fn default() -> Self {
+        Self {
+            max_missing: 2,
+            min_responsibility: 0.5,
+            end_min_modules: 1.5,
+        }
+    }
+}
+
+/// A post that should stand between two neighbours but was not found.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MissingPost {
+    /// Where it should stand: bottom centre on the floor line.
+    pub bbox: BBox,
+    /// Indices (into the posts given) of the neighbours left and right of it.
+    pub between: (usize, usize),
+}
+
+/// A stretch of slab edge with no post.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OpenSpan {
+    /// The stretch on the floor line, left end first.
+    pub segment: [Point; 2],
+    /// Its length in modules.
+    pub modules: f32,
+}
+
+/// An open span behind which the floor is open: a fall hazard.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct UnprotectedEdge {
+    pub span: OpenSpan,
+    pub openness: Openness,
+}
+
+fn module_u(model: &SpacingModel, module_px: f32, frame: &LineFrame) -> f64 {
+    // `module_px` is measured at the line's midpoint, where one unit of u is one pixel.
+    let _ = model;
+    f64::from(module_px) / frame.px_per_u(0.0)
+}
+
+/// Number of modules the mixture sees in normalised gap `g`, when it is a
+/// missing-post gap; `None` when it is an ordinary gap or too long.
+fn missing_count(model: &SpacingModel, g: f64) -> Option<usize> {
+    let n = (g / model.module).round() as usize;
+    if n < 2 || n > model.hazards.max_missing + 1 {
+        return None;
+    }
+    let comps = &model.gmm.components;
+    let top = comps
+        .iter()
+        .map(|c| c.mean + 2.0 * c.sd)
+        .fold(0.0f64, f64::max);
+    let multi = if g > top {
+        1.0
+    } else {
+        model
+            .gmm
+            .responsibilities(g)
+            .iter()
+            .zip(comps)
+            .filter(|(_, c)| c.mean >= 1.5 * model.module)
+            .map(|(r, _)| r)
+            .sum()
+    };
+    (multi >= model.hazards.min_responsibility).then_some(n - 1)
+}
+
+/// Boxes where posts are missing between neighbouring `posts` of one floor.
+///
+/// `posts` are the kept posts of the floor (any order), `module_px` the floor's
+/// module from [`crate::select::Selection::module_px`]. Each box has its bottom
+/// centre on `line`, between its neighbours.
+pub fn missing_posts(
+    model: &SpacingModel,
+    line: &FloorLine,
+    vp: Option<&VanishingPoint>,
+    posts: &[BBox],
+    module_px: f32,
+) -> Vec<MissingPost> {
+    let frame = LineFrame::new(line, vp, model.normalisation);
+    let m = module_u(model, module_px, &frame);
+    if m.is_nan() || m <= 0.0 {
+        return Vec::new();
+    }
+    let ord = ordered_positions(&frame, posts);
+    let mut out = Vec::new();
+    for w in ord.windows(2) {
+        let ((ia, ua), (ib, ub)) = (w[0], w[1]);
+        let g = (ub - ua) / m * model.module;
+        let Some(k) = missing_count(model, g) else {
+            continue;
+        };
+        let (a, b) = (posts[ia], posts[ib]);
+        let n = (k + 1) as f64;
+        for j in 1..=k {
+            let t = j as f64 / n;
+            let p = frame.point_of_u(ua + t * (ub - ua));
+            let tf = t as f32;
+            let bw = a.w + tf * (b.w - a.w);
+            let bh = a.h + tf * (b.h - a.h);
+            out.push(MissingPost {
+                bbox: BBox::new(p.x - 0.5 * bw, p.y - bh, bw, bh),
+                between: (ia, ib),
+            });
+        }
+    }
+    out
+}
+
+/// Stretches of `line` without posts: long interior gaps that are not missing
+/// posts, and the ends beyond the first/last post.
+pub fn open_spans(
+    model: &SpacingModel,
+    line: &FloorLine,
+    vp: Option<&VanishingPoint>,
+    posts: &[BBox],
+    module_px: f32,
+) -> Vec<OpenSpan> {
+    let frame = LineFrame::new(line, vp, model.normalisation);
+    let len = f64::from(line.length());
+    let (Some(u0), Some(u1)) = (frame.u_of_arc(0.0), frame.u_of_arc(len)) else {
+        return Vec::new();
+    };
+    let m = module_u(model, module_px, &frame);
+    let modules = |d: f64| {
+        if m > 0.0 {
+            (d / m) as f32
+        } else {
+            f32::INFINITY
+        }
+    };
+    let seg = |a: f64, b: f64| [frame.point_of_u(a), frame.point_of_u(b)];
+    let ord: Vec<f64> = ordered_positions(&frame, posts)
+        .into_iter()
+        .map(|(_, u)| u.clamp(u0, u1))
+        .collect();
+    let (Some(&first), Some(&last)) = (ord.first(), ord.last()) else {
+        return vec![OpenSpan {
+            segment: seg(u0, u1),
+            modules: modules(u1 - u0),
+        }];
+    };
+    let mut out = Vec::new();
+    let end_min = model.hazards.end_min_modules;
+    if f64::from(modules(first - u0)) >= end_min {
+        out.push(OpenSpan {
+            segment: seg(u0, first),
+            modules: modules(first - u0),
+        });
+    }
+    for w in ord.windows(2) {
+        let g = (w[1] - w[0]) / m * model.module;
+        let n = (g / model.module).round() as usize;
+        if n > model.hazards.max_missing + 1 {
+            out.push(OpenSpan {
+                segment: seg(w[0], w[1]),
+                modules: modules(w[1] - w[0]),
+            });
+        }
+    }
+    if f64::from(modules(u1 - last)) >= end_min {
+        out.push(OpenSpan {
+            segment: seg(last, u1),
+            modules: modules(u1 - last),
+        });
+    }
+    out
+}
+
+/// The open spans of a floor behind which the floor is open (not enclosed by a facade).
+///
+/// `post_h_px` is the post height near the line (e.g. the median height of the
+/// floor's detections, or of the image's when the floor has none).
+pub fn unprotected_edges(
+    model: &SpacingModel,
+    img: &RgbImage,
+    line: &FloorLine,
+    vp: Option<&VanishingPoint>,
+    posts: &[BBox],
+    module_px: f32,
+    post_h_px: f32,
+) -> Vec<UnprotectedEdge> {
+    open_spans(model, line, vp, posts, module_px)
+        .into_iter()
+        .filter_map(|span| {
+            let sub = FloorLine::new(span.segment[0], span.segment[1], line.support);
+            let openness = edge_openness(&model.openness, img, &sub, post_h_px);
+            openness.open.then_some(UnprotectedEdge { span, openness })
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::tests::fitted;
+    use proptest::prelude::*;
+
+    fn post(x: f32, y: f32, h: f32) -> BBox {
+        BBox::new(x - 2.0, y - h, 4.0, h)
+    }
+
+    #[test]
+    fn a_double_gap_gets_one_missing_post_in_the_middle() {
+        let model = fitted();
+        let line = FloorLine::new(Point::new(0.0, 300.0), Point::new(1000.0, 300.0), 1.0);
+        let xs = [100.0, 150.0, 200.0, 300.0, 350.0, 500.0, 550.0];
+        let posts: Vec<BBox> = xs.iter().map(|&x| post(x, 300.0, 20.0)).collect();
+        let mp = missing_posts(&model, &line, None, &posts, 50.0);
+        let cx: Vec<f32> = mp.iter().map(|m| m.bbox.bottom_center().x).collect();
+        assert_eq!(cx, vec![250.0, 400.0, 450.0], "{mp:?}");
+        assert_eq!(mp[0].between, (2, 3));
+        assert!((mp[0].bbox.y2() - 300.0).abs() < 1e-3);
+        let spans = open_spans(&model, &line, None, &posts, 50.0);
+        // Ends: 0..100 is 2 modules, 550..1000 is 9 modules.
+        assert_eq!(spans.len(), 2, "{spans:?}");
+        assert!((spans[1].modules - 9.0).abs() < 1e-3);
+        let empty = open_spans(&model, &line, None, &[], 50.0);
+        assert_eq!(empty.len(), 1);
+    }
+
+    #[test]
+    fn a_very_long_gap_is_an_open_span_not_missing_posts() {
+        let model = fitted();
+        let line = FloorLine::new(Point::new(0.0, 300.0), Point::new(1000.0, 300.0), 1.0);
+        let posts = [
+            post(20.0, 300.0, 20.0),
+            post(70.0, 300.0, 20.0),
+            post(570.0, 300.0, 20.0),
+            post(620.0, 300.0, 20.0),
+        ];
+        assert!(missing_posts(&model, &line, None, &posts, 50.0).is_empty());
+        let spans = open_spans(&model, &line, None, &posts, 50.0);
+        assert!(
+            spans
+                .iter()
+                .any(|s| (s.segment[0].x - 70.0).abs() < 1e-3
+                    && (s.segment[1].x - 570.0).abs() < 1e-3)
+        );
+    }
+
+    #[test]
+    fn enclosed_spans_are_not_unprotected() {
+        let model = fitted();
+        let line = FloorLine::new(Point::new(0.0, 190.0), Point::new(400.0, 190.0), 1.0);
+        let facade = RgbImage::from_fn(400, 200, |x, y| {
+            let v = if x % 24 < 3 || y % 60 < 4 { 70 } else { 190 };
+            image::Rgb([v, v, v])
+        });
+        let dark = RgbImage::from_pixel(400, 200, image::Rgb([30, 30, 30]));
+        assert!(unprotected_edges(&model, &facade, &line, None, &[], 50.0, 40.0).is_empty());
+        assert_eq!(
+            unprotected_edges(&model, &dark, &line, None, &[], 50.0, 40.0).len(),
+            1
+        );
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn missing_boxes_lie_on_the_line_between_their_neighbours(
+            y0 in 100f32..400.0, slope in -0.3f32..0.3, module in 20f32..80.0,
+            pattern in prop::collection::vec(1usize..=3, 2..12),
+            ang in 0.0f64..0.8,
+        ) {
+            let model = fitted();
+            let line = FloorLine::new(Point::new(0.0, y0), Point::new(2000.0, y0 + 2000.0 * slope), 1.0);
+            // Posts at module multiples along the line (image-uniform), optionally a VP far right.
+            let mut s = 10.0f32;
+            let mut posts = Vec::new();
+            for k in &pattern {
+                let p = line.point_at(s / line.length());
+                posts.push(post(p.x, p.y, 25.0));
+                s += *k as f32 * module;
+            }
+            let vp = (ang > 0.1).then(|| {
+                let p = line.point_at(1.0 + 1.0 / ang as f32);
+                VanishingPoint { h: [f64::from(p.x), f64::from(p.y), 1.0], support: 1.0 }
+            });
+            let mp = missing_posts(&model, &line, vp.as_ref(), &posts, module);
+            for m in &mp {
+                let bc = m.bbox.bottom_center();
+                prop_assert!(line.distance_to(bc) < 0.05, "foot off the line: {:?}", bc);
+                let (a, b) = (posts[m.between.0].bottom_center(), posts[m.between.1].bottom_center());
+                let (ta, tb, t) = (line.param_of(a), line.param_of(b), line.param_of(bc));
+                prop_assert!(ta.min(tb) < t && t < ta.max(tb), "{} not between {} and {}", t, ta, tb);
+            }
+        }
+    }
+}

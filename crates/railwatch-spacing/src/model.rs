@@ -1,0 +1,337 @@
+//! The spacing model: what step 3 learns from labelled floors and stores in the model file.
+//!
+//! [`SpacingModel::fit`] collects the normalised gaps of every training floor
+//! ([`crate::gaps`]), fits a Gaussian mixture with the number of components
+//! chosen by BIC ([`crate::gmm`]), tabulates its log-density
+//! ([`crate::ubiquity`]) and sets the threshold at a low quantile of the
+//! training gaps' log-densities, so that almost every training gap scores
+//! non-negative. The "module" is the mean of the component that holds the
+//! one-module gaps (the tallest peak near 1), the "spread" its standard deviation.
+//!
+//! Selection, hazards and tuning live in their own modules and read this model.
+
+use serde::{Deserialize, Serialize};
+
+use crate::gaps::{normalised_gaps, FloorPosts, Normalisation};
+use crate::gmm::{Component, Gmm, GmmConfig, GmmError};
+use crate::hazards::HazardConfig;
+use crate::openness::OpennessModel;
+use crate::select::SelectConfig;
+use crate::ubiquity::{TableConfig, UbiquityTable};
+
+/// Errors of fitting or using a spacing model.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum SpacingError {
+    /// The training floors hold too few gaps for a mixture.
+    #[error("spacing model needs at least {need} gaps from floors with >= {min_posts} posts, the training set has {have}")]
+    TooFewGaps {
+        have: usize,
+        need: usize,
+        min_posts: usize,
+    },
+    /// A training box has a non-finite coordinate.
+    #[error("training floor #{floor}, post #{post}: box is not finite or has no size")]
+    BadBox { floor: usize, post: usize },
+    /// The mixture fit failed.
+    #[error("spacing mixture: {0}")]
+    Gmm(#[from] GmmError),
+    /// A configuration value out of range.
+    #[error("spacing config: {0}")]
+    Config(String),
+}
+
+/// Parameters of [`SpacingModel::fit`]. Stored in the model file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SpacingConfig {
+    pub gmm: GmmConfig,
+    /// Smallest and largest number of mixture components tried by BIC.
+    pub k_min: usize,
+    pub k_max: usize,
+    pub normalisation: Normalisation,
+    pub table: TableConfig,
+    /// Fraction of training gaps allowed to score below zero (sets the threshold).
+    pub threshold_quantile: f64,
+    /// Weight of the detector score in the selection objective (see [`crate::select`]).
+    pub score_weight: f64,
+    /// Floors with fewer labelled posts are left out of the training gaps.
+    pub min_floor_posts: usize,
+    /// Fewest gaps a fit accepts.
+    pub min_gaps: usize,
+    pub select: SelectConfig,
+    pub hazards: HazardConfig,
+}
+
+impl Default for SpacingConfig {
+    fn default() -> Self {
+        Self {
+            gmm: GmmConfig::default(),
+            k_min: 1,
+            k_max: 6,
+            normalisation: Normalisation::default(),
+            table: TableConfig::default(),
+            threshold_quantile: 0.02,
+            score_weight: 0.0,
+            min_floor_posts: 3,
+            min_gaps: 20,
+            select: SelectConfig::default(),
+            hazards: HazardConfig::default(),
+        }
+    }
+}
+
+/// The learnt spacing rule. Stored in the model file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SpacingModel {
+    pub gmm: Gmm,
+    /// `(k, BIC)` of every component count tried.
+    pub bic: Vec<(usize, f64)>,
+    pub table: UbiquityTable,
+    /// Subtracted from the log-density: gaps below it score negative.
+    pub threshold: f64,
+    pub normalisation: Normalisation,
+    /// Weight of the detector score in the selection objective.
+    pub score_weight: f64,
+    /// Normalised gap of one module: the mean of the one-module component.
+    pub module: f64,
+    /// Standard deviation of the one-module component (normalised units).
+    pub spread: f64,
+    pub select: SelectConfig,
+    pub hazards: HazardConfig,
+    /// The enclosed/open classifier of slab edges.
+    #[serde(default)]
+    pub openness: OpennessModel,
+    /// The normalised training gaps (for the report's histogram and for tuning).
+    pub training_gaps: Vec<f32>,
+}
+
+/// What the report's spacing histogram (the paper's figure 8) needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlotData {
+    /// The normalised training gaps.
+    pub gaps: Vec<f32>,
+    /// The mixture's components (weight, mean, sd), sorted by mean.
+    pub components: Vec<Component>,
+    /// Index of the one-module component in `components`.
+    pub module_component: usize,
+    pub threshold: f64,
+    pub bic: Vec<(usize, f64)>,
+}
+
+/// Index of the one-module component: the tallest peak (`weight / sd`) among
+/// components with a mean in `0.5..1.5`, else the component nearest 1.
+pub(crate) fn module_component(comps: &[Component]) -> usize {
+    let near: Option<usize> = comps
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| (0.5..1.5).contains(&c.mean))
+        .max_by(|a, b| (a.1.weight / a.1.sd).total_cmp(&(b.1.weight / b.1.sd)))
+        .map(|(i, _)| i);
+    near.unwrap_or_else(|| {
+        comps
+            .iter()
+            .enumerate()
+            .min_by(|a, b| (a.1.mean - 1.0).abs().total_cmp(&(b.1.mean - 1.0).abs()))
+            .map_or(0, |(i, _)| i)
+    })
+}
+
+/// The `q`-quantile of `v` (nearest rank); `None` when empty.
+pub(crate) fn quantile(v: &[f64], q: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let i = ((q.clamp(0.0, 1.0) * (s.len() - 1) as f64).round() as usize).min(s.len() - 1);
+    Some(s[i])
+}
+
+impl SpacingModel {
+    /// Learns the spacing rule from labelled floors.
+    ///
+    /// # Errors
+    /// [`SpacingError::BadBox`] for a non-finite training box,
+    /// [`SpacingError::TooFewGaps`] when fewer than `cfg.min_gaps` gaps come
+    /// from floors with at least `cfg.min_floor_posts` posts,
+    /// [`SpacingError::Config`] for an empty component range or a quantile
+    /// outside `[0, 1)`, and mixture errors.
+    pub fn fit(training: &[FloorPosts], cfg: &SpacingConfig) -> Result<SpacingModel, SpacingError> {
+        if cfg.k_min == 0 || cfg.k_max < cfg.k_min {
+            return Err(SpacingError::Config(format!(
+                "component range {}..={} is empty",
+                cfg.k_min, cfg.k_max
+            )));
+        }
+        if !(0.0..1.0).contains(&cfg.threshold_quantile) {
+            return Err(SpacingError::Config(format!(
+                "threshold_quantile {} is not in [0, 1)",
+                cfg.threshold_quantile
+            )));
+        }
+        let mut gaps = Vec::new();
+        for (fi, fp) in training.iter().enumerate() {
+            if let Some(pi) = fp.posts.iter().position(|b| !b.is_valid()) {
+                return Err(SpacingError::BadBox {
+                    floor: fi,
+                    post: pi,
+                });
+            }
+            if fp.posts.len() >= cfg.min_floor_posts.max(2) {
+                gaps.extend(normalised_gaps(fp, cfg.normalisation));
+            }
+        }
+        if gaps.len() < cfg.min_gaps.max(2) {
+            return Err(SpacingError::TooFewGaps {
+                have: gaps.len(),
+                need: cfg.min_gaps.max(2),
+                min_posts: cfg.min_floor_posts,
+            });
+        }
+        let fit = Gmm::fit_bic(&gaps, cfg.k_min..=cfg.k_max, &cfg.gmm)?;
+        tracing::debug!(k = fit.gmm.components.len(), bic = ?fit.bic, "spacing mixture fitted");
+        let table = UbiquityTable::from_gmm(&fit.gmm, &cfg.table);
+        let mc = module_component(&fit.gmm.components);
+        let comp = fit.gmm.components[mc];
+        let lds: Vec<f64> = gaps.iter().map(|&g| table.log_density(g)).collect();
+        let threshold = quantile(&lds, cfg.threshold_quantile).unwrap_or(0.0);
+        Ok(SpacingModel {
+            gmm: fit.gmm,
+            bic: fit.bic,
+            table,
+            threshold,
+            normalisation: cfg.normalisation,
+            score_weight: cfg.score_weight,
+            module: comp.mean,
+            spread: comp.sd,
+            select: cfg.select.clone(),
+            hazards: cfg.hazards.clone(),
+            openness: OpennessModel::default(),
+            training_gaps: gaps.iter().map(|&g| g as f32).collect(),
+        })
+    }
+
+    /// Ubiquity of a normalised gap: table log-density minus the threshold.
+    pub fn ubiquity(&self, g: f64) -> f64 {
+        self.table.ubiquity(g, self.threshold)
+    }
+
+    /// The smallest normalised gap with non-negative ubiquity (`+inf` if none).
+    pub fn smallest_plausible_gap(&self) -> f64 {
+        self.table
+            .smallest_plausible(self.threshold)
+            .unwrap_or(f64::INFINITY)
+    }
+
+    /// The training gaps and mixture components for the report's histogram.
+    pub fn plot_data(&self) -> PlotData {
+        PlotData {
+            gaps: self.training_gaps.clone(),
+            components: self.gmm.components.clone(),
+            module_component: module_component(&self.gmm.components),
+            threshold: self.threshold,
+            bic: self.bic.clone(),
+        }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use railwatch_core::rng::SplitMix64;
+    use railwatch_core::{BBox, FloorLine, Point};
+
+    /// Frontal floors with jittered module spacing and some missing posts.
+    pub(crate) fn training_floors(n_floors: usize, seed: u64) -> Vec<FloorPosts> {
+        let mut rng = SplitMix64::new(seed);
+        (0..n_floors)
+            .map(|f| {
+                let module = 40.0 + 30.0 * rng.next_f64();
+                let y = 100.0 + 60.0 * f as f32;
+                let mut x = 20.0;
+                let mut posts = Vec::new();
+                for _ in 0..15 {
+                    posts.push(BBox::new(x as f32 - 2.0, y - 20.0, 4.0, 20.0));
+                    let skip = if rng.next_f64() < 0.15 { 2.0 } else { 1.0 };
+                    x += skip * module * (1.0 + 0.04 * rng.normal());
+                }
+                FloorPosts {
+                    line: FloorLine::new(Point::new(0.0, y), Point::new(x as f32 + 20.0, y), 1.0),
+                    vp: None,
+                    posts,
+                }
+            })
+            .collect()
+    }
+
+    /// The model of [`training_floors`], fitted once per test binary.
+    pub(crate) fn fitted() -> SpacingModel {
+        static MODEL: std::sync::OnceLock<SpacingModel> = std::sync::OnceLock::new();
+        MODEL
+            .get_or_init(|| {
+                SpacingModel::fit(&training_floors(30, 11), &SpacingConfig::default()).unwrap()
+            })
+            .clone()
+    }
+
+    #[test]
+    fn fit_finds_the_module_and_the_double_gap() {
+        let m = fitted();
+        assert!((m.module - 1.0).abs() < 0.05, "module {}", m.module);
+        assert!(m.spread < 0.1, "spread {}", m.spread);
+        assert!(
+            m.gmm.components.iter().any(|c| (c.mean - 2.0).abs() < 0.15),
+            "a two-module component: {:?}",
+            m.gmm.components
+        );
+        assert!(
+            m.ubiquity(1.0) > 0.0 && m.ubiquity(0.4) < 0.0 && m.ubiquity(1.5) < m.ubiquity(1.0)
+        );
+        let pd = m.plot_data();
+        assert_eq!(pd.gaps.len(), 30 * 14);
+        assert_eq!(pd.components.len(), m.gmm.components.len());
+        let below = pd
+            .gaps
+            .iter()
+            .filter(|&&g| m.ubiquity(f64::from(g)) < 0.0)
+            .count();
+        assert!(
+            below as f64 <= 0.03 * pd.gaps.len() as f64,
+            "{below} training gaps below zero"
+        );
+    }
+
+    #[test]
+    fn model_round_trips_through_json() {
+        let m = fitted();
+        let s = serde_json::to_string(&m).unwrap();
+        let back: SpacingModel = serde_json::from_str(&s).unwrap();
+        assert_eq!(back.gmm.components.len(), m.gmm.components.len());
+        assert!((back.threshold - m.threshold).abs() < 1e-9);
+        assert_eq!(back.table.log_density, m.table.log_density);
+    }
+
+    #[test]
+    fn fit_rejects_bad_training() {
+        let cfg = SpacingConfig::default();
+        assert!(matches!(
+            SpacingModel::fit(&[], &cfg),
+            Err(SpacingError::TooFewGaps { .. })
+        ));
+        let mut fl = training_floors(3, 1);
+        fl[1].posts[2].w = f32::NAN;
+        assert!(matches!(
+            SpacingModel::fit(&fl, &cfg),
+            Err(SpacingError::BadBox { floor: 1, post: 2 })
+        ));
+        let bad = SpacingConfig {
+            k_min: 3,
+            k_max: 2,
+            ..cfg
+        };
+        assert!(matches!(
+            SpacingModel::fit(&training_floors(3, 1), &bad),
+            Err(SpacingError::Config(_))
+        ));
+    }
+}

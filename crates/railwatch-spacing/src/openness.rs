@@ -1,0 +1,472 @@
+//! Is the floor behind a slab edge open (a fall hazard without guardrail) or
+//! enclosed by a facade? Decided from the image band above the edge.
+//!
+//! # How we tell
+//! We look at the band from `band_lo` to `band_hi` post heights above the floor
+//! line (by default 1.15–2.6: above the guardrail itself, which is about one
+//! post height tall, and below the next slab, which is about 3.3 post heights
+//! up for a 3.5 m storey). The band is resampled along the line into a grid of
+//! luma values (columns follow the line, so a tilted edge gives an upright
+//! grid) and described by four numbers ([`EdgeFeatures`]):
+//!
+//! * `brightness`: mean luma. An open floor shows the unlit interior: dark.
+//!   Curtain wall reflects the sky, masonry and cladding are lit.
+//! * `contrast`: standard deviation of luma. Clutter (formwork, props,
+//!   materials) against a dark interior is high-contrast.
+//! * `periodicity`: the peak of the normalised autocorrelation of the column
+//!   profile of horizontal-gradient energy, over lags of 3 px to a third of the
+//!   band. Mullions and window jambs are regular vertical edges: high; clutter
+//!   and shoring are irregular: low.
+//! * `grid`: the share of the band's luma variance explained by row means plus
+//!   column means (a two-way additive model). Facades are grid-like (floor
+//!   bands, window columns): high; an interior scene is not.
+//!
+//! A logistic model on the standardised features gives `P(open)`
+//! ([`OpennessModel`]); its parameters have hand-set defaults and are fitted
+//! from labelled floors with [`fit_openness`] (floors of state
+//! guarded/partial/unprotected are open behind the edge, `enclosed` is not).
+//! When too little of the band is inside the image the answer is "open"
+//! (flag rather than miss a hazard) with `reliable = false`.
+//!
+//! This module does not look at posts; [`crate::hazards`] combines the two.
+
+use image::RgbImage;
+use railwatch_core::FloorLine;
+use serde::{Deserialize, Serialize};
+
+/// Number of features in [`EdgeFeatures::to_array`].
+pub const N_FEATURES: usize = 4;
+
+/// Descriptors of the band above a slab edge (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EdgeFeatures {
+    pub brightness: f32,
+    pub contrast: f32,
+    pub periodicity: f32,
+    pub grid: f32,
+}
+
+impl EdgeFeatures {
+    /// The features in a fixed order: brightness, contrast, periodicity, grid.
+    pub fn to_array(&self) -> [f32; N_FEATURES] {
+        [self.brightness, self.contrast, self.periodicity, self.grid]
+    }
+}
+
+/// The answer of [`edge_openness`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Openness {
+    /// Probability that the floor behind the edge is open.
+    pub p_open: f32,
+    /// `p_open >= threshold` (or an unreliable band).
+    pub open: bool,
+    /// False when too little of the band lies in the image to decide.
+    pub reliable: bool,
+    pub features: EdgeFeatures,
+}
+
+/// The band geometry and the logistic classifier. Stored in the model file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct OpennessModel {
+    /// Band above the line, in post heights.
+    pub band_lo: f32,
+    pub band_hi: f32,
+    /// Largest resampled grid (columns x rows).
+    pub max_cols: usize,
+    pub rows: usize,
+    /// Smallest share of band samples inside the image for a reliable answer.
+    pub min_inside: f32,
+    /// Standardisation: `(x - mean) / scale` before the linear model.
+    pub mean: [f32; N_FEATURES],
+    pub scale: [f32; N_FEATURES],
+    pub weights: [f32; N_FEATURES],
+    pub bias: f32,
+    pub threshold: f32,
+}
+
+impl Default for OpennessModel {
+    fn default() -> Self {
+        // Hand-set: dark, irregular, non-grid bands are open. Replaced by
+        // `fit_openness` when labelled floors are available.
+        Self {
+            band_lo: 1.15,
+            band_hi: 2.6,
+            max_cols: 256,
+            rows: 24,
+            min_inside: 0.5,
+            mean: [0.4, 0.15, 0.3, 0.5],
+            scale: [0.15, 0.08, 0.2, 0.2],
+            weights: [-1.5, 0.5, -1.0, -1.0],
+            bias: 0.0,
+            threshold: 0.5,
+        }
+    }
+}
+
+fn luma(p: &image::Rgb<u8>) -> f32 {
+    (0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])) / 255.0
+}
+
+/// Resamples the band above `line` into `rows x cols` luma samples (`NaN` outside the image).
+fn sample_band(
+    img: &RgbImage,
+    line: &FloorLine,
+    post_h: f32,
+    m: &OpennessModel,
+) -> (Vec<f32>, usize, usize) {
+    let len = line.length();
+    let cols = (len.round() as usize).clamp(2, m.max_cols.max(2));
+    let rows = m.rows.max(2);
+    let (w, h) = (img.width() as f32, img.height() as f32);
+    let lo = m.band_lo * post_h;
+    let hi = m.band_hi * post_h;
+    let mut out = vec![f32::NAN; rows * cols];
+    for c in 0..cols {
+        let t = (c as f32 + 0.5) / cols as f32;
+        let base = line.point_at(t);
+        for r in 0..rows {
+            // Row 0 is the top of the band.
+            let up = hi - (hi - lo) * (r as f32 + 0.5) / rows as f32;
+            let (x, y) = (base.x, base.y - up);
+            if x >= 0.0 && y >= 0.0 && x < w && y < h {
+                out[r * cols + c] = luma(img.get_pixel(x as u32, y as u32));
+            }
+        }
+    }
+    (out, rows, cols)
+}
+
+/// Features of a `rows x cols` grid that may contain `NaN` (outside the image).
+fn features(g: &[f32], rows: usize, cols: usize) -> (EdgeFeatures, f32) {
+    let valid: Vec<f32> = g.iter().copied().filter(|v| v.is_finite()).collect();
+    let inside = valid.len() as f32 / g.len().max(1) as f32;
+    if valid.len() < 4 {
+        let f = EdgeFeatures {
+            brightness: 0.0,
+            contrast: 0.0,
+            periodicity: 0.0,
+            grid: 0.0,
+        };
+        return (f, inside);
+    }
+    let n = valid.len() as f32;
+    let mean = valid.iter().sum::<f32>() / n;
+    let var = valid.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / n;
+    // Column profile of horizontal-gradient energy.
+    let mut prof = vec![0.0f32; cols.saturating_sub(1)];
+    for (c, p) in prof.iter_mut().enumerate() {
+        let (mut s, mut k) = (0.0, 0);
+        for r in 0..rows {
+            let (a, b) = (g[r * cols + c], g[r * cols + c + 1]);
+            if a.is_finite() && b.is_finite() {
+                s += (b - a).abs();
+                k += 1;
+            }
+        }
+        *p = if k > 0 { s / k as f32 } else { 0.0 };
+    }
+    let periodicity = autocorr_peak(&prof, 3, prof.len() / 3);
+    // Two-way additive fit: value ~ row mean + column mean - grand mean.
+    let mut rs = vec![(0.0f32, 0usize); rows];
+    let mut cs = vec![(0.0f32, 0usize); cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            let v = g[r * cols + c];
+            if v.is_finite() {
+                rs[r].0 += v;
+                rs[r].1 += 1;
+                cs[c].0 += v;
+                cs[c].1 += 1;
+            }
+        }
+    }
+    let avg = |p: (f32, usize)| if p.1 > 0 { p.0 / p.1 as f32 } else { mean };
+    let mut resid = 0.0;
+    for r in 0..rows {
+        for c in 0..cols {
+            let v = g[r * cols + c];
+            if v.is_finite() {
+                resid += (v - (avg(rs[r]) + avg(cs[c]) - mean)).powi(2);
+            }
+        }
+    }
+    let grid = if var > 1e-8 {
+        (1.0 - resid / n / var).clamp(0.0, 1.0)
+    } else {
+        1.0
+    };
+    let f = EdgeFeatures {
+        brightness: mean,
+        contrast: var.sqrt(),
+        periodicity,
+        grid,
+    };
+    (f, inside)
+}
+
+/// Largest normalised autocorrelation of `p` over lags `lo..=hi` (0 when undefined).
+fn autocorr_peak(p: &[f32], lo: usize, hi: usize) -> f32 {
+    let n = p.len();
+    if n < 2 * lo.max(1) || hi < lo {
+        return 0.0;
+    }
+    let m = p.iter().sum::<f32>() / n as f32;
+    let d: Vec<f32> = p.iter().map(|v| v - m).collect();
+    let e: f32 = d.iter().map(|v| v * v).sum();
+    if e <= 1e-12 {
+        return 0.0;
+    }
+    let mut best = 0.0f32;
+    for lag in lo..=hi.min(n - 1) {
+        let s: f32 = (0..n - lag).map(|i| d[i] * d[i + lag]).sum();
+        // Unbiased for the overlap length so long lags are not penalised.
+        best = best.max(s / e * n as f32 / (n - lag) as f32);
+    }
+    best.clamp(-1.0, 1.0)
+}
+
+impl OpennessModel {
+    /// `P(open)` for the features.
+    #[allow(clippy::needless_range_loop)] // parallel arrays indexed by feature
+    pub fn p_open(&self, f: &EdgeFeatures) -> f32 {
+        let x = f.to_array();
+        let mut z = self.bias;
+        for i in 0..N_FEATURES {
+            let s = if self.scale[i].abs() > 1e-9 {
+                self.scale[i]
+            } else {
+                1.0
+            };
+            z += self.weights[i] * (x[i] - self.mean[i]) / s;
+        }
+        1.0 / (1.0 + (-z).exp())
+    }
+
+    /// The features of the band above `line` (and the share of it inside the image).
+    pub fn features(
+        &self,
+        img: &RgbImage,
+        line: &FloorLine,
+        post_h_px: f32,
+    ) -> (EdgeFeatures, f32) {
+        let (g, rows, cols) = sample_band(img, line, post_h_px.max(1.0), self);
+        features(&g, rows, cols)
+    }
+}
+
+/// Decides whether the floor behind the slab edge `line` is open, from the
+/// band above it (see the module docs); `post_h_px` is the post height in
+/// pixels near the line (the median height of the floor's detections).
+pub fn edge_openness(
+    model: &OpennessModel,
+    img: &RgbImage,
+    line: &FloorLine,
+    post_h_px: f32,
+) -> Openness {
+    let (features, inside) = model.features(img, line, post_h_px);
+    let reliable = inside >= model.min_inside;
+    let p_open = if reliable {
+        model.p_open(&features)
+    } else {
+        1.0
+    };
+    Openness {
+        p_open,
+        open: !reliable || p_open >= model.threshold,
+        reliable,
+        features,
+    }
+}
+
+/// Fits the logistic classifier to labelled samples `(features, open)`.
+///
+/// Features are standardised by their sample mean and deviation, then the
+/// weights are found by Newton's method (IRLS) with an L2 penalty `l2` on the
+/// weights (not the bias). Band geometry is copied from `base`. With fewer
+/// than one sample of each class `base` is returned unchanged.
+#[allow(clippy::needless_range_loop)] // small dense matrix arithmetic
+pub fn fit_openness(
+    base: &OpennessModel,
+    samples: &[(EdgeFeatures, bool)],
+    l2: f32,
+) -> OpennessModel {
+    let n_open = samples.iter().filter(|s| s.1).count();
+    if n_open == 0 || n_open == samples.len() {
+        return base.clone();
+    }
+    let n = samples.len() as f64;
+    let mut mean = [0.0f64; N_FEATURES];
+    let mut sd = [0.0f64; N_FEATURES];
+    for (f, _) in samples {
+        for (m, x) in mean.iter_mut().zip(f.to_array()) {
+            *m += f64::from(x) / n;
+        }
+    }
+    for (f, _) in samples {
+        for i in 0..N_FEATURES {
+            sd[i] += (f64::from(f.to_array()[i]) - mean[i]).powi(2) / n;
+        }
+    }
+    let sd: Vec<f64> = sd.iter().map(|v| v.sqrt().max(1e-6)).collect();
+    let xs: Vec<[f64; N_FEATURES + 1]> = samples
+        .iter()
+        .map(|(f, _)| {
+            let a = f.to_array();
+            let mut x = [1.0; N_FEATURES + 1];
+            for i in 0..N_FEATURES {
+                x[i + 1] = (f64::from(a[i]) - mean[i]) / sd[i];
+            }
+            x
+        })
+        .collect();
+    const D: usize = N_FEATURES + 1;
+    let mut w = [0.0f64; D];
+    for _ in 0..50 {
+        let mut grad = [0.0f64; D];
+        let mut hess = [[0.0f64; D]; D];
+        for (x, (_, y)) in xs.iter().zip(samples) {
+            let z: f64 = (0..D).map(|i| w[i] * x[i]).sum();
+            let p = 1.0 / (1.0 + (-z).exp());
+            let r = p - f64::from(u8::from(*y));
+            let s = (p * (1.0 - p)).max(1e-9);
+            for i in 0..D {
+                grad[i] += r * x[i];
+                for j in 0..D {
+                    hess[i][j] += s * x[i] * x[j];
+                }
+            }
+        }
+        for i in 1..D {
+            grad[i] += f64::from(l2) * w[i];
+            hess[i][i] += f64::from(l2);
+        }
+        hess[0][0] += 1e-9;
+        let Some(step) = solve(hess, grad) else { break };
+        let mut change = 0.0f64;
+        for i in 0..D {
+            w[i] -= step[i];
+            change = change.max(step[i].abs());
+        }
+        if change < 1e-8 {
+            break;
+        }
+    }
+    let mut out = base.clone();
+    out.bias = w[0] as f32;
+    for i in 0..N_FEATURES {
+        out.mean[i] = mean[i] as f32;
+        out.scale[i] = sd[i] as f32;
+        out.weights[i] = w[i + 1] as f32;
+    }
+    out
+}
+
+/// Solves `a x = b` by Gaussian elimination with partial pivoting.
+#[allow(clippy::needless_range_loop)] // small dense matrix arithmetic
+fn solve<const D: usize>(mut a: [[f64; D]; D], mut b: [f64; D]) -> Option<[f64; D]> {
+    for col in 0..D {
+        let piv = (col..D).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if a[piv][col].abs() < 1e-12 {
+            return None;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for r in col + 1..D {
+            let f = a[r][col] / a[col][col];
+            for c in col..D {
+                a[r][c] -= f * a[col][c];
+            }
+            b[r] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; D];
+    for r in (0..D).rev() {
+        let s: f64 = (r + 1..D).map(|c| a[r][c] * x[c]).sum();
+        x[r] = (b[r] - s) / a[r][r];
+    }
+    Some(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use railwatch_core::rng::SplitMix64;
+    use railwatch_core::Point;
+
+    /// A facade: bright panels with dark mullions every 24 px and floor bands.
+    fn facade(w: u32, h: u32) -> RgbImage {
+        RgbImage::from_fn(w, h, |x, y| {
+            let v = if x % 24 < 3 || y % 60 < 4 { 70 } else { 190 };
+            image::Rgb([v, v, v + 20])
+        })
+    }
+
+    /// An open floor: a dark interior with random bright clutter.
+    fn interior(w: u32, h: u32, seed: u64) -> RgbImage {
+        let mut rng = SplitMix64::new(seed);
+        let mut img = RgbImage::from_pixel(w, h, image::Rgb([35, 33, 30]));
+        for _ in 0..60 {
+            let (x0, y0) = (rng.below(w as usize) as u32, rng.below(h as usize) as u32);
+            let (bw, bh) = (2 + rng.below(20) as u32, 2 + rng.below(12) as u32);
+            let v = 80 + rng.below(150) as u8;
+            for y in y0..(y0 + bh).min(h) {
+                for x in x0..(x0 + bw).min(w) {
+                    img.put_pixel(x, y, image::Rgb([v, v, v]));
+                }
+            }
+        }
+        img
+    }
+
+    #[test]
+    fn features_separate_a_facade_from_an_open_floor() {
+        let line = FloorLine::new(Point::new(10.0, 190.0), Point::new(390.0, 195.0), 1.0);
+        let m = OpennessModel::default();
+        let (ff, inside) = m.features(&facade(400, 200), &line, 40.0);
+        let (fo, _) = m.features(&interior(400, 200, 3), &line, 40.0);
+        assert!(inside > 0.99);
+        assert!(ff.brightness > fo.brightness + 0.2, "{ff:?} {fo:?}");
+        assert!(ff.periodicity > fo.periodicity + 0.2, "{ff:?} {fo:?}");
+        assert!(ff.grid > fo.grid, "{ff:?} {fo:?}");
+        assert!(!edge_openness(&m, &facade(400, 200), &line, 40.0).open);
+        assert!(edge_openness(&m, &interior(400, 200, 4), &line, 40.0).open);
+    }
+
+    #[test]
+    fn band_outside_the_image_is_open_and_unreliable() {
+        let line = FloorLine::new(Point::new(10.0, 5.0), Point::new(390.0, 5.0), 1.0);
+        let o = edge_openness(&OpennessModel::default(), &facade(400, 200), &line, 40.0);
+        assert!(!o.reliable && o.open);
+    }
+
+    #[test]
+    fn fitted_classifier_separates_its_training_classes() {
+        let line = FloorLine::new(Point::new(10.0, 190.0), Point::new(390.0, 190.0), 1.0);
+        let base = OpennessModel::default();
+        let mut samples = Vec::new();
+        for s in 0..12u64 {
+            let shade = 0.7 + 0.05 * s as f32;
+            let mut f = facade(400, 200);
+            for p in f.pixels_mut() {
+                p[0] = (f32::from(p[0]) * shade) as u8;
+            }
+            samples.push((base.features(&f, &line, 40.0).0, false));
+            samples.push((
+                base.features(&interior(400, 200, 10 + s), &line, 40.0).0,
+                true,
+            ));
+        }
+        let fitted = fit_openness(&base, &samples, 1.0);
+        let correct = samples
+            .iter()
+            .filter(|(f, y)| (fitted.p_open(f) >= 0.5) == *y)
+            .count();
+        assert_eq!(correct, samples.len());
+        assert_eq!(
+            fit_openness(&base, &samples[..1], 1.0),
+            base,
+            "one class: unchanged"
+        );
+    }
+}
