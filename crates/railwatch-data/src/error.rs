@@ -23,7 +23,7 @@ pub enum DataError {
         source: std::io::Error,
     },
     /// The bytes are not valid for the format at a known place.
-    #[error("{}:{line}:{column}: {message}", path.display())]
+    #[error("{}: {message}", location(path, *line, *column))]
     Syntax {
         path: PathBuf,
         /// 1-based line.
@@ -81,6 +81,15 @@ pub enum DataError {
 
 /// How many ids or problems an error message lists before it says "and N more".
 pub const MAX_LISTED: usize = 20;
+
+/// `path:line:column`, or `path:line` when the column is unknown (0).
+fn location(path: &std::path::Path, line: usize, column: usize) -> String {
+    if column == 0 {
+        format!("{}:{line}", path.display())
+    } else {
+        format!("{}:{line}:{column}", path.display())
+    }
+}
 
 fn fmt_ids(ids: &[u64]) -> String {
     let v: Vec<String> = ids.iter().map(u64::to_string).collect();

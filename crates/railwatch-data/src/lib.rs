@@ -1,6 +1,8 @@
 //! Label formats, validation and detection evaluation for railwatch.
 //!
 //! * [`coco`]: COCO detection JSON, railwatch's reference format.
+//! * [`voc`], [`yolo`], [`cvat`]: the other label formats, each with `load` and `save`.
+//! * [`format`]: telling formats apart, [`load_any`] and [`save_as`].
 //! * [`validate`]: the checks every reader runs (ids, sizes, boxes, files).
 //! * [`results`]: the COCO detection results list (`detections.json`).
 //! * [`eval`]: strict (PASCAL VOC) and loose (the paper's) matching,
@@ -19,9 +21,12 @@ pub mod results;
 pub mod validate;
 pub mod voc;
 mod xml;
+pub mod yolo;
 
 pub use error::{DataError, Problem};
 pub use eval::{best_threshold, evaluate, evaluate_dataset, EvalMetrics, ImageEval};
-pub use format::{Format, LoadOptions, Loaded};
+pub use format::{
+    detect_format, load_any, rebase_file_names, save_as, Format, LoadOptions, Loaded,
+};
 pub use results::{load_results, save_results, CocoResult};
 pub use validate::Warning;
