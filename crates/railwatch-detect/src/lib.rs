@@ -1,1 +1,27 @@
-//! railwatch-detect: see Cargo.toml description. Under construction.
+//! railwatch-detect: dense HOG features and sliding-window post detectors.
+//!
+//! - [`hog`]: the dense HOG cell/block grid of one image;
+//! - [`pyramid`]: HOG grids of an image at several scales;
+//! - [`window`]: sliding-window geometry (window <-> image box at a level);
+//! - [`nms`]: non-maximum suppression suited to thin vertical posts;
+//! - [`detector`]: the [`Detector`] trait both detectors implement;
+//! - [`mining`]: positive, random negative and hard negative training windows.
+//!
+//! The boosted cascade lives in `railwatch-cascade` and builds on these.
+
+pub mod detector;
+pub mod error;
+pub mod hog;
+pub mod mining;
+pub mod nms;
+pub mod pyramid;
+pub mod rng;
+pub mod window;
+
+pub use detector::Detector;
+pub use error::DetectError;
+pub use hog::{HogGrid, HogParams};
+pub use mining::{SampleConfig, WindowSamples};
+pub use nms::{nms, NmsConfig};
+pub use pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
+pub use window::{WindowPos, WindowShape};

@@ -1,0 +1,167 @@
+//! Greedy non-maximum suppression for thin vertical boxes.
+//!
+//! Detections are visited by decreasing score; one is kept unless a kept,
+//! stronger detection suppresses it. `a` suppresses `b` when their IoU
+//! exceeds [`NmsConfig::iou`], or when their columns overlap
+//! ([`BBox::x_overlap_ratio`] above [`NmsConfig::column_overlap`]) and their
+//! bottoms are within [`NmsConfig::bottom_tolerance`] of the taller height:
+//! two boxes of different heights on the same post stand on the same slab
+//! and have a small IoU, but are one post.
+//!
+//! The relation is symmetric, so the output is idempotent: running NMS on
+//! its own output returns it unchanged. Non-finite scores or invalid boxes
+//! are dropped.
+
+use railwatch_core::{BBox, Detection};
+use serde::{Deserialize, Serialize};
+
+/// Parameters of [`nms`]. Stored in model files.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct NmsConfig {
+    /// IoU above which the weaker box goes.
+    pub iou: f32,
+    /// Column overlap (of the narrower box) above which, with close bottoms, the weaker box goes.
+    pub column_overlap: f32,
+    /// Largest bottom-edge difference, as a fraction of the taller box's height, for the column rule.
+    pub bottom_tolerance: f32,
+    /// At most this many detections are returned (the strongest).
+    pub max_detections: usize,
+}
+
+impl Default for NmsConfig {
+    fn default() -> Self {
+        Self {
+            iou: 0.3,
+            column_overlap: 0.5,
+            bottom_tolerance: 0.3,
+            max_detections: 10_000,
+        }
+    }
+}
+
+impl NmsConfig {
+    /// True when `a` and `b` are the same object by this config's rules (symmetric).
+    pub fn suppresses(&self, a: &BBox, b: &BBox) -> bool {
+        if a.iou(b) > self.iou {
+            return true;
+        }
+        let tall = a.h.max(b.h);
+        a.x_overlap_ratio(b) > self.column_overlap
+            && (a.y2() - b.y2()).abs() <= self.bottom_tolerance * tall
+            && a.intersects(b)
+    }
+}
+
+/// Greedy NMS of `dets` (see the module documentation). The output is a
+/// subset of the input, sorted by decreasing score.
+///
+/// ```
+/// use railwatch_core::{BBox, Detection, DetectorKind};
+/// use railwatch_detect::nms::{nms, NmsConfig};
+/// let d = |x: f32, h: f32, s: f32| Detection::new(BBox::new(x, 100.0 - h, 4.0, h), s, DetectorKind::Svm);
+/// // Same post seen at two heights (same bottom), and a second post.
+/// let out = nms(vec![d(10.0, 20.0, 1.0), d(10.5, 30.0, 2.0), d(50.0, 20.0, 0.5)], &NmsConfig::default());
+/// assert_eq!(out.len(), 2);
+/// assert_eq!(out[0].score, 2.0);
+/// ```
+pub fn nms(mut dets: Vec<Detection>, cfg: &NmsConfig) -> Vec<Detection> {
+    dets.retain(|d| d.score.is_finite() && d.bbox.is_valid());
+    dets.sort_by(|a, b| b.score.total_cmp(&a.score));
+    let mut keep: Vec<Detection> = Vec::new();
+    for d in dets {
+        if keep.len() >= cfg.max_detections {
+            break;
+        }
+        if !keep.iter().any(|k| cfg.suppresses(&k.bbox, &d.bbox)) {
+            keep.push(d);
+        }
+    }
+    keep
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use railwatch_core::DetectorKind;
+
+    fn det(x: f32, y: f32, w: f32, h: f32, s: f32) -> Detection {
+        Detection::new(BBox::new(x, y, w, h), s, DetectorKind::Svm)
+    }
+
+    #[test]
+    fn iou_rule_and_column_rule() {
+        let c = NmsConfig::default();
+        // Same column, same bottom, heights 20 and 40: IoU 0.5 > 0.3 anyway.
+        assert!(c.suppresses(
+            &BBox::new(0.0, 20.0, 4.0, 20.0),
+            &BBox::new(0.0, 0.0, 4.0, 40.0)
+        ));
+        // Same column, IoU low (narrow vs wide) but same bottom: column rule.
+        let a = BBox::new(10.0, 10.0, 3.0, 30.0);
+        let b = BBox::new(8.0, 12.0, 10.0, 28.0);
+        assert!(a.iou(&b) < 0.3);
+        assert!(c.suppresses(&a, &b) && c.suppresses(&b, &a));
+        // Same column but one on the floor above: kept.
+        let up = BBox::new(10.0, -40.0, 3.0, 30.0);
+        assert!(!c.suppresses(&a, &up));
+        // Neighbouring posts: kept.
+        assert!(!c.suppresses(&a, &BBox::new(20.0, 10.0, 3.0, 30.0)));
+    }
+
+    #[test]
+    fn drops_nan_and_keeps_strongest() {
+        let out = nms(
+            vec![
+                det(0.0, 0.0, 4.0, 20.0, f32::NAN),
+                det(0.0, 0.0, 4.0, 20.0, 1.0),
+                det(1.0, 0.0, 4.0, 20.0, 3.0),
+            ],
+            &NmsConfig::default(),
+        );
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].score, 3.0);
+    }
+
+    fn arb_dets() -> impl Strategy<Value = Vec<Detection>> {
+        prop::collection::vec(
+            (0f32..200.0, 0f32..100.0, 1f32..12.0, 5f32..60.0, -2f32..2.0),
+            0..60,
+        )
+        .prop_map(|v| {
+            v.into_iter()
+                .map(|(x, y, w, h, s)| det(x, y, w, h, s))
+                .collect()
+        })
+    }
+
+    proptest! {
+        #[test]
+        fn output_is_a_subset_of_input(d in arb_dets()) {
+            let out = nms(d.clone(), &NmsConfig::default());
+            for o in &out {
+                prop_assert!(d.contains(o));
+            }
+        }
+
+        #[test]
+        fn nms_is_idempotent(d in arb_dets()) {
+            let c = NmsConfig::default();
+            let once = nms(d, &c);
+            let twice = nms(once.clone(), &c);
+            prop_assert_eq!(once, twice);
+        }
+
+        #[test]
+        fn kept_boxes_do_not_suppress_each_other(d in arb_dets()) {
+            let c = NmsConfig::default();
+            let out = nms(d, &c);
+            for i in 0..out.len() {
+                for j in i + 1..out.len() {
+                    prop_assert!(!c.suppresses(&out[i].bbox, &out[j].bbox));
+                }
+            }
+        }
+    }
+}
