@@ -149,6 +149,11 @@ pub(crate) fn parse_num<T: std::str::FromStr>(s: &str, what: &str) -> Result<T, 
         .map_err(|_| format!("{what} must be a number, found {:?}", s.trim()))
 }
 
+/// `text` without a leading UTF-8 byte-order mark (Windows tools write one).
+pub(crate) fn strip_bom(text: &str) -> &str {
+    text.strip_prefix('\u{feff}').unwrap_or(text)
+}
+
 /// True for the usual spellings of "yes" in label files.
 pub(crate) fn truthy(s: &str) -> bool {
     matches!(

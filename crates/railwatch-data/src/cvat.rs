@@ -93,6 +93,7 @@ fn meta_labels(root: &Element) -> Vec<String> {
 /// [`DataError::Syntax`] with line and column for malformed XML, a root that is
 /// not `<annotations>`, or an image or box with a missing or non-numeric attribute.
 pub fn from_str(text: &str, path: &Path) -> Result<Loaded, DataError> {
+    let text = common::strip_bom(text);
     let root = parse_xml(text, path)?;
     if root.name != "annotations" {
         return Err(at(

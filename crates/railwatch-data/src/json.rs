@@ -8,7 +8,7 @@ use crate::error::DataError;
 
 /// Parses `text` as `T`; failures become [`DataError::Syntax`] with serde_json's line and column.
 pub(crate) fn parse_json<T: DeserializeOwned>(text: &str, path: &Path) -> Result<T, DataError> {
-    serde_json::from_str(text).map_err(|e| DataError::Syntax {
+    serde_json::from_str(crate::common::strip_bom(text)).map_err(|e| DataError::Syntax {
         path: path.to_path_buf(),
         line: e.line(),
         column: e.column(),

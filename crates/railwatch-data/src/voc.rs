@@ -76,6 +76,7 @@ fn coord(path: &Path, text: &str, bb: &Element, name: &str) -> Result<f32, DataE
 /// [`DataError::Syntax`] with line and column for malformed XML, a root that is
 /// not `<annotation>`, or an object without a name or a readable `<bndbox>`.
 pub fn from_str(text: &str, path: &Path) -> Result<VocFile, DataError> {
+    let text = common::strip_bom(text);
     let root = parse_xml(text, path)?;
     if root.name != "annotation" {
         return Err(field_err(

@@ -79,7 +79,7 @@ fn line_err(path: &Path, line: usize, message: String) -> DataError {
 /// that is not a finite number.
 pub fn parse_labels(text: &str, path: &Path) -> Result<Vec<YoloBox>, DataError> {
     let mut out = Vec::new();
-    for (i, line) in text.lines().enumerate() {
+    for (i, line) in common::strip_bom(text).lines().enumerate() {
         let n = i + 1;
         let fields: Vec<&str> = line.split_whitespace().collect();
         if fields.is_empty() {
@@ -127,7 +127,8 @@ pub fn parse_labels(text: &str, path: &Path) -> Result<Vec<YoloBox>, DataError> 
 
 /// Parses a class-name file: one name per line, blank lines skipped, names trimmed.
 pub fn parse_classes(text: &str) -> Vec<String> {
-    text.lines()
+    common::strip_bom(text)
+        .lines()
         .map(str::trim)
         .filter(|l| !l.is_empty())
         .map(str::to_string)
