@@ -15,7 +15,7 @@ use serde::de::DeserializeOwned;
 use serde_json::{Map, Value};
 
 use crate::error::DataError;
-use crate::format::{LoadOptions, Loaded};
+pub use crate::format::{LoadOptions, Loaded};
 use crate::json::parse_json;
 use crate::validate::validate;
 
