@@ -3,7 +3,11 @@ use std::path::PathBuf;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().collect();
-    let out = PathBuf::from(a.get(1).cloned().unwrap_or_else(|| "/tmp/synth-preview".into()));
+    let out = PathBuf::from(
+        a.get(1)
+            .cloned()
+            .unwrap_or_else(|| "/tmp/synth-preview".into()),
+    );
     let n: usize = a.get(2).and_then(|s| s.parse().ok()).unwrap_or(12);
     let mut cfg = railwatch_synth::SynthConfig::default();
     if let (Some(w), Some(h)) = (a.get(3), a.get(4)) {

@@ -48,10 +48,10 @@ impl BuildingSpec {
     /// Samples a building.
     pub fn sample(rng: &mut Rng) -> Self {
         let nf = rng.int(5, 16) as u32;
-        let n_enclosed = if rng.chance(0.2) {
+        let n_enclosed = if rng.chance(0.25) {
             0
         } else {
-            rng.int(1, (nf as i64 * 6 / 10).max(1)) as u32
+            rng.int(1, (nf as i64 * 45 / 100).max(1)) as u32
         };
         BuildingSpec {
             w: rng.range(18.0, 60.0),
@@ -93,9 +93,27 @@ struct Side {
 
 fn sides(b: &BuildingSpec) -> [Side; 3] {
     [
-        Side { start: v3(0.0, 0.0, 0.0), dir: v3(1.0, 0.0, 0.0), out: v3(0.0, 0.0, 1.0), len: b.w, facade: 0 },
-        Side { start: v3(b.w, 0.0, 0.0), dir: v3(0.0, 0.0, -1.0), out: v3(1.0, 0.0, 0.0), len: b.d, facade: 1 },
-        Side { start: v3(0.0, 0.0, -b.d), dir: v3(0.0, 0.0, 1.0), out: v3(-1.0, 0.0, 0.0), len: b.d, facade: 2 },
+        Side {
+            start: v3(0.0, 0.0, 0.0),
+            dir: v3(1.0, 0.0, 0.0),
+            out: v3(0.0, 0.0, 1.0),
+            len: b.w,
+            facade: 0,
+        },
+        Side {
+            start: v3(b.w, 0.0, 0.0),
+            dir: v3(0.0, 0.0, -1.0),
+            out: v3(1.0, 0.0, 0.0),
+            len: b.d,
+            facade: 1,
+        },
+        Side {
+            start: v3(0.0, 0.0, -b.d),
+            dir: v3(0.0, 0.0, 1.0),
+            out: v3(-1.0, 0.0, 0.0),
+            len: b.d,
+            facade: 2,
+        },
     ]
 }
 
@@ -108,7 +126,10 @@ fn side_visible(s: &Side, eye: V3) -> bool {
 /// except the back when `eye` is `None`, as for a flight around it).
 pub fn build(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, eye: Option<V3>) {
     let sds = sides(b);
-    let vis: Vec<bool> = sds.iter().map(|s| eye.is_none_or(|e| side_visible(s, e))).collect();
+    let vis: Vec<bool> = sds
+        .iter()
+        .map(|s| eye.is_none_or(|e| side_visible(s, e)))
+        .collect();
     scene.footprint = Footprint {
         x0: 0.0,
         x1: b.w,
@@ -120,14 +141,51 @@ pub fn build(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, eye:
         open_left: vis[2],
     };
     let conc_col = palette::concrete(rng);
-    let slab_mat = scene.mat(Material::new(Tex::Concrete, conc_col, rng.next_u64() as u32).var(0.22).scale(1.5));
-    let col_mat = scene.mat(
-        Material::new(Tex::Concrete, rng.jitter_rgb(conc_col, 0.1), rng.next_u64() as u32).var(0.2).scale(2.0),
+    let slab_mat = scene.mat(
+        Material::new(Tex::Concrete, conc_col, rng.next_u64() as u32)
+            .var(0.32)
+            .scale(1.5),
     );
-    let core_mat = scene.mat(Material::new(Tex::Concrete, [0.2, 0.2, 0.2], rng.next_u64() as u32).var(0.3));
+    // Far walls of open storeys: blockwork, shade cloth or nothing (see-through).
+    let back_mat = match rng.weighted(&[0.45, 0.25, 0.3]) {
+        0 => Some(
+            scene.mat(
+                Material::new(
+                    Tex::Concrete,
+                    rng.jitter_rgb([0.3, 0.28, 0.26], 0.2),
+                    rng.next_u64() as u32,
+                )
+                .var(0.3),
+            ),
+        ),
+        1 => Some(
+            scene.mat(
+                Material::new(Tex::Plain, rng.jitter_rgb([0.06, 0.12, 0.08], 0.4), 5)
+                    .var(0.2)
+                    .scale(0.5),
+            ),
+        ),
+        _ => None,
+    };
+    let col_mat = scene.mat(
+        Material::new(
+            Tex::Concrete,
+            rng.jitter_rgb(conc_col, 0.1),
+            rng.next_u64() as u32,
+        )
+        .var(0.2)
+        .scale(2.0),
+    );
+    let core_mat =
+        scene.mat(Material::new(Tex::Concrete, [0.2, 0.2, 0.2], rng.next_u64() as u32).var(0.3));
 
     // Ground-floor slab and every suspended slab with its edge band.
-    scene.abox(v3(-0.3, 0.0, -b.d - 0.3), v3(b.w + 0.3, 0.12, 0.3), slab_mat, 0);
+    scene.abox(
+        v3(-0.3, 0.0, -b.d - 0.3),
+        v3(b.w + 0.3, 0.12, 0.3),
+        slab_mat,
+        0,
+    );
     for s in 1..=b.nf {
         let y = b.slab_y(s);
         scene.abox(v3(0.0, y - b.slab_t, -b.d), v3(b.w, y, 0.0), slab_mat, 0);
@@ -135,7 +193,12 @@ pub fn build(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, eye:
             let yb = y - b.slab_t;
             scene.abox(v3(0.0, yb - band, -0.3), v3(b.w, yb, 0.0), slab_mat, 0);
             if vis[1] {
-                scene.abox(v3(b.w - 0.3, yb - band, -b.d), v3(b.w, yb, -0.3), slab_mat, 0);
+                scene.abox(
+                    v3(b.w - 0.3, yb - band, -b.d),
+                    v3(b.w, yb, -0.3),
+                    slab_mat,
+                    0,
+                );
             }
             if vis[2] {
                 scene.abox(v3(0.0, yb - band, -b.d), v3(0.3, yb, -0.3), slab_mat, 0);
@@ -147,23 +210,49 @@ pub fn build(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, eye:
     let cd = rng.range(4.0, 8.0).min(b.d * 0.5);
     let cx = rng.range(b.w * 0.2, b.w * 0.8 - cw);
     let cz = -b.d * rng.range(0.45, 0.75);
-    scene.abox(v3(cx, 0.0, cz - cd), v3(cx + cw, b.top() - b.slab_t, cz), core_mat, 0);
+    scene.abox(
+        v3(cx, 0.0, cz - cd),
+        v3(cx + cw, b.top() - b.slab_t, cz),
+        core_mat,
+        0,
+    );
 
-    let enc_wall = Material::new(Tex::Windows, palette::pick(rng, &palette::WALL, 0.1), rng.next_u64() as u32)
-        .params([rng.range(2.4, 4.5), b.fh, rng.range(1.0, 2.0), rng.range(1.2, 1.9)])
-        .alt(rng.jitter_rgb([0.05, 0.06, 0.07], 0.5))
-        .var(0.1)
-        .scale(3.0);
+    let enc_wall = Material::new(
+        Tex::Windows,
+        palette::pick(rng, &palette::WALL, 0.1),
+        rng.next_u64() as u32,
+    )
+    .params([
+        rng.range(2.4, 4.5),
+        b.fh,
+        rng.range(1.0, 2.0),
+        rng.range(1.2, 1.9),
+    ])
+    .alt(rng.jitter_rgb([0.05, 0.06, 0.07], 0.5))
+    .var(0.1)
+    .scale(3.0);
     let enc_wall = scene.mat(enc_wall);
     let glass = scene.mat(
-        Material::new(Tex::Glass, rng.jitter_rgb([0.45, 0.55, 0.62], 0.25), rng.next_u64() as u32)
-            .alt(rng.jitter_rgb([0.05, 0.07, 0.08], 0.4))
-            .spec(1.5),
+        Material::new(
+            Tex::Glass,
+            rng.jitter_rgb([0.45, 0.55, 0.62], 0.25),
+            rng.next_u64() as u32,
+        )
+        .alt(rng.jitter_rgb([0.05, 0.07, 0.08], 0.4))
+        .spec(1.5),
     );
     let mullion = scene.mat(
-        Material::new(Tex::Metal, palette::pick(rng, &[[0.5, 0.5, 0.5], [0.1, 0.1, 0.1], [0.35, 0.36, 0.38]], 0.1), 7)
-            .var(0.05)
-            .spec(0.4),
+        Material::new(
+            Tex::Metal,
+            palette::pick(
+                rng,
+                &[[0.5, 0.5, 0.5], [0.1, 0.1, 0.1], [0.35, 0.36, 0.38]],
+                0.1,
+            ),
+            7,
+        )
+        .var(0.05)
+        .spec(0.4),
     );
     let mull_sp = rng.range(1.2, 1.8);
     let mull_w = rng.range(0.05, 0.09);
@@ -176,10 +265,43 @@ pub fn build(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, eye:
                 if !vis[si] {
                     continue;
                 }
-                enclose(scene, rng, b, s, y0, y1, enc_wall, glass, mullion, mull_sp, mull_w);
+                enclose(
+                    scene, rng, b, s, y0, y1, enc_wall, glass, mullion, mull_sp, mull_w,
+                );
             }
         } else {
             interior(scene, rng, k, b, &vis, st, col_mat);
+            if let Some(m) = back_mat {
+                let (ya, yb) = (y0, b.slab_y(st + 1) - b.slab_t);
+                scene.face(
+                    v3(0.0, ya, -b.d + 0.05),
+                    v3(b.w, 0.0, 0.0),
+                    v3(0.0, yb - ya, 0.0),
+                    m,
+                    0,
+                    true,
+                );
+                if !vis[1] {
+                    scene.face(
+                        v3(b.w - 0.05, ya, 0.0),
+                        v3(0.0, 0.0, -b.d),
+                        v3(0.0, yb - ya, 0.0),
+                        m,
+                        0,
+                        true,
+                    );
+                }
+                if !vis[2] {
+                    scene.face(
+                        v3(0.05, ya, 0.0),
+                        v3(0.0, 0.0, -b.d),
+                        v3(0.0, yb - ya, 0.0),
+                        m,
+                        0,
+                        true,
+                    );
+                }
+            }
         }
     }
     top_deck(scene, rng, k, b, col_mat);
@@ -280,7 +402,15 @@ fn enclose(
 }
 
 /// Columns, shoring, material, workers and ladders in open storey `st`.
-fn interior(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, vis: &[bool], st: u32, col_mat: MatId) {
+fn interior(
+    scene: &mut Scene,
+    rng: &mut Rng,
+    k: &Knobs,
+    b: &BuildingSpec,
+    vis: &[bool],
+    st: u32,
+    col_mat: MatId,
+) {
     let y0 = b.slab_y(st) + if st == 0 { 0.12 } else { 0.0 };
     let y1 = b.slab_y(st + 1) - b.slab_t;
     let cs = 0.3 + 0.25 * rng.f32();
@@ -298,7 +428,16 @@ fn interior(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, vis: 
     let clutter = k.clutter;
     // Shoring props: a forest of thin verticals, sometimes right behind the edge.
     if rng.chance(0.55 * clutter.min(1.5)) {
-        let col = palette::pick(rng, &[palette::GALVANISED, [0.55, 0.12, 0.08], [0.1, 0.2, 0.5], palette::SAFETY_YELLOW], 0.1);
+        let col = palette::pick(
+            rng,
+            &[
+                palette::GALVANISED,
+                [0.55, 0.12, 0.08],
+                [0.1, 0.2, 0.5],
+                palette::SAFETY_YELLOW,
+            ],
+            0.1,
+        );
         let m = scene.mat(Material::new(Tex::Metal, col, 3).var(0.08).spec(0.3));
         let timber = scene.mat(Material::new(Tex::Timber, palette::TIMBER, 5).var(0.2));
         let sp = rng.range(1.0, 1.8);
@@ -322,10 +461,28 @@ fn interior(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, vis: 
     // Stacked material and pallets.
     let nst = (rng.range(0.0, 4.0) * clutter) as i32;
     for _ in 0..nst {
-        let col = palette::pick(rng, &[[0.4, 0.28, 0.15], [0.5, 0.5, 0.5], [0.2, 0.3, 0.45], [0.6, 0.58, 0.5], palette::PLYWOOD[0]], 0.2);
-        let m = scene.mat(Material::new(Tex::Plain, col, rng.next_u64() as u32).var(0.15).scale(4.0));
+        let col = palette::pick(
+            rng,
+            &[
+                [0.4, 0.28, 0.15],
+                [0.5, 0.5, 0.5],
+                [0.2, 0.3, 0.45],
+                [0.6, 0.58, 0.5],
+                palette::PLYWOOD[0],
+            ],
+            0.2,
+        );
+        let m = scene.mat(
+            Material::new(Tex::Plain, col, rng.next_u64() as u32)
+                .var(0.15)
+                .scale(4.0),
+        );
         let (x, z) = (rng.range(0.5, b.w - 3.0), -rng.range(0.8, 5.0));
-        let (lw, ld, lh) = (rng.range(0.8, 2.8), rng.range(0.6, 1.5), rng.range(0.2, 1.3));
+        let (lw, ld, lh) = (
+            rng.range(0.8, 2.8),
+            rng.range(0.6, 1.5),
+            rng.range(0.2, 1.3),
+        );
         scene.abox(v3(x, y0, z - ld), v3(x + lw, y0 + lh, z), m, 0);
     }
     // Workers.
@@ -342,10 +499,19 @@ fn interior(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, vis: 
     }
     // Wall formwork panels standing in the storey.
     if rng.chance(0.3 * clutter) {
-        let m = scene.mat(Material::new(Tex::Plywood, palette::pick(rng, &palette::PLYWOOD, 0.1), rng.next_u64() as u32));
+        let m = scene.mat(Material::new(
+            Tex::Plywood,
+            palette::pick(rng, &palette::PLYWOOD, 0.1),
+            rng.next_u64() as u32,
+        ));
         let x = rng.range(0.5, b.w - 3.0);
         let z = -rng.range(1.5, 6.0);
-        scene.abox(v3(x, y0, z - 0.1), v3(x + rng.range(1.2, 3.6), y0 + rng.range(1.5, 3.0), z), m, 0);
+        scene.abox(
+            v3(x, y0, z - 0.1),
+            v3(x + rng.range(1.2, 3.6), y0 + rng.range(1.5, 3.0), z),
+            m,
+            0,
+        );
     }
     // Storeys seen through the sides get a few more columns' worth of clutter via the grid above.
     let _ = vis;
@@ -354,8 +520,13 @@ fn interior(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, vis: 
 /// Rebar starter bars, column forms, props and workers on the top deck.
 fn top_deck(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, col_mat: MatId) {
     let y = b.top();
-    let rebar = scene.mat(Material::new(Tex::Metal, rng.jitter_rgb([0.28, 0.17, 0.11], 0.2), 11).var(0.2));
-    let ply = scene.mat(Material::new(Tex::Plywood, palette::pick(rng, &palette::PLYWOOD, 0.1), rng.next_u64() as u32));
+    let rebar =
+        scene.mat(Material::new(Tex::Metal, rng.jitter_rgb([0.28, 0.17, 0.11], 0.2), 11).var(0.2));
+    let ply = scene.mat(Material::new(
+        Tex::Plywood,
+        palette::pick(rng, &palette::PLYWOOD, 0.1),
+        rng.next_u64() as u32,
+    ));
     let inset = rng.range(0.4, 1.5);
     let bar_h = rng.range(0.8, 1.6);
     let mut x = inset;
@@ -371,17 +542,32 @@ fn top_deck(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, col_m
                             let pz = z - 0.05 - 0.3 * j as f32 / nb as f32;
                             if i == 0 || j == 0 || i == nb - 1 || j == nb - 1 {
                                 let lean = v3(0.03 * rng.normal(), 0.0, 0.03 * rng.normal());
-                                scene.beam(v3(px, y, pz), v3(px, y + bar_h, pz) + lean, 0.025, rebar);
+                                scene.beam(
+                                    v3(px, y, pz),
+                                    v3(px, y + bar_h, pz) + lean,
+                                    0.025,
+                                    rebar,
+                                );
                             }
                         }
                     }
                 }
                 1 => {
                     let h = rng.range(1.0, b.fh - 0.3);
-                    scene.abox(v3(x - 0.05, y, z - 0.45), v3(x + 0.45, y + h, z + 0.05), ply, 0);
+                    scene.abox(
+                        v3(x - 0.05, y, z - 0.45),
+                        v3(x + 0.45, y + h, z + 0.05),
+                        ply,
+                        0,
+                    );
                 }
                 _ => {
-                    scene.abox(v3(x, y, z - 0.35), v3(x + 0.35, y + rng.range(0.3, 2.5), z), col_mat, 0);
+                    scene.abox(
+                        v3(x, y, z - 0.35),
+                        v3(x + 0.35, y + rng.range(0.3, 2.5), z),
+                        col_mat,
+                        0,
+                    );
                 }
             }
             z -= b.col_sp;
@@ -395,9 +581,18 @@ fn top_deck(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, col_m
     }
     let nst = (rng.range(0.0, 4.0) * k.clutter) as i32;
     for _ in 0..nst {
-        let m = scene.mat(Material::new(Tex::Timber, palette::TIMBER, rng.next_u64() as u32));
+        let m = scene.mat(Material::new(
+            Tex::Timber,
+            palette::TIMBER,
+            rng.next_u64() as u32,
+        ));
         let (x, z) = (rng.range(0.5, b.w - 3.0), -rng.range(1.0, 8.0));
-        scene.abox(v3(x, y, z - 1.0), v3(x + rng.range(1.0, 3.0), y + rng.range(0.2, 0.8), z), m, 0);
+        scene.abox(
+            v3(x, y, z - 1.0),
+            v3(x + rng.range(1.0, 3.0), y + rng.range(0.2, 0.8), z),
+            m,
+            0,
+        );
     }
 }
 
@@ -405,20 +600,63 @@ fn top_deck(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, col_m
 pub fn worker(scene: &mut Scene, rng: &mut Rng, p: V3) {
     let vest = palette::pick(rng, &palette::HIVIS, 0.1);
     let vm = scene.mat(Material::new(Tex::Plain, vest, 1).var(0.1));
-    let dark = scene.mat(Material::new(Tex::Plain, rng.jitter_rgb([0.08, 0.08, 0.1], 0.3), 2).var(0.1));
-    let skin = scene.mat(Material::new(Tex::Plain, rng.jitter_rgb([0.45, 0.3, 0.2], 0.3), 3).var(0.05));
-    let hat = scene.mat(Material::new(Tex::Plain, palette::pick(rng, &[[0.8, 0.8, 0.8], [0.8, 0.6, 0.05], [0.8, 0.3, 0.05]], 0.05), 4).var(0.05).spec(0.5));
+    let dark =
+        scene.mat(Material::new(Tex::Plain, rng.jitter_rgb([0.08, 0.08, 0.1], 0.3), 2).var(0.1));
+    let skin =
+        scene.mat(Material::new(Tex::Plain, rng.jitter_rgb([0.45, 0.3, 0.2], 0.3), 3).var(0.05));
+    let hat = scene.mat(
+        Material::new(
+            Tex::Plain,
+            palette::pick(
+                rng,
+                &[[0.8, 0.8, 0.8], [0.8, 0.6, 0.05], [0.8, 0.3, 0.05]],
+                0.05,
+            ),
+            4,
+        )
+        .var(0.05)
+        .spec(0.5),
+    );
     let s = rng.range(0.9, 1.05);
-    scene.abox(p + v3(-0.2, 0.0, -0.1) * s, p + v3(-0.02, 0.85, 0.1) * s, dark, 0);
-    scene.abox(p + v3(0.02, 0.0, -0.1) * s, p + v3(0.2, 0.85, 0.1) * s, dark, 0);
-    scene.abox(p + v3(-0.24, 0.85, -0.13) * s, p + v3(0.24, 1.5, 0.13) * s, vm, 0);
-    scene.abox(p + v3(-0.1, 1.5, -0.1) * s, p + v3(0.1, 1.7, 0.1) * s, skin, 0);
-    scene.abox(p + v3(-0.13, 1.68, -0.13) * s, p + v3(0.13, 1.8, 0.13) * s, hat, 0);
+    scene.abox(
+        p + v3(-0.2, 0.0, -0.1) * s,
+        p + v3(-0.02, 0.85, 0.1) * s,
+        dark,
+        0,
+    );
+    scene.abox(
+        p + v3(0.02, 0.0, -0.1) * s,
+        p + v3(0.2, 0.85, 0.1) * s,
+        dark,
+        0,
+    );
+    scene.abox(
+        p + v3(-0.24, 0.85, -0.13) * s,
+        p + v3(0.24, 1.5, 0.13) * s,
+        vm,
+        0,
+    );
+    scene.abox(
+        p + v3(-0.1, 1.5, -0.1) * s,
+        p + v3(0.1, 1.7, 0.1) * s,
+        skin,
+        0,
+    );
+    scene.abox(
+        p + v3(-0.13, 1.68, -0.13) * s,
+        p + v3(0.13, 1.8, 0.13) * s,
+        hat,
+        0,
+    );
 }
 
 /// A ladder from foot `a` to top `b`.
 pub fn ladder(scene: &mut Scene, rng: &mut Rng, a: V3, b: V3) {
-    let col = palette::pick(rng, &[[0.6, 0.6, 0.6], palette::TIMBER, palette::SAFETY_YELLOW], 0.1);
+    let col = palette::pick(
+        rng,
+        &[[0.6, 0.6, 0.6], palette::TIMBER, palette::SAFETY_YELLOW],
+        0.1,
+    );
     let m = scene.mat(Material::new(Tex::Metal, col, 9).var(0.1));
     let side = v3(0.22, 0.0, 0.0);
     scene.beam(a - side, b - side, 0.06, m);
@@ -439,9 +677,22 @@ fn guardrail(scene: &mut Scene, rng: &mut Rng, k: &Knobs, edge: usize, a: f32, b
         1 => (rng.jitter_rgb(palette::SAFETY_YELLOW, 0.12), Tex::Metal),
         _ => (rng.jitter_rgb(palette::TIMBER, 0.2), Tex::Timber),
     };
-    let pm = scene.mat(Material::new(tex, post_col, rng.next_u64() as u32).var(0.12).scale(6.0).spec(if tex == Tex::Metal { 0.5 } else { 0.0 }));
-    let pw = if kind == 2 { rng.range(0.07, 0.1).max(k.post_w.0) } else { rng.range(k.post_w.0, k.post_w.1) };
-    let pd = if kind == 2 { pw * rng.range(0.7, 1.3) } else { pw };
+    let pm = scene.mat(
+        Material::new(tex, post_col, rng.next_u64() as u32)
+            .var(0.12)
+            .scale(6.0)
+            .spec(if tex == Tex::Metal { 0.5 } else { 0.0 }),
+    );
+    let pw = if kind == 2 {
+        rng.range(0.07, 0.1).max(k.post_w.0)
+    } else {
+        rng.range(k.post_w.0, k.post_w.1)
+    };
+    let pd = if kind == 2 {
+        pw * rng.range(0.7, 1.3)
+    } else {
+        pw
+    };
     let setback = rng.range(0.03, 0.15);
     let module = rng.range(2.0, 2.4);
     let jitter = rng.range(0.02, 0.12);
@@ -473,7 +724,16 @@ fn guardrail(scene: &mut Scene, rng: &mut Rng, k: &Knobs, edge: usize, a: f32, b
         let (foot, o) = post_at(s);
         let c = |o: V3| -> [V3; 8] {
             let (ea, eb, ec) = (e.dir * pw, up * POST_HEIGHT, e.out * pd);
-            [o, o + ea, o + eb, o + ec, o + ea + eb, o + ea + ec, o + eb + ec, o + ea + eb + ec]
+            [
+                o,
+                o + ea,
+                o + eb,
+                o + ec,
+                o + ea + eb,
+                o + ea + ec,
+                o + eb + ec,
+                o + ea + eb + ec,
+            ]
         };
         if interior && rng.chance(p_miss) && present.last().is_some_and(|&j: &usize| j + 1 == i) {
             scene.missing.push(Missing { corners: c(o) });
@@ -481,18 +741,36 @@ fn guardrail(scene: &mut Scene, rng: &mut Rng, k: &Knobs, edge: usize, a: f32, b
         }
         let id = scene.posts.len() as u32 + 1;
         let corners = scene.obox(o, e.dir * pw, up * POST_HEIGHT, e.out * pd, pm, id);
-        scene.posts.push(Post { corners, foot, edge });
+        scene.posts.push(Post {
+            corners,
+            foot,
+            edge,
+        });
         present.push(i);
     }
     // Rails between consecutive present posts, on the posts' outer faces.
     let rkind = rng.weighted(&[0.55, 0.25, 0.2]);
     let (rw, rm) = match rkind {
         0 => {
-            let c = if rng.chance(0.6) { post_col } else { rng.jitter_rgb(palette::GALVANISED, 0.1) };
-            (rng.range(0.035, 0.05), scene.mat(Material::new(Tex::Metal, c, 21).var(0.08).spec(0.6)))
+            let c = if rng.chance(0.6) {
+                post_col
+            } else {
+                rng.jitter_rgb(palette::GALVANISED, 0.1)
+            };
+            (
+                rng.range(0.035, 0.05),
+                scene.mat(Material::new(Tex::Metal, c, 21).var(0.08).spec(0.6)),
+            )
         }
-        1 => (rng.range(0.01, 0.018), scene.mat(Material::new(Tex::Metal, [0.25, 0.25, 0.26], 22).var(0.1))),
-        _ => (0.0, scene.mat(Material::new(Tex::Timber, rng.jitter_rgb(palette::TIMBER, 0.2), 23).var(0.2))),
+        1 => (
+            rng.range(0.01, 0.018),
+            scene.mat(Material::new(Tex::Metal, [0.25, 0.25, 0.26], 22).var(0.1)),
+        ),
+        _ => (
+            0.0,
+            scene
+                .mat(Material::new(Tex::Timber, rng.jitter_rgb(palette::TIMBER, 0.2), 23).var(0.2)),
+        ),
     };
     let toe = rng.chance(0.3);
     let heights = [rng.range(0.98, 1.05), rng.range(0.45, 0.55)];
@@ -519,7 +797,9 @@ fn guardrail(scene: &mut Scene, rng: &mut Rng, k: &Knobs, edge: usize, a: f32, b
             }
         }
         if toe {
-            let tm = scene.mat(Material::new(Tex::Timber, rng.jitter_rgb(palette::TIMBER, 0.25), 24).var(0.25));
+            let tm = scene.mat(
+                Material::new(Tex::Timber, rng.jitter_rgb(palette::TIMBER, 0.25), 24).var(0.25),
+            );
             let o = base(sa, 0.0, 0.0);
             scene.obox(o, e.dir * (sb - sa), up * 0.15, e.out * 0.025, tm, 0);
         }

@@ -33,8 +33,20 @@ impl Camera {
     ///
     /// Yaw 0 looks straight at the facade (along `-z`); positive yaw turns the
     /// view toward `+x`; positive pitch looks up; roll turns the image clockwise.
-    pub fn look(c: V3, yaw: f32, pitch: f32, roll: f32, hfov: f32, width: u32, height: u32) -> Self {
-        let fwd = v3(yaw.sin() * pitch.cos(), pitch.sin(), -yaw.cos() * pitch.cos());
+    pub fn look(
+        c: V3,
+        yaw: f32,
+        pitch: f32,
+        roll: f32,
+        hfov: f32,
+        width: u32,
+        height: u32,
+    ) -> Self {
+        let fwd = v3(
+            yaw.sin() * pitch.cos(),
+            pitch.sin(),
+            -yaw.cos() * pitch.cos(),
+        );
         let right0 = fwd.cross(v3(0.0, 1.0, 0.0)).norm();
         let down0 = fwd.cross(right0).norm();
         let (s, co) = roll.sin_cos();

@@ -37,7 +37,8 @@ pub fn add(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, eye: V
     }
     let nl = (rng.range(0.0, 3.0) * p) as i32;
     for _ in 0..nl {
-        let m = scene.mat(Material::new(Tex::Metal, rng.jitter_rgb([0.3, 0.3, 0.32], 0.2), 3).var(0.1));
+        let m =
+            scene.mat(Material::new(Tex::Metal, rng.jitter_rgb([0.3, 0.3, 0.32], 0.2), 3).var(0.1));
         let x = rng.range(-15.0, b.w + 15.0);
         let z = rng.range(4.0, 25.0);
         let h = rng.range(5.0, 10.0);
@@ -52,16 +53,41 @@ pub fn add(scene: &mut Scene, rng: &mut Rng, k: &Knobs, b: &BuildingSpec, eye: V
 }
 
 fn ground(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec) {
-    let base = palette::pick(rng, &[[0.30, 0.26, 0.21], [0.35, 0.34, 0.32], [0.25, 0.22, 0.17]], 0.15);
-    let alt = palette::pick(rng, &[[0.22, 0.25, 0.15], [0.4, 0.38, 0.35], [0.28, 0.2, 0.14]], 0.15);
-    let m = scene.mat(Material::new(Tex::Ground, base, rng.next_u64() as u32).alt(alt).var(0.3).scale(1.3));
+    let base = palette::pick(
+        rng,
+        &[[0.30, 0.26, 0.21], [0.35, 0.34, 0.32], [0.25, 0.22, 0.17]],
+        0.15,
+    );
+    let alt = palette::pick(
+        rng,
+        &[[0.22, 0.25, 0.15], [0.4, 0.38, 0.35], [0.28, 0.2, 0.14]],
+        0.15,
+    );
+    let m = scene.mat(
+        Material::new(Tex::Ground, base, rng.next_u64() as u32)
+            .alt(alt)
+            .var(0.3)
+            .scale(1.3),
+    );
     let (x0, x1, z0, z1) = (-250.0, b.w + 250.0, -b.d - 250.0, 250.0);
-    scene.face(v3(x0, 0.0, z1), v3(x1 - x0, 0.0, 0.0), v3(0.0, 0.0, z0 - z1), m, 0, true);
+    scene.face(
+        v3(x0, 0.0, z1),
+        v3(x1 - x0, 0.0, 0.0),
+        v3(0.0, 0.0, z0 - z1),
+        m,
+        0,
+        true,
+    );
 }
 
 fn scaffold(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec) {
-    let m = scene.mat(Material::new(Tex::Metal, rng.jitter_rgb(palette::GALVANISED, 0.12), 31).var(0.1).spec(0.5));
-    let board = scene.mat(Material::new(Tex::Timber, rng.jitter_rgb(palette::TIMBER, 0.2), 32).var(0.25));
+    let m = scene.mat(
+        Material::new(Tex::Metal, rng.jitter_rgb(palette::GALVANISED, 0.12), 31)
+            .var(0.1)
+            .spec(0.5),
+    );
+    let board =
+        scene.mat(Material::new(Tex::Timber, rng.jitter_rgb(palette::TIMBER, 0.2), 32).var(0.25));
     let bay = rng.range(1.8, 2.5);
     let nb = rng.int(3, 8);
     let x0 = rng.range(-2.0, b.w - bay * nb as f32);
@@ -96,7 +122,11 @@ fn scaffold(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec) {
 }
 
 fn crane(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec, eye: V3) {
-    let col = palette::pick(rng, &[[0.75, 0.55, 0.03], [0.6, 0.1, 0.05], [0.7, 0.7, 0.7]], 0.08);
+    let col = palette::pick(
+        rng,
+        &[[0.75, 0.55, 0.03], [0.6, 0.1, 0.05], [0.7, 0.7, 0.7]],
+        0.08,
+    );
     let m = scene.mat(Material::new(Tex::Metal, col, 41).var(0.1).spec(0.3));
     let side = rng.range(1.5, 2.0);
     // Beside the building, behind it, or between it and the camera's side.
@@ -107,7 +137,12 @@ fn crane(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec, eye: V3) {
     };
     let h = b.top() + rng.range(8.0, 20.0);
     let chord = 0.16;
-    let corners = [v3(0.0, 0.0, 0.0), v3(side, 0.0, 0.0), v3(side, 0.0, -side), v3(0.0, 0.0, -side)];
+    let corners = [
+        v3(0.0, 0.0, 0.0),
+        v3(side, 0.0, 0.0),
+        v3(side, 0.0, -side),
+        v3(0.0, 0.0, -side),
+    ];
     for c in corners {
         scene.beam(pos + c, pos + c + v3(0.0, h, 0.0), chord, m);
     }
@@ -116,8 +151,18 @@ fn crane(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec, eye: V3) {
         for i in 0..4 {
             let a = corners[i];
             let c = corners[(i + 1) % 4];
-            scene.beam(pos + a + v3(0.0, y, 0.0), pos + c + v3(0.0, y + side, 0.0), 0.07, m);
-            scene.beam(pos + a + v3(0.0, y, 0.0), pos + c + v3(0.0, y, 0.0), 0.07, m);
+            scene.beam(
+                pos + a + v3(0.0, y, 0.0),
+                pos + c + v3(0.0, y + side, 0.0),
+                0.07,
+                m,
+            );
+            scene.beam(
+                pos + a + v3(0.0, y, 0.0),
+                pos + c + v3(0.0, y, 0.0),
+                0.07,
+                m,
+            );
         }
         y += side;
     }
@@ -125,7 +170,11 @@ fn crane(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec, eye: V3) {
     let dir = {
         let t = (v3(b.w * 0.5, 0.0, -b.d * 0.5) - pos).norm();
         let t2 = v3(t.x + 0.5 * rng.normal(), 0.0, t.z + 0.5 * rng.normal()).norm();
-        if t2.len() > 0.1 { t2 } else { v3(1.0, 0.0, 0.0) }
+        if t2.len() > 0.1 {
+            t2
+        } else {
+            v3(1.0, 0.0, 0.0)
+        }
     };
     let jl = rng.range(25.0, 50.0);
     let top = pos + v3(side * 0.5, h, -side * 0.5);
@@ -133,11 +182,26 @@ fn crane(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec, eye: V3) {
     for s in [-1.0f32, 1.0] {
         scene.beam(top + perp * s, top + perp * s + dir * jl, chord, m);
     }
-    scene.beam(top + v3(0.0, side, 0.0), top + v3(0.0, side, 0.0) + dir * jl, chord, m);
+    scene.beam(
+        top + v3(0.0, side, 0.0),
+        top + v3(0.0, side, 0.0) + dir * jl,
+        chord,
+        m,
+    );
     let mut t = 0.0;
     while t < jl - side {
-        scene.beam(top + perp + dir * t, top + v3(0.0, side, 0.0) + dir * (t + side), 0.06, m);
-        scene.beam(top - perp + dir * t, top + v3(0.0, side, 0.0) + dir * (t + side), 0.06, m);
+        scene.beam(
+            top + perp + dir * t,
+            top + v3(0.0, side, 0.0) + dir * (t + side),
+            0.06,
+            m,
+        );
+        scene.beam(
+            top - perp + dir * t,
+            top + v3(0.0, side, 0.0) + dir * (t + side),
+            0.06,
+            m,
+        );
         t += side;
     }
     let _ = eye;
@@ -153,11 +217,20 @@ fn neighbour(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec) {
         _ => (rng.range(-30.0, b.w + 10.0), -b.d - rng.range(15.0, 60.0)),
     };
     let fh = rng.range(2.9, 3.6);
-    let m = Material::new(Tex::Windows, palette::pick(rng, &palette::WALL, 0.15), rng.next_u64() as u32)
-        .params([rng.range(1.8, 4.0), fh, rng.range(0.8, 2.2), rng.range(1.0, 2.0)])
-        .alt(rng.jitter_rgb([0.06, 0.07, 0.09], 0.5))
-        .var(0.1)
-        .scale(2.0);
+    let m = Material::new(
+        Tex::Windows,
+        palette::pick(rng, &palette::WALL, 0.15),
+        rng.next_u64() as u32,
+    )
+    .params([
+        rng.range(1.8, 4.0),
+        fh,
+        rng.range(0.8, 2.2),
+        rng.range(1.0, 2.0),
+    ])
+    .alt(rng.jitter_rgb([0.06, 0.07, 0.09], 0.5))
+    .var(0.1)
+    .scale(2.0);
     let m = scene.mat(m);
     scene.abox(v3(x, 0.0, z - d), v3(x + w, h, z), m, 0);
 }
@@ -168,9 +241,19 @@ fn tree(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec, eye: V3) {
     let h = rng.range(4.0, 12.0);
     let crown = h * rng.range(0.5, 0.8);
     let trunk_h = h - crown * 0.7;
-    let bark = scene.mat(Material::new(Tex::Timber, rng.jitter_rgb([0.18, 0.13, 0.09], 0.3), 51).var(0.3));
-    scene.beam(v3(x, 0.0, z), v3(x, trunk_h, z), rng.range(0.15, 0.35), bark);
-    let green = palette::pick(rng, &[[0.12, 0.22, 0.06], [0.16, 0.2, 0.08], [0.08, 0.14, 0.06]], 0.2);
+    let bark =
+        scene.mat(Material::new(Tex::Timber, rng.jitter_rgb([0.18, 0.13, 0.09], 0.3), 51).var(0.3));
+    scene.beam(
+        v3(x, 0.0, z),
+        v3(x, trunk_h, z),
+        rng.range(0.15, 0.35),
+        bark,
+    );
+    let green = palette::pick(
+        rng,
+        &[[0.12, 0.22, 0.06], [0.16, 0.2, 0.08], [0.08, 0.14, 0.06]],
+        0.2,
+    );
     let cw = crown * rng.range(0.7, 1.2);
     let leaf = Material::new(Tex::Foliage, green, rng.next_u64() as u32)
         .params([cw * 0.5, crown * 0.5, 0.0, 0.0])
@@ -181,14 +264,31 @@ fn tree(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec, eye: V3) {
 }
 
 fn hoarding(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec) {
-    let col = palette::pick(rng, &[[0.1, 0.25, 0.12], [0.5, 0.5, 0.52], [0.15, 0.2, 0.4], [0.55, 0.5, 0.4]], 0.1);
+    let col = palette::pick(
+        rng,
+        &[
+            [0.1, 0.25, 0.12],
+            [0.5, 0.5, 0.52],
+            [0.15, 0.2, 0.4],
+            [0.55, 0.5, 0.4],
+        ],
+        0.1,
+    );
     let m = scene.mat(Material::new(Tex::Plain, col, 61).var(0.1).scale(1.0));
-    let post = scene.mat(Material::new(Tex::Metal, rng.jitter_rgb(palette::GALVANISED, 0.1), 62).var(0.1));
+    let post =
+        scene.mat(Material::new(Tex::Metal, rng.jitter_rgb(palette::GALVANISED, 0.1), 62).var(0.1));
     let z = rng.range(4.0, 12.0);
     let h = rng.range(2.0, 2.5);
     let x0 = -rng.range(2.0, 10.0);
     let x1 = b.w + rng.range(2.0, 10.0);
-    scene.face(v3(x0, 0.0, z), v3(x1 - x0, 0.0, 0.0), v3(0.0, h, 0.0), m, 0, true);
+    scene.face(
+        v3(x0, 0.0, z),
+        v3(x1 - x0, 0.0, 0.0),
+        v3(0.0, h, 0.0),
+        m,
+        0,
+        true,
+    );
     let sp = rng.range(2.0, 3.5);
     let mut x = x0;
     while x < x1 {
@@ -198,7 +298,16 @@ fn hoarding(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec) {
 }
 
 fn cabin(scene: &mut Scene, rng: &mut Rng, b: &BuildingSpec) {
-    let col = palette::pick(rng, &[[0.6, 0.6, 0.6], [0.2, 0.3, 0.5], [0.6, 0.45, 0.1], [0.2, 0.4, 0.25]], 0.1);
+    let col = palette::pick(
+        rng,
+        &[
+            [0.6, 0.6, 0.6],
+            [0.2, 0.3, 0.5],
+            [0.6, 0.45, 0.1],
+            [0.2, 0.4, 0.25],
+        ],
+        0.1,
+    );
     let m = Material::new(Tex::Windows, col, rng.next_u64() as u32)
         .params([rng.range(2.0, 3.0), 2.6, 0.9, 0.8])
         .var(0.08);

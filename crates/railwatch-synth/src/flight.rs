@@ -123,15 +123,21 @@ fn camera_at(cfg: &FlightConfig, b: &BuildingSpec, t: f32, hfov: f32) -> Camera 
 ///
 /// # Errors
 /// A bad config, ffmpeg missing or failing, or the rename failing.
-pub fn render_flight(out_video: &Path, cfg: &FlightConfig, progress: &dyn Progress) -> Result<Dataset, SynthError> {
+pub fn render_flight(
+    out_video: &Path,
+    cfg: &FlightConfig,
+    progress: &dyn Progress,
+) -> Result<Dataset, SynthError> {
     if cfg.width < 64 || cfg.height < 64 || cfg.width % 2 != 0 || cfg.height % 2 != 0 {
         return Err(SynthError::Config(format!(
             "flight size {}x{} must be even and at least 64",
             cfg.width, cfg.height
         )));
     }
-    if cfg.fps == 0 || !(cfg.duration_s > 0.0) {
-        return Err(SynthError::Config("flight needs fps > 0 and duration > 0".into()));
+    if cfg.fps == 0 || cfg.duration_s.is_nan() || cfg.duration_s <= 0.0 {
+        return Err(SynthError::Config(
+            "flight needs fps > 0 and duration > 0".into(),
+        ));
     }
     let knobs = cfg.style.knobs();
     let mut rng = Rng::from_keys(&[cfg.seed, 0x666c_6967_6874]);
@@ -140,7 +146,15 @@ pub fn render_flight(out_video: &Path, cfg: &FlightConfig, progress: &dyn Progre
     let (light, atmos) = sample_light(&mut rng.fork(12), &knobs);
     let hfov = rng.fork(11).range(65.0, 80.0).to_radians();
     let front = v3(b.w * 0.5, 10.0, 60.0);
-    let world = build_world(&mut rng.fork(13), &knobs, b.clone(), light, atmos, None, front);
+    let world = build_world(
+        &mut rng.fork(13),
+        &knobs,
+        b.clone(),
+        light,
+        atmos,
+        None,
+        front,
+    );
     let shadow = shadow_map(&world, cfg.shadow_res);
     let mut photo = Photo::sample(&mut rng.fork(14), &knobs);
     photo.motion_px = 0.0;
@@ -153,12 +167,33 @@ pub fn render_flight(out_video: &Path, cfg: &FlightConfig, progress: &dyn Progre
         .unwrap_or_else(|| "flight.mp4".into());
     let tmp = out_video.with_file_name(format!(".{name}.partial.mp4"));
     if let Some(dir) = out_video.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).map_err(|e| SynthError::Ffmpeg(format!("{}: {e}", dir.display())))?;
+        std::fs::create_dir_all(dir)
+            .map_err(|e| SynthError::Ffmpeg(format!("{}: {e}", dir.display())))?;
     }
     let mut child = Command::new(&cfg.ffmpeg)
-        .args(["-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24", "-s"])
+        .args([
+            "-y",
+            "-loglevel",
+            "error",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+        ])
         .arg(format!("{}x{}", cfg.width, cfg.height))
-        .args(["-r", &cfg.fps.to_string(), "-i", "-", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-preset", "veryfast"])
+        .args([
+            "-r",
+            &cfg.fps.to_string(),
+            "-i",
+            "-",
+            "-c:v",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            "-preset",
+            "veryfast",
+        ])
         .arg(&tmp)
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
@@ -183,7 +218,13 @@ pub fn render_flight(out_video: &Path, cfg: &FlightConfig, progress: &dyn Progre
                     let cam = camera_at(cfg, &b, t, hfov);
                     let (fr, lin) = render_with(&world, &cam, cfg.spp, shadow.as_ref());
                     let lab = label(&world.scene, &cam, &fr, &cfg.labels);
-                    let img = develop(lin, cfg.width, cfg.height, &photo, &mut Rng::from_keys(&[cfg.seed, i as u64, 77]));
+                    let img = develop(
+                        lin,
+                        cfg.width,
+                        cfg.height,
+                        &photo,
+                        &mut Rng::from_keys(&[cfg.seed, i as u64, 77]),
+                    );
                     (i, t, cam, lab, img)
                 })
                 .collect();
@@ -196,7 +237,8 @@ pub fn render_flight(out_video: &Path, cfg: &FlightConfig, progress: &dyn Progre
                 extra.insert("time_s".into(), json!(t));
                 extra.insert("style".into(), json!(cfg.style));
                 extra.insert("seed".into(), json!(cfg.seed));
-                let (rec, anns) = to_coco(&lab, &cam, i as u64 + 1, format!("{name}#frame={i}"), extra);
+                let (rec, anns) =
+                    to_coco(&lab, &cam, i as u64 + 1, format!("{name}#frame={i}"), extra);
                 for mut a in anns {
                     a.id = next_ann;
                     next_ann += 1;
@@ -225,8 +267,13 @@ pub fn render_flight(out_video: &Path, cfg: &FlightConfig, progress: &dyn Progre
             String::from_utf8_lossy(&out.stderr).trim()
         )));
     }
-    std::fs::rename(&tmp, out_video)
-        .map_err(|e| SynthError::Ffmpeg(format!("renaming {} to {}: {e}", tmp.display(), out_video.display())))?;
+    std::fs::rename(&tmp, out_video).map_err(|e| {
+        SynthError::Ffmpeg(format!(
+            "renaming {} to {}: {e}",
+            tmp.display(),
+            out_video.display()
+        ))
+    })?;
     ds.extra.insert(
         "info".into(),
         json!({"description": "railwatch synthetic flight", "video": name, "fps": cfg.fps, "config": cfg}),

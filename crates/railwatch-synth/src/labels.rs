@@ -72,8 +72,15 @@ pub fn hull_area(pts: &[(f32, f32)]) -> f32 {
         return 0.0;
     }
     let mut hull: Vec<(f32, f32)> = Vec::with_capacity(2 * p.len());
-    for &q in p.iter().chain(p.iter().rev().skip(1)) {
+    for &q in &p {
         while hull.len() >= 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0 {
+            hull.pop();
+        }
+        hull.push(q);
+    }
+    let lower = hull.len() + 1;
+    for &q in p.iter().rev().skip(1) {
+        while hull.len() >= lower && cross(hull[hull.len() - 2], hull[hull.len() - 1], q) <= 0.0 {
             hull.pop();
         }
         hull.push(q);
@@ -90,7 +97,9 @@ pub fn hull_area(pts: &[(f32, f32)]) -> f32 {
 
 /// Projects 8 corners; `None` if any is behind the near plane.
 fn project8(cam: &Camera, c: &[V3; 8]) -> Option<Vec<(f32, f32)>> {
-    c.iter().map(|p| cam.project(*p).map(|(x, y, _)| (x, y))).collect()
+    c.iter()
+        .map(|p| cam.project(*p).map(|(x, y, _)| (x, y)))
+        .collect()
 }
 
 fn extent(p: &[(f32, f32)]) -> BBox {

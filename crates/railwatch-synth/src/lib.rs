@@ -23,6 +23,9 @@
 //!
 //! Not here: reading other label formats (railwatch-data), detectors.
 
+// Pixel and channel loops index several parallel arrays at once.
+#![allow(clippy::needless_range_loop)]
+
 pub mod building;
 pub mod camera;
 pub mod distractors;
@@ -103,7 +106,7 @@ pub enum Split {
 impl Split {
     fn key(self) -> u64 {
         match self {
-            Split::Train => 0x7472_6169_6e,
+            Split::Train => 0x0074_7261_696e,
             Split::Test => 0x7465_7374,
         }
     }
@@ -180,7 +183,9 @@ impl SynthConfig {
         }
         let (a, b) = self.jpeg_quality;
         if a == 0 || b > 100 || a > b {
-            return Err(SynthError::Config(format!("jpeg quality range {a}..{b} invalid")));
+            return Err(SynthError::Config(format!(
+                "jpeg quality range {a}..{b} invalid"
+            )));
         }
         Ok(())
     }
@@ -197,13 +202,23 @@ pub fn render_sample(cfg: &SynthConfig, split: Split, index: u64) -> Sample {
     let b = building::BuildingSpec::sample(&mut rng.fork(10));
     let (cam, pose) = world::sample_camera(&mut rng.fork(11), &knobs, &b, width, height);
     let (light, atmos) = world::sample_light(&mut rng.fork(12), &knobs);
-    let w = world::build_world(&mut rng.fork(13), &knobs, b, light, atmos, Some(cam.c), cam.c);
+    let w = world::build_world(
+        &mut rng.fork(13),
+        &knobs,
+        b,
+        light,
+        atmos,
+        Some(cam.c),
+        cam.c,
+    );
     let (frame, lin) = world::render(&w, &cam, cfg.spp, cfg.shadow_res);
     let lab = labels::label(&w.scene, &cam, &frame, &cfg.labels);
     let ph = photo::Photo::sample(&mut rng.fork(14), &knobs);
     let image = photo::develop(lin, width, height, &ph, &mut rng.fork(15));
     let (qa, qb) = cfg.jpeg_quality;
-    let quality = rng.fork(16).int(qa.max(1) as i64, qb.clamp(qa.max(1), 100) as i64) as u8;
+    let quality = rng
+        .fork(16)
+        .int(qa.max(1) as i64, qb.clamp(qa.max(1), 100) as i64) as u8;
     let id = index + 1;
     let mut extra = Map::new();
     extra.insert("style".into(), json!(cfg.style));
@@ -237,7 +252,10 @@ pub(crate) fn to_coco(
 ) -> (ImageRecord, Vec<Annotation>) {
     extra.insert("floor_lines".into(), json!(lab.floors));
     extra.insert("missing_posts".into(), json!(lab.missing));
-    extra.insert("vanishing_point".into(), json!(cam.vanishing(math::v3(1.0, 0.0, 0.0))));
+    extra.insert(
+        "vanishing_point".into(),
+        json!(cam.vanishing(math::v3(1.0, 0.0, 0.0))),
+    );
     extra.insert("camera".into(), cam.to_json());
     let record = ImageRecord {
         id,
@@ -253,7 +271,10 @@ pub(crate) fn to_coco(
         .map(|(i, p)| {
             let mut ex = Map::new();
             ex.insert("foot".into(), json!(p.foot));
-            ex.insert("visible".into(), json!((p.visible * 1000.0).round() / 1000.0));
+            ex.insert(
+                "visible".into(),
+                json!((p.visible * 1000.0).round() / 1000.0),
+            );
             if let Some(f) = p.floor {
                 ex.insert("floor".into(), json!(f));
             }
@@ -276,10 +297,11 @@ pub(crate) fn to_coco(
 pub fn encode_jpeg(img: &RgbImage, quality: u8, path: &Path) -> Result<Vec<u8>, SynthError> {
     let mut bytes = Vec::new();
     let enc = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality.clamp(1, 100));
-    img.write_with_encoder(enc).map_err(|source| SynthError::Encode {
-        path: path.to_path_buf(),
-        source,
-    })?;
+    img.write_with_encoder(enc)
+        .map_err(|source| SynthError::Encode {
+            path: path.to_path_buf(),
+            source,
+        })?;
     Ok(bytes)
 }
 
@@ -304,12 +326,18 @@ pub fn write_dataset(
         .chain((0..n_test as u64).map(|i| (Split::Test, i)))
         .collect();
     progress.start("rendering synthetic images", jobs.len() as u64);
-    let results: Vec<Result<(Split, ImageRecord, Vec<Annotation>), SynthError>> = jobs
+    type Rendered = (Split, ImageRecord, Vec<Annotation>);
+    let results: Vec<Result<Rendered, SynthError>> = jobs
         .par_iter()
         .map(|&(split, index)| {
             let s = render_sample(cfg, split, index);
             let path = out_dir.join(&s.record.file_name);
-            let q = s.record.extra.get("jpeg_quality").and_then(|v| v.as_u64()).unwrap_or(85) as u8;
+            let q = s
+                .record
+                .extra
+                .get("jpeg_quality")
+                .and_then(|v| v.as_u64())
+                .unwrap_or(85) as u8;
             let bytes = encode_jpeg(&s.image, q, &path)?;
             write_atomic(&path, &bytes)?;
             progress.inc(1);
@@ -339,10 +367,9 @@ pub fn write_dataset(
                 sum.test_posts += counted;
             }
         }
-        let mut next = ds.next_annotation_id();
-        for mut a in anns {
-            a.id = next;
-            next += 1;
+        let first = ds.next_annotation_id();
+        for (id, mut a) in (first..).zip(anns) {
+            a.id = id;
             ds.annotations.push(a);
         }
         ds.images.push(rec);

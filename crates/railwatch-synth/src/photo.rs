@@ -31,8 +31,16 @@ impl Photo {
             ev: rng.range(-0.8, 0.6) * s.min(1.3),
             wb: [1.0 + t, 1.0 + tint, 1.0 - t],
             vignette: rng.range(0.0, 0.35) * s.min(1.2),
-            blur_sigma: if rng.chance(0.6) { rng.range(0.2, 1.1) * s } else { 0.0 },
-            motion_px: if rng.chance(0.3 * s) { rng.range(1.0, 5.0) * s } else { 0.0 },
+            blur_sigma: if rng.chance(0.6) {
+                rng.range(0.2, 1.1) * s
+            } else {
+                0.0
+            },
+            motion_px: if rng.chance(0.3 * s) {
+                rng.range(1.0, 5.0) * s
+            } else {
+                0.0
+            },
             motion_angle: rng.range(0.0, std::f32::consts::PI),
             noise: rng.range(0.002, 0.02) * s,
             contrast: rng.range(0.85, 1.2),
@@ -42,7 +50,9 @@ impl Photo {
 
 fn gauss_kernel(sigma: f32) -> Vec<f32> {
     let r = (3.0 * sigma).ceil().max(1.0) as i32;
-    let mut k: Vec<f32> = (-r..=r).map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp()).collect();
+    let mut k: Vec<f32> = (-r..=r)
+        .map(|i| (-(i * i) as f32 / (2.0 * sigma * sigma)).exp())
+        .collect();
     let s: f32 = k.iter().sum();
     for v in &mut k {
         *v /= s;

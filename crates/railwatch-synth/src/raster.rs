@@ -12,7 +12,12 @@ use crate::camera::{Camera, NEAR};
 use crate::math::{v3, V3};
 
 /// Sample offsets inside a pixel for 4x multisampling (rotated grid).
-const OFFS4: [(f32, f32); 4] = [(0.375, 0.125), (0.875, 0.375), (0.125, 0.625), (0.625, 0.875)];
+const OFFS4: [(f32, f32); 4] = [
+    (0.375, 0.125),
+    (0.875, 0.375),
+    (0.125, 0.625),
+    (0.625, 0.875),
+];
 const OFFS1: [(f32, f32); 1] = [(0.5, 0.5)];
 
 /// What the shader gets for one pixel of one polygon.
@@ -123,7 +128,7 @@ impl Frame {
         let depth_at = |x: f32, y: f32| {
             let den = fa * x + fb * y + fc;
             let d = dc / den;
-            if den.abs() < 1e-9 || !(d > 0.0) {
+            if den.abs() < 1e-9 || d.is_nan() || d <= 0.0 {
                 avg_depth
             } else {
                 d
@@ -225,9 +230,19 @@ mod tests {
     fn a_square_covers_its_projected_area_and_nearer_wins() {
         let cam = Camera::look(v3(0.0, 0.0, 10.0), 0.0, 0.0, 0.0, 1.2, 200, 100);
         let mut fr = Frame::new(200, 100, 4);
-        let far = [v3(-1.0, -1.0, 0.0), v3(1.0, -1.0, 0.0), v3(1.0, 1.0, 0.0), v3(-1.0, 1.0, 0.0)];
+        let far = [
+            v3(-1.0, -1.0, 0.0),
+            v3(1.0, -1.0, 0.0),
+            v3(1.0, 1.0, 0.0),
+            v3(-1.0, 1.0, 0.0),
+        ];
         fr.draw(&cam, &far, v3(0.0, 0.0, 1.0), 1, |_| Some([1.0, 0.0, 0.0]));
-        let near = [v3(-0.2, -0.2, 2.0), v3(0.2, -0.2, 2.0), v3(0.2, 0.2, 2.0), v3(-0.2, 0.2, 2.0)];
+        let near = [
+            v3(-0.2, -0.2, 2.0),
+            v3(0.2, -0.2, 2.0),
+            v3(0.2, 0.2, 2.0),
+            v3(-0.2, 0.2, 2.0),
+        ];
         fr.draw(&cam, &near, v3(0.0, 0.0, 1.0), 2, |_| Some([0.0, 1.0, 0.0]));
         let c = fr.id_counts(2);
         // Far square: side 2 m at 10 m: 2 f / 10 px.
@@ -235,7 +250,15 @@ mod tests {
         let side_near = 0.4 * cam.f / 8.0;
         let expect_far = 4.0 * (side_far * side_far - side_near * side_near);
         let expect_near = 4.0 * side_near * side_near;
-        assert!((c[1] as f32 - expect_far).abs() < 0.05 * expect_far, "{} vs {expect_far}", c[1]);
-        assert!((c[2] as f32 - expect_near).abs() < 0.1 * expect_near, "{} vs {expect_near}", c[2]);
+        assert!(
+            (c[1] as f32 - expect_far).abs() < 0.05 * expect_far,
+            "{} vs {expect_far}",
+            c[1]
+        );
+        assert!(
+            (c[2] as f32 - expect_near).abs() < 0.1 * expect_near,
+            "{} vs {expect_near}",
+            c[2]
+        );
     }
 }

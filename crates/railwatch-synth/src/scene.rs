@@ -123,8 +123,16 @@ impl Scene {
         ];
         for (fo, a, b) in faces {
             // Keep `b` the more vertical edge so streaks and grain run sensibly.
-            let (a, b) = if a.y.abs() > b.y.abs() { (b, a) } else { (a, b) };
-            let (fo, a, b) = if b.y < 0.0 { (fo + b, a, -b) } else { (fo, a, b) };
+            let (a, b) = if a.y.abs() > b.y.abs() {
+                (b, a)
+            } else {
+                (a, b)
+            };
+            let (fo, a, b) = if b.y < 0.0 {
+                (fo + b, a, -b)
+            } else {
+                (fo, a, b)
+            };
             let mut n = a.cross(b).norm();
             let fc = fo + (a + b) * 0.5;
             let (fo, a) = if n.dot(fc - centre) < 0.0 {
@@ -177,7 +185,11 @@ impl Scene {
             return;
         }
         let e = axis * (1.0 / len);
-        let helper = if e.y.abs() > 0.9 { v3(1.0, 0.0, 0.0) } else { v3(0.0, 1.0, 0.0) };
+        let helper = if e.y.abs() > 0.9 {
+            v3(1.0, 0.0, 0.0)
+        } else {
+            v3(0.0, 1.0, 0.0)
+        };
         let s1 = e.cross(helper).norm() * w;
         let s2 = e.cross(s1).norm() * w;
         let o = p0 - (s1 + s2) * 0.5;

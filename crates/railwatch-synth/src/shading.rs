@@ -41,7 +41,11 @@ impl ShadowMap {
     /// Builds the map over the box `lo..hi` from the quads lying inside it.
     pub fn build(scene: &Scene, light: &Light, lo: V3, hi: V3, res: usize) -> ShadowMap {
         let l = light.sun_dir.norm();
-        let helper = if l.y.abs() > 0.95 { v3(1.0, 0.0, 0.0) } else { v3(0.0, 1.0, 0.0) };
+        let helper = if l.y.abs() > 0.95 {
+            v3(1.0, 0.0, 0.0)
+        } else {
+            v3(0.0, 1.0, 0.0)
+        };
         let lu = l.cross(helper).norm();
         let lv = l.cross(lu).norm();
         let (mut u0, mut u1, mut v0, mut v1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
@@ -110,7 +114,11 @@ impl ShadowMap {
         let b = (du1 * dd2 - du2 * dd1) / det;
         let c = ds[0] - a * us[0] - b * vs[0];
         let vmin = vs.iter().cloned().fold(f32::MAX, f32::min).max(0.0);
-        let vmax = vs.iter().cloned().fold(f32::MIN, f32::max).min(self.nv as f32 - 1.0);
+        let vmax = vs
+            .iter()
+            .cloned()
+            .fold(f32::MIN, f32::max)
+            .min(self.nv as f32 - 1.0);
         let mut row = vmin.floor() as i64;
         while (row as f32) <= vmax {
             let yy = row as f32 + 0.5;
@@ -222,7 +230,8 @@ pub fn shade(frag: &Fragment, q: &Quad, m: &Material, ctx: &ShadeCtx) -> Option<
     let sky_vis = if n.y < -0.5 { 0.35 } else { 0.75 + 0.25 * n.y };
     let lam = n.dot(l.sun_dir).max(0.0);
     let lit = if lam > 0.0 {
-        ctx.shadow.map_or(1.0, |s| s.light_at(frag.p, 0.03 + 0.5 * frag.px))
+        ctx.shadow
+            .map_or(1.0, |s| s.light_at(frag.p, 0.03 + 0.5 * frag.px))
     } else {
         0.0
     };
@@ -230,7 +239,10 @@ pub fn shade(frag: &Fragment, q: &Quad, m: &Material, ctx: &ShadeCtx) -> Option<
     if m.tex == Tex::Glass {
         let fres = 0.35 + 0.65 * (1.0 - n.dot(view).abs()).powi(3);
         for c in 0..3 {
-            out[c] = alb[c] * (0.5 * l.amb_rgb[c] + 0.5 * l.sun_rgb[c] * 0.3) * (0.6 + 0.8 * fres) * ao.max(0.5);
+            out[c] = alb[c]
+                * (0.5 * l.amb_rgb[c] + 0.5 * l.sun_rgb[c] * 0.3)
+                * (0.6 + 0.8 * fres)
+                * ao.max(0.5);
         }
     } else {
         for c in 0..3 {

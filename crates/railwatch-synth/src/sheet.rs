@@ -30,7 +30,12 @@ pub fn draw_line(img: &mut RgbImage, a: Point, b: Point, c: Rgb<u8>) {
     let n = (a.distance(b).ceil() as usize).max(1);
     for i in 0..=n {
         let t = i as f32 / n as f32;
-        put(img, (a.x + (b.x - a.x) * t).round() as i64, (a.y + (b.y - a.y) * t).round() as i64, c);
+        put(
+            img,
+            (a.x + (b.x - a.x) * t).round() as i64,
+            (a.y + (b.y - a.y) * t).round() as i64,
+            c,
+        );
     }
 }
 
@@ -49,13 +54,22 @@ pub fn draw_labels(img: &mut RgbImage, ds: &Dataset, image_id: u64, s: f32) {
     if let Some(rec) = ds.images.iter().find(|r| r.id == image_id) {
         for f in rec.floor_lines().unwrap_or_default() {
             let sc = |p: Point| Point::new(p.x * s, p.y * s);
-            let c = if f.state == EdgeState::Enclosed { MAGENTA } else { BLUE };
+            let c = if f.state == EdgeState::Enclosed {
+                MAGENTA
+            } else {
+                BLUE
+            };
             draw_line(img, sc(f.p1), sc(f.p2), c);
             for sp in &f.open_spans {
                 let off = Point::new(0.0, 2.0);
                 let a = sc(sp[0]);
                 let b = sc(sp[1]);
-                draw_line(img, Point::new(a.x + off.x, a.y + off.y), Point::new(b.x, b.y + off.y), RED);
+                draw_line(
+                    img,
+                    Point::new(a.x + off.x, a.y + off.y),
+                    Point::new(b.x, b.y + off.y),
+                    RED,
+                );
             }
         }
         for m in rec.missing_posts().unwrap_or_default() {
@@ -63,7 +77,11 @@ pub fn draw_labels(img: &mut RgbImage, ds: &Dataset, image_id: u64, s: f32) {
         }
     }
     for a in ds.annotations_of(image_id) {
-        draw_box(img, &a.bbox.scaled(s), if a.is_ignored() { ORANGE } else { GREEN });
+        draw_box(
+            img,
+            &a.bbox.scaled(s),
+            if a.is_ignored() { ORANGE } else { GREEN },
+        );
     }
 }
 
@@ -96,16 +114,26 @@ pub fn contact_sheet(ds: &Dataset, n: usize, out: &Path) -> Result<(), SynthErro
         thumbs.push(t);
     }
     if thumbs.is_empty() {
-        return Err(last_err.unwrap_or_else(|| SynthError::Config("contact sheet of an empty data set".into())));
+        return Err(last_err
+            .unwrap_or_else(|| SynthError::Config("contact sheet of an empty data set".into())));
     }
     let cols = (thumbs.len() as f32).sqrt().ceil() as u32;
     let rows = (thumbs.len() as u32).div_ceil(cols);
     let th = thumbs.iter().map(|t| t.height()).max().unwrap_or(1);
     let gap = 4;
-    let mut sheet = RgbImage::from_pixel(cols * (THUMB_W + gap) + gap, rows * (th + gap) + gap, Rgb([20, 20, 20]));
+    let mut sheet = RgbImage::from_pixel(
+        cols * (THUMB_W + gap) + gap,
+        rows * (th + gap) + gap,
+        Rgb([20, 20, 20]),
+    );
     for (i, t) in thumbs.iter().enumerate() {
         let (c, r) = (i as u32 % cols, i as u32 / cols);
-        imageops::replace(&mut sheet, t, (gap + c * (THUMB_W + gap)) as i64, (gap + r * (th + gap)) as i64);
+        imageops::replace(
+            &mut sheet,
+            t,
+            (gap + c * (THUMB_W + gap)) as i64,
+            (gap + r * (th + gap)) as i64,
+        );
     }
     let bytes = encode_jpeg(&sheet, 80, out)?;
     write_atomic(out, &bytes)?;

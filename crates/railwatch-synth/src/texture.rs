@@ -251,8 +251,13 @@ pub fn albedo(m: &Material, u: f32, v: f32, ul: f32, vl: f32, px: f32) -> Option
             if rr > 0.75 + 0.45 * edge_n || holes < 0.26 {
                 return None;
             }
-            let shade = 0.55 + 0.6 * fbm(u * 3.0, v * 3.0, sd ^ 23, 3, px * 3.0) + 0.25 * y.min(0.0);
-            lerp3(mul(m.alt, shade), mul(m.albedo, shade), (-y * 0.5 + 0.5).clamp(0.0, 1.0))
+            let shade =
+                0.55 + 0.6 * fbm(u * 3.0, v * 3.0, sd ^ 23, 3, px * 3.0) + 0.25 * y.min(0.0);
+            lerp3(
+                mul(m.alt, shade),
+                mul(m.albedo, shade),
+                (-y * 0.5 + 0.5).clamp(0.0, 1.0),
+            )
         }
         Tex::Plain => {
             let g = fbm(u * s, v * s, sd, 2, spx);

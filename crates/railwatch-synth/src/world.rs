@@ -45,7 +45,13 @@ pub struct World {
 }
 
 /// Samples the camera looking at building `b`.
-pub fn sample_camera(rng: &mut Rng, k: &Knobs, b: &BuildingSpec, width: u32, height: u32) -> (Camera, CameraPose) {
+pub fn sample_camera(
+    rng: &mut Rng,
+    k: &Knobs,
+    b: &BuildingSpec,
+    width: u32,
+    height: u32,
+) -> (Camera, CameraPose) {
     let hfov = rng.range(60.0, 90.0).to_radians();
     let vfov = 2.0 * ((0.5 * hfov).tan() * height as f32 / width as f32).atan();
     let n_vis = rng.range(k.floors.0, k.floors.1);
@@ -76,7 +82,11 @@ pub fn sample_camera(rng: &mut Rng, k: &Knobs, b: &BuildingSpec, width: u32, hei
     };
     let pitch = rng.range(-k.pitch_max, k.pitch_max).to_radians();
     let roll = rng.range(-k.roll_max, k.roll_max).to_radians();
-    let fwd = v3(yaw.sin() * pitch.cos(), pitch.sin(), -yaw.cos() * pitch.cos());
+    let fwd = v3(
+        yaw.sin() * pitch.cos(),
+        pitch.sin(),
+        -yaw.cos() * pitch.cos(),
+    );
     let mut c = v3(tx, ty, 0.0) - fwd * d;
     c.y = c.y.max(2.0);
     c.z = c.z.max(3.0);
@@ -102,18 +112,22 @@ pub fn sample_light(rng: &mut Rng, k: &Knobs) -> (Light, Atmosphere) {
     let (si, ai) = if overcast {
         (rng.range(0.1, 0.4), rng.range(0.8, 1.1))
     } else {
-        (rng.range(1.8, 3.0), rng.range(0.35, 0.65))
+        (rng.range(1.8, 3.0), rng.range(0.22, 0.45))
     };
     let light = Light {
         sun_dir,
-        sun_rgb: [si * (1.0 + warm), si * (0.96 + 0.2 * warm), si * (0.88 - warm * 0.5)],
+        sun_rgb: [
+            si * (1.0 + warm),
+            si * (0.96 + 0.2 * warm),
+            si * (0.88 - warm * 0.5),
+        ],
         amb_rgb: if overcast {
             [ai * 0.95, ai, ai * 1.05]
         } else {
             [ai * 0.7, ai * 0.82, ai * 1.05]
         },
-        ao_floor: rng.range(0.03, 0.15),
-        falloff: rng.range(1.2, 4.0),
+        ao_floor: rng.range(0.015, 0.08),
+        falloff: rng.range(0.8, 3.0),
     };
     let zenith = if overcast {
         rng.jitter_rgb([0.75, 0.77, 0.8], 0.1)
@@ -128,9 +142,13 @@ pub fn sample_light(rng: &mut Rng, k: &Knobs) -> (Light, Atmosphere) {
     let atmos = Atmosphere {
         zenith,
         horizon,
-        cloud: if overcast { rng.range(0.5, 1.0) } else { rng.range(0.0, 0.7) },
+        cloud: if overcast {
+            rng.range(0.5, 1.0)
+        } else {
+            rng.range(0.0, 0.7)
+        },
         cloud_seed: rng.next_u64() as u32,
-        beta: rng.range(0.0005, 0.008) * k.photo,
+        beta: rng.range(0.0002, 0.003) * k.photo,
         haze: [horizon[0] * 0.9, horizon[1] * 0.92, horizon[2] * 0.95],
     };
     (light, atmos)
@@ -150,7 +168,12 @@ pub fn build_world(
     let mut scene = Scene::default();
     building::build(&mut scene, &mut rng.fork(1), k, &b, eye);
     distractors::add(&mut scene, &mut rng.fork(2), k, &b, toward);
-    World { scene, light, atmos, building: b }
+    World {
+        scene,
+        light,
+        atmos,
+        building: b,
+    }
 }
 
 /// Sky colour along world direction `d` (unit).
@@ -200,7 +223,12 @@ pub fn shadow_map(world: &World, res: usize) -> Option<ShadowMap> {
 }
 
 /// As [`render`], with a shadow map made once (flights reuse it for every frame).
-pub fn render_with(world: &World, cam: &Camera, spp: usize, shadow: Option<&ShadowMap>) -> (Frame, Vec<f32>) {
+pub fn render_with(
+    world: &World,
+    cam: &Camera,
+    spp: usize,
+    shadow: Option<&ShadowMap>,
+) -> (Frame, Vec<f32>) {
     let scene = &world.scene;
     let ctx = ShadeCtx {
         light: world.light,
@@ -218,7 +246,10 @@ pub fn render_with(world: &World, cam: &Camera, spp: usize, shadow: Option<&Shad
             .iter()
             .map(|p| cam.to_cam(*p).z)
             .fold(f32::INFINITY, f32::min);
-        if q.pts.iter().all(|p| cam.to_cam(*p).z <= crate::camera::NEAR) {
+        if q.pts
+            .iter()
+            .all(|p| cam.to_cam(*p).z <= crate::camera::NEAR)
+        {
             continue;
         }
         order.push((key, i));
@@ -241,7 +272,11 @@ fn resolve(fr: &Frame, cam: &Camera, a: &Atmosphere) -> Vec<f32> {
     let mut out = vec![0.0f32; w * h * 3];
     for y in 0..h {
         for x in 0..w {
-            let ray = v3((x as f32 + 0.5 - cam.cx) / cam.f, (y as f32 + 0.5 - cam.cy) / cam.f, 1.0);
+            let ray = v3(
+                (x as f32 + 0.5 - cam.cx) / cam.f,
+                (y as f32 + 0.5 - cam.cy) / cam.f,
+                1.0,
+            );
             let rl = ray.len();
             let base = (y * w + x) * spp;
             let mut skyc: Option<[f32; 3]> = None;
