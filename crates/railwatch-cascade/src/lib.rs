@@ -11,12 +11,18 @@
 
 pub mod boost;
 pub mod cascade;
+pub mod detector;
 pub mod error;
 pub mod features;
+pub mod grid;
+pub mod mining;
 pub mod stage;
 pub mod train;
+pub mod training;
 
 pub use cascade::{Cascade, Evaluation};
+pub use detector::CascadeDetector;
 pub use error::CascadeError;
 pub use stage::{CascadeStage, StageConfig};
 pub use train::{StageLoopConfig, StopReason};
+pub use training::{train_cascade, CascadeReport, CascadeTrainConfig};

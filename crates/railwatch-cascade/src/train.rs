@@ -7,10 +7,10 @@
 //! pyramids of labelled training images; tests use a fixed pool of vectors.
 //!
 //! Training stops at the configured stage count, when too few negatives pass
-//! the cascade ("negatives ran out"), when the cascade's false-alarm rate on
-//! its training windows reaches the overall target, or when a stage cannot be
+//! the cascade ("negatives ran out"), when the fraction of candidate windows
+//! the cascade accepts reaches the overall target, or when a stage cannot be
 //! learnt. The reason is reported through [`Progress::message`] and stored in
-//! the [`CascadeReport`].
+//! the [`StagesReport`].
 
 use railwatch_core::Progress;
 use serde::{Deserialize, Serialize};
@@ -30,7 +30,8 @@ pub struct StageLoopConfig {
     pub stage: StageConfig,
     /// NegativeSamplesFactor: negatives per stage = factor x positives.
     pub negative_samples_factor: f64,
-    /// Stop once the product of the stages' false-alarm rates is at most this.
+    /// Stop once the cascade accepts at most this fraction of the candidate
+    /// negative windows (measured when mining the next stage's negatives).
     pub target_false_alarm_rate: f64,
     /// Stop when fewer negatives than this pass the cascade.
     pub min_negatives: usize,
@@ -184,13 +185,6 @@ pub fn train_stages(
         if k >= cfg.num_cascade_stages {
             break StopReason::StageCount { stages: k };
         }
-        let far = cascade.false_alarm_rate();
-        if k > 0 && far <= cfg.target_false_alarm_rate {
-            break StopReason::FalseAlarmRateReached {
-                rate: far,
-                target: cfg.target_false_alarm_rate,
-            };
-        }
         let pos: Vec<&Vec<f32>> = positives
             .iter()
             .filter(|p| cascade.accepts(p.as_slice()))
@@ -203,6 +197,16 @@ pub fn train_stages(
                 expected: n_features,
                 got: d.len(),
             });
+        }
+        // The cascade's false-alarm rate on all candidate windows.
+        if k > 0 && mined.examined > 0 {
+            let far = mined.passed as f64 / mined.examined as f64;
+            if far <= cfg.target_false_alarm_rate {
+                break StopReason::FalseAlarmRateReached {
+                    rate: far,
+                    target: cfg.target_false_alarm_rate,
+                };
+            }
         }
         let found = mined.descriptors.len();
         if found == 0 && k == 0 {

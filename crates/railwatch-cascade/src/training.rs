@@ -1,0 +1,410 @@
+//! `train_cascade`: from labelled images to a [`CascadeDetector`] with its
+//! operating threshold.
+//!
+//! 1. The window shape comes from the posts' median aspect, the pyramid's
+//!    scale range from their heights (both can be fixed in the config).
+//! 2. Positives: every post cut out exactly, mirrored and jittered
+//!    (`railwatch_detect::mining::positive_samples`).
+//! 3. Stages: [`crate::train::train_stages`] with negatives mined afresh per
+//!    stage from the training images' pyramids ([`PyramidNegatives`]).
+//! 4. Operating point: windows that reach the last few stages are detected on
+//!    the calibration images (a held-out fold, or the training images when the
+//!    fold is empty) and the score threshold maximising strict F1 is kept
+//!    (`railwatch_data::eval::best_threshold`).
+//!
+//! This module does not read files; the caller decodes the images.
+
+use std::borrow::Cow;
+use std::time::Instant;
+
+use railwatch_core::{BBox, LabelledImage, Progress};
+use railwatch_data::eval::{best_threshold, ImageEval};
+use railwatch_detect::hog::HogParams;
+use railwatch_detect::mining::{positive_samples, SampleConfig};
+use railwatch_detect::nms::NmsConfig;
+use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig};
+use railwatch_detect::window::WindowShape;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::detector::CascadeDetector;
+use crate::error::CascadeError;
+use crate::mining::PyramidNegatives;
+use crate::train::{train_stages, StageLoopConfig, StagesReport};
+
+/// Everything `train_cascade` needs besides the images. Stored with the model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct CascadeTrainConfig {
+    /// HOG parameters of the features.
+    pub hog: HogParams,
+    /// Detection window height in cells (when `window` is not given).
+    pub window_cells_h: usize,
+    /// Cells between the post box and the window's top and bottom.
+    pub window_context: f32,
+    /// A fixed window instead of one derived from the posts.
+    pub window: Option<WindowShape>,
+    /// A fixed scale range instead of one derived from the post heights.
+    pub pyramid: Option<PyramidConfig>,
+    /// Pyramid levels per octave when the range is derived.
+    pub scales_per_octave: usize,
+    /// Positive sampling (mirrors, jitter, smallest post) and the negative-box rule.
+    pub samples: SampleConfig,
+    /// The stage loop: MATLAB's NumCascadeStages 20, TruePositiveRate 0.995,
+    /// FalseAlarmRate 0.5, NegativeSamplesFactor 2.
+    pub stages: StageLoopConfig,
+    /// Non-maximum suppression of the trained detector.
+    pub nms: NmsConfig,
+    /// Fraction of the images (every k-th) held out to choose the score
+    /// threshold; 0 chooses it on the training images.
+    pub calibration_fraction: f64,
+    /// IoU of the strict matching used to choose the threshold.
+    pub calibration_iou: f32,
+    /// Windows rejected by at most this many of the last stages are candidates
+    /// when choosing the threshold (0: only windows passing every stage).
+    pub calibration_depth: usize,
+    /// Keep the training pyramids in memory between stages (faster, ~40 MB per 1080p image).
+    pub cache_pyramids: bool,
+}
+
+impl Default for CascadeTrainConfig {
+    fn default() -> Self {
+        Self {
+            hog: HogParams::default(),
+            window_cells_h: 8,
+            window_context: 1.0,
+            window: None,
+            pyramid: None,
+            scales_per_octave: 4,
+            samples: SampleConfig::default(),
+            stages: StageLoopConfig::default(),
+            nms: NmsConfig::default(),
+            calibration_fraction: 0.0,
+            calibration_iou: 0.5,
+            calibration_depth: 2,
+            cache_pyramids: true,
+        }
+    }
+}
+
+/// The record of a `train_cascade` run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CascadeReport {
+    /// Per-stage figures and why training stopped.
+    pub stages: StagesReport,
+    pub train_images: usize,
+    pub calibration_images: usize,
+    /// Positive windows (with mirrors and jitter).
+    pub positives: usize,
+    /// Posts that gave no positive (too small, or window leaving the image).
+    pub skipped_posts: usize,
+    pub window: WindowShape,
+    pub pyramid: PyramidConfig,
+    /// The chosen operating threshold.
+    pub score_threshold: f32,
+    /// Strict precision, recall and F1 at that threshold on the calibration images.
+    pub calibration_precision: f64,
+    pub calibration_recall: f64,
+    pub calibration_f1: f64,
+    /// Wall-clock seconds of the whole run.
+    pub seconds: f64,
+}
+
+/// Trains a boosted HOG cascade on labelled images and chooses its operating point.
+///
+/// Progress goes to `progress`: one step per stage, a message per stage with
+/// its hit rate and false-alarm rate, the stop reason, and the threshold chosen.
+///
+/// # Errors
+/// [`CascadeError::NoPositives`] when no image has a usable post,
+/// [`CascadeError::Config`] for an invalid configuration, and the stage
+/// loop's errors (see [`train_stages`]).
+pub fn train_cascade(
+    images: &[LabelledImage],
+    cfg: &CascadeTrainConfig,
+    progress: &dyn Progress,
+) -> Result<(CascadeDetector, CascadeReport), CascadeError> {
+    let t0 = Instant::now();
+    if !cfg.hog.is_valid() {
+        return Err(CascadeError::Config(format!(
+            "invalid HOG parameters {:?}",
+            cfg.hog
+        )));
+    }
+    if !(0.0..0.9).contains(&cfg.calibration_fraction) {
+        return Err(CascadeError::Config(format!(
+            "calibration_fraction {} outside [0, 0.9)",
+            cfg.calibration_fraction
+        )));
+    }
+    let (train, calib) = split_fold(images, cfg.calibration_fraction);
+    let posts: Vec<BBox> = train
+        .iter()
+        .flat_map(|li| li.posts.iter().copied())
+        .filter(|b| b.is_valid() && b.h >= cfg.samples.min_post_height)
+        .collect();
+    if posts.is_empty() {
+        return Err(CascadeError::NoPositives);
+    }
+    let window = match cfg.window {
+        Some(w) => w,
+        None => WindowShape::from_boxes(&posts, cfg.window_cells_h, cfg.window_context)
+            .ok_or_else(|| {
+                CascadeError::Config(format!(
+                    "no window of {} cells with {} cells of context fits the posts",
+                    cfg.window_cells_h, cfg.window_context
+                ))
+            })?,
+    };
+    if !window.is_valid(&cfg.hog) {
+        return Err(CascadeError::Config(format!(
+            "window {window:?} does not fit HOG parameters {:?}",
+            cfg.hog
+        )));
+    }
+    let pyramid = match cfg.pyramid {
+        Some(p) => p,
+        None => {
+            let (lo, hi) = posts
+                .iter()
+                .fold((f32::MAX, 0.0f32), |(lo, hi), b| (lo.min(b.h), hi.max(b.h)));
+            PyramidConfig::for_object_heights(
+                window.object_height_px(cfg.hog.cell),
+                lo,
+                hi,
+                cfg.scales_per_octave,
+            )
+        }
+    };
+    if !pyramid.is_valid() {
+        return Err(CascadeError::Config(format!("invalid pyramid {pyramid:?}")));
+    }
+    progress.message(&format!(
+        "cascade: {} training images, {} calibration images, window {}x{} cells, scales {:.3}..{:.3}",
+        train.len(),
+        calib.len(),
+        window.cells_w,
+        window.cells_h,
+        pyramid.min_scale,
+        pyramid.max_scale
+    ));
+
+    let (pos, skipped_posts) = positive_samples(&train, &cfg.hog, &window, &cfg.samples);
+    let n_features = window.descriptor_len(&cfg.hog);
+    let positives: Vec<Vec<f32>> = (0..pos.len()).map(|i| pos.row(i).to_vec()).collect();
+    drop(pos);
+    if positives.is_empty() {
+        return Err(CascadeError::NoPositives);
+    }
+    progress.message(&format!(
+        "cascade: {} positive windows ({} posts skipped)",
+        positives.len(),
+        skipped_posts
+    ));
+
+    let mut source = PyramidNegatives::new(
+        &train,
+        cfg.hog,
+        pyramid,
+        window,
+        cfg.samples.negative_max_iou,
+        cfg.cache_pyramids,
+    );
+    let (cascade, stages) =
+        train_stages(&positives, n_features, &mut source, &cfg.stages, progress)?;
+    let mut det = CascadeDetector {
+        hog: cfg.hog,
+        window,
+        pyramid,
+        nms: cfg.nms,
+        score_threshold: cascade.accept_score(),
+        cascade,
+        subcell_refine: true,
+    };
+
+    // Operating point.
+    let min_score = det.cascade.len().saturating_sub(1 + cfg.calibration_depth) as f32;
+    progress.start("cascade threshold", 0);
+    let evals: Vec<ImageEval> = if calib.is_empty() {
+        (0..source.len())
+            .into_par_iter()
+            .map(|i| {
+                let iw = source.image(i);
+                image_eval(&train[i], det.detect_at(&iw.pyramid, min_score))
+            })
+            .collect()
+    } else {
+        calib
+            .par_iter()
+            .map(|li| {
+                let pyr = FeaturePyramid::build(&li.image, &det.hog, &det.pyramid);
+                image_eval(li, det.detect_at(&pyr, min_score))
+            })
+            .collect()
+    };
+    drop(source);
+    let (threshold, metrics) = best_threshold(&evals, cfg.calibration_iou);
+    let any_tp = metrics.strict.tp > 0;
+    if any_tp {
+        det.score_threshold = threshold.max(min_score);
+    }
+    progress.message(&format!(
+        "cascade: score threshold {:.4} ({}): strict IoU {} precision {:.3} recall {:.3} F1 {:.3} on {} {} images",
+        det.score_threshold,
+        if any_tp { "best F1" } else { "no true positive; all stages" },
+        cfg.calibration_iou,
+        metrics.strict.precision,
+        metrics.strict.recall,
+        metrics.strict.f1,
+        evals.len(),
+        if calib.is_empty() { "training" } else { "held-out" }
+    ));
+    progress.finish();
+    det.validate()?;
+    let report = CascadeReport {
+        stages,
+        train_images: train.len(),
+        calibration_images: calib.len(),
+        positives: positives.len(),
+        skipped_posts,
+        window,
+        pyramid,
+        score_threshold: det.score_threshold,
+        calibration_precision: metrics.strict.precision,
+        calibration_recall: metrics.strict.recall,
+        calibration_f1: metrics.strict.f1,
+        seconds: t0.elapsed().as_secs_f64(),
+    };
+    Ok((det, report))
+}
+
+/// The evaluation input of one image.
+fn image_eval(li: &LabelledImage, dets: Vec<railwatch_core::Detection>) -> ImageEval {
+    ImageEval {
+        gt: li.posts.clone(),
+        ignored: li.ignored.clone(),
+        dets: dets.into_iter().map(|d| (d.bbox, d.score)).collect(),
+    }
+}
+
+/// Splits off every k-th image (k = round(1 / fraction)) as the calibration fold.
+fn split_fold(
+    images: &[LabelledImage],
+    fraction: f64,
+) -> (Cow<'_, [LabelledImage]>, Vec<LabelledImage>) {
+    if fraction <= 0.0 || images.len() < 2 {
+        return (Cow::Borrowed(images), Vec::new());
+    }
+    let k = ((1.0 / fraction).round() as usize).max(2);
+    let (mut train, mut calib) = (Vec::new(), Vec::new());
+    for (i, li) in images.iter().enumerate() {
+        if i % k == k - 1 {
+            calib.push(li.clone());
+        } else {
+            train.push(li.clone());
+        }
+    }
+    (Cow::Owned(train), calib)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::{Rgb, RgbImage};
+    use railwatch_core::rng::SplitMix64;
+    use railwatch_core::NoProgress;
+    use railwatch_detect::Detector;
+
+    /// Textured background, dark vertical posts 5 px wide and 24 px tall on
+    /// two rails, plus bright horizontal rails as distractors.
+    fn scene(seed: u64) -> LabelledImage {
+        let (w, h) = (240u32, 140u32);
+        let mut rng = SplitMix64::new(seed);
+        let mut img = RgbImage::from_fn(w, h, |x, y| {
+            let v = ((x.wrapping_mul(73) ^ y.wrapping_mul(151)) % 50) as u8;
+            Rgb([140 + v, 135 + v, 120 + v / 2])
+        });
+        let mut posts = Vec::new();
+        for row in 0..2 {
+            let y0 = 20 + row * 64;
+            let mut x = 12 + rng.below(10) as u32;
+            while x + 8 < w {
+                for yy in y0..y0 + 24 {
+                    for xx in x..x + 5 {
+                        img.put_pixel(xx, yy, Rgb([35, 30, 40]));
+                    }
+                }
+                posts.push(BBox::new(x as f32, y0 as f32, 5.0, 24.0));
+                x += 28 + rng.below(12) as u32;
+            }
+            for xx in 0..w {
+                img.put_pixel(xx, y0 + 4, Rgb([230, 230, 220]));
+            }
+        }
+        LabelledImage {
+            image_id: seed,
+            image: img,
+            posts,
+            ignored: vec![],
+        }
+    }
+
+    fn small_config() -> CascadeTrainConfig {
+        CascadeTrainConfig {
+            hog: HogParams {
+                cell: 4,
+                ..HogParams::default()
+            },
+            stages: StageLoopConfig {
+                num_cascade_stages: 6,
+                ..StageLoopConfig::default()
+            },
+            samples: SampleConfig {
+                jitter_copies: 1,
+                ..SampleConfig::default()
+            },
+            ..CascadeTrainConfig::default()
+        }
+    }
+
+    #[test]
+    fn trained_cascade_finds_the_posts_of_an_unseen_scene() {
+        let train: Vec<LabelledImage> = (1..=3).map(scene).collect();
+        let (det, report) = train_cascade(&train, &small_config(), &NoProgress).unwrap();
+        assert!(!det.cascade.is_empty());
+        assert_eq!(report.stages.stages.len(), det.cascade.len());
+        assert!(
+            report.calibration_f1 > 0.8,
+            "calibration F1 {}",
+            report.calibration_f1
+        );
+        let test = scene(99);
+        let dets = det.detect(&test.image);
+        let eval = ImageEval {
+            gt: test.posts.clone(),
+            ignored: vec![],
+            dets: dets.iter().map(|d| (d.bbox, d.score)).collect(),
+        };
+        let m = railwatch_data::eval::evaluate(&[eval], 0.5);
+        assert!(
+            m.strict.f1 > 0.8,
+            "test F1 {} ({:?})",
+            m.strict.f1,
+            (m.strict.tp, m.strict.fp, m.strict.fn_)
+        );
+        assert!(dets.iter().all(|d| d.score >= det.score_threshold));
+        // The model survives a JSON round trip with identical detections.
+        let back = CascadeDetector::from_json(&serde_json::to_string(&det).unwrap()).unwrap();
+        assert_eq!(back.detect(&test.image), dets);
+    }
+
+    #[test]
+    fn images_without_posts_are_an_error() {
+        let mut li = scene(1);
+        li.posts.clear();
+        assert!(matches!(
+            train_cascade(&[li], &small_config(), &NoProgress),
+            Err(CascadeError::NoPositives)
+        ));
+    }
+}
