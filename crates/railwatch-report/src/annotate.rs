@@ -18,15 +18,19 @@ use crate::font::font;
 use crate::style::Mark;
 
 /// Image side (the shorter one) per pixel of base line width.
-const PIXELS_PER_LINE_WIDTH: f32 = 400.0;
+const PIXELS_PER_LINE_WIDTH: f32 = 300.0;
+/// Thinnest base line width in pixels.
+const MIN_LINE_WIDTH: i32 = 2;
 /// Image side (the shorter one) per pixel of text height.
-const PIXELS_PER_TEXT_PX: f32 = 40.0;
+const PIXELS_PER_TEXT_PX: f32 = 36.0;
 /// Smallest legible text height in pixels.
 const MIN_TEXT_PX: f32 = 11.0;
 /// Unprotected edges are drawn this many times thicker than boxes.
 const EDGE_WIDTH_FACTOR: i32 = 3;
 /// Missing-post boxes are drawn this many times thicker than found posts.
 const MISSING_WIDTH_FACTOR: i32 = 2;
+/// Hazard close-ups are never more elongated than this (width:height or height:width).
+const CROP_MAX_ASPECT: f32 = 2.0;
 /// Legend background: how much of the picture shows through (0 opaque .. 1 clear).
 const LEGEND_SHOW_THROUGH: f32 = 0.25;
 const LEGEND_BG: Rgb<u8> = Rgb([20, 20, 20]);
@@ -45,7 +49,7 @@ impl Sizes {
     pub fn for_image(width: u32, height: u32) -> Self {
         let side = width.min(height) as f32;
         Self {
-            line: ((side / PIXELS_PER_LINE_WIDTH).round() as i32).max(1),
+            line: ((side / PIXELS_PER_LINE_WIDTH).round() as i32).max(MIN_LINE_WIDTH),
             text: (side / PIXELS_PER_TEXT_PX).max(MIN_TEXT_PX),
         }
     }
@@ -294,6 +298,8 @@ pub fn crop_around(
     let ch = (b.h * (1.0 + 2.0 * context))
         .max(min_side as f32)
         .min(h as f32);
+    let cw = cw.max(ch / CROP_MAX_ASPECT).min(w as f32);
+    let ch = ch.max(cw / CROP_MAX_ASPECT).min(h as f32);
     let cx = b.x + b.w / 2.0;
     let cy = b.y + b.h / 2.0;
     let x0 = (cx - cw / 2.0).clamp(0.0, (w as f32 - cw).max(0.0)) as u32;
