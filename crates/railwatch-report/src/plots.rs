@@ -14,8 +14,10 @@ use crate::ReportError;
 
 /// Size of every chart in pixels.
 pub const PLOT_SIZE: (u32, u32) = (900, 560);
-/// Histogram bins per unit of normalised gap.
-const BINS_PER_UNIT: f32 = 20.0;
+/// Narrowest and widest histogram bin, in units of normalised gap.
+const BIN_RANGE: (f32, f32) = (0.01, 0.1);
+/// Bin width when the gaps have no spread to measure.
+const BIN_FALLBACK: f32 = 0.02;
 /// Upper end of the gap axis, in standard deviations beyond the farthest component mean.
 const AXIS_SDS: f32 = 3.0;
 /// Points per mixture curve.
@@ -73,6 +75,21 @@ where
     Ok(())
 }
 
+/// Freedman-Diaconis bin width (2 IQR / n^(1/3)), kept within [`BIN_RANGE`].
+fn bin_width(gaps: &[f32]) -> f32 {
+    if gaps.len() < 4 {
+        return BIN_FALLBACK;
+    }
+    let mut v = gaps.to_vec();
+    v.sort_by(f32::total_cmp);
+    let q = |p: f32| v[((v.len() - 1) as f32 * p).round() as usize];
+    let iqr = q(0.75) - q(0.25);
+    if iqr <= 0.0 {
+        return BIN_FALLBACK;
+    }
+    (2.0 * iqr / (v.len() as f32).cbrt()).clamp(BIN_RANGE.0, BIN_RANGE.1)
+}
+
 fn normal_pdf(x: f32, mean: f32, sd: f32) -> f32 {
     let z = (x - mean) / sd;
     (-0.5 * z * z).exp() / (sd * (2.0 * std::f32::consts::PI).sqrt())
@@ -107,7 +124,7 @@ pub fn spacing_histogram(
         .map(|(_, m, s)| m + AXIS_SDS * s)
         .fold(0.0f32, f32::max);
     let x_max = (gap_max.max(comp_max) * 1.05).max(1.0);
-    let bin_w = 1.0 / BINS_PER_UNIT;
+    let bin_w = bin_width(&gaps);
     let n_bins = (x_max / bin_w).ceil() as usize;
     let mut counts = vec![0usize; n_bins.max(1)];
     for g in &gaps {
@@ -173,6 +190,18 @@ pub fn spacing_histogram(
             .map_err(&e)?
             .label("measured gaps")
             .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 18, y + 6)], bar.filled()));
+        if !comps.is_empty() {
+            chart
+                .draw_series(LineSeries::new(
+                    xs.iter().map(|&x| (x, mix(x))),
+                    BLACK.stroke_width(5),
+                ))
+                .map_err(&e)?
+                .label("fitted mixture (sum)")
+                .legend(|(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(5))
+                });
+        }
         let palette = [
             RGBColor(230, 120, 0),
             RGBColor(0, 150, 80),
@@ -192,18 +221,6 @@ pub fn spacing_histogram(
                 ))
                 .legend(move |(x, y)| {
                     PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                });
-        }
-        if !comps.is_empty() {
-            chart
-                .draw_series(LineSeries::new(
-                    xs.iter().map(|&x| (x, mix(x))),
-                    BLACK.stroke_width(3),
-                ))
-                .map_err(&e)?
-                .label("fitted mixture (sum)")
-                .legend(|(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(3))
                 });
         }
         chart
