@@ -52,6 +52,8 @@ pub struct FlightConfig {
     pub ffmpeg: PathBuf,
     /// Frames rendered in parallel before writing.
     pub batch: usize,
+    /// Texture coarseness (1 full detail; larger renders faster).
+    pub texture_coarseness: f32,
     pub labels: LabelParams,
 }
 
@@ -71,6 +73,7 @@ impl Default for FlightConfig {
             floors_in_view: 5.0,
             ffmpeg: PathBuf::from("ffmpeg"),
             batch: 8,
+            texture_coarseness: 4.0,
             labels: LabelParams::default(),
         }
     }
@@ -146,18 +149,13 @@ pub fn render_flight(
     let (light, atmos) = sample_light(&mut rng.fork(12), &knobs);
     let hfov = rng.fork(11).range(65.0, 80.0).to_radians();
     let front = v3(b.w * 0.5, 10.0, 60.0);
-    let world = build_world(
-        &mut rng.fork(13),
-        &knobs,
-        b.clone(),
-        light,
-        atmos,
-        None,
-        front,
-    );
+    let mut world = build_world(&mut rng.fork(13), &knobs, b.clone(), light, atmos, None, front);
+    world.px_scale = cfg.texture_coarseness.max(0.1);
     let shadow = shadow_map(&world, cfg.shadow_res);
     let mut photo = Photo::sample(&mut rng.fork(14), &knobs);
+    // The encoder softens frames already; blur would only cost time.
     photo.motion_px = 0.0;
+    photo.blur_sigma = 0.0;
     photo.ev = photo.ev.clamp(-0.4, 0.4);
 
     let n_frames = (cfg.duration_s * cfg.fps as f32).round() as usize;

@@ -123,6 +123,16 @@ fn motion(buf: &mut [f32], w: usize, h: usize, len: f32, angle: f32) {
     }
 }
 
+/// Entries of the sRGB table.
+const LUT_N: usize = 4096;
+
+/// A cheap approximately standard-normal draw: the sum of four 16-bit uniforms.
+fn approx_normal(r: u64) -> f32 {
+    let s = (r & 0xffff) + ((r >> 16) & 0xffff) + ((r >> 32) & 0xffff) + (r >> 48);
+    // Sum of 4 U(0,1): mean 2, variance 1/3.
+    (s as f32 / 65535.0 - 2.0) * 1.732_050_8
+}
+
 fn srgb(x: f32) -> f32 {
     if x <= 0.003_130_8 {
         12.92 * x
@@ -162,19 +172,24 @@ pub fn develop(mut buf: Vec<f32>, w: u32, h: u32, p: &Photo, rng: &mut Rng) -> R
     if p.motion_px >= 1.0 {
         motion(&mut buf, wu, hu, p.motion_px, p.motion_angle);
     }
+    // Tone curve + sRGB as a table over the tone-mapped value.
+    let lut: Vec<f32> = (0..=LUT_N).map(|i| srgb(i as f32 / LUT_N as f32) * 255.0).collect();
     let mut img = RgbImage::new(w, h);
     for (i, px) in img.pixels_mut().enumerate() {
         let o = i * 3;
         let l = (buf[o] + buf[o + 1] + buf[o + 2]) / 3.0;
         let shot = p.noise * (l.max(0.0) + 0.02).sqrt();
-        let common = rng.normal() * shot;
+        let r = rng.next_u64();
+        let common = approx_normal(r) * shot;
+        let r2 = rng.next_u64();
         for c in 0..3 {
-            let x = buf[o + c] + common + 0.4 * shot * rng.normal();
+            let x = buf[o + c] + common + 0.4 * shot * approx_normal(r2.rotate_left(16 * c as u32));
             // Filmic shoulder then a contrast tweak around mid grey.
             let t = x.max(0.0) / (1.0 + 0.35 * x.max(0.0));
-            let t = (0.45 + (t - 0.45) * p.contrast).max(0.0);
-            let v = srgb(t.min(1.0)) * 255.0 + rng.f32() - 0.5;
-            px.0[c] = v.round().clamp(0.0, 255.0) as u8;
+            let t = (0.45 + (t - 0.45) * p.contrast).clamp(0.0, 1.0);
+            let dither = ((r >> (8 * c + 40)) & 0xff) as f32 / 255.0 - 0.5;
+            let v = lut[(t * LUT_N as f32) as usize] + dither + 0.5;
+            px.0[c] = v.clamp(0.0, 255.0) as u8;
         }
     }
     img

@@ -185,6 +185,8 @@ pub struct ShadeCtx<'a> {
     pub shadow: Option<&'a ShadowMap>,
     pub footprint: Footprint,
     pub eye: V3,
+    /// Multiplier on the pixel footprint given to textures (above 1: less detail, faster).
+    pub px_scale: f32,
 }
 
 /// How deep inside the building (metres from the nearest open side) `p` is; 0 outside.
@@ -214,7 +216,7 @@ pub fn shade(frag: &Fragment, q: &Quad, m: &Material, ctx: &ShadeCtx) -> Option<
     let rel = frag.p - q.pts[0];
     let u = rel.dot(q.ua);
     let v = rel.dot(q.va);
-    let alb = albedo(m, u, v, q.ul, q.vl, frag.px)?;
+    let alb = albedo(m, u, v, q.ul, q.vl, frag.px * ctx.px_scale)?;
     let view = (ctx.eye - frag.p).norm();
     let mut n = q.n;
     if n.dot(view) < 0.0 {

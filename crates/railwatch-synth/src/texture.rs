@@ -21,12 +21,22 @@ pub fn hash2(ix: i32, iy: i32, seed: u32) -> f32 {
     (h >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
+/// Floor without a libm call (the baseline x86-64 target has no SSE4.1 round).
+#[inline]
+pub fn ffloor(x: f32) -> i32 {
+    let i = x as i32;
+    if x < i as f32 {
+        i - 1
+    } else {
+        i
+    }
+}
+
 /// Smooth value noise in `[0, 1)`.
 #[inline]
 pub fn vnoise(x: f32, y: f32, seed: u32) -> f32 {
-    let xf = x.floor();
-    let yf = y.floor();
-    let (ix, iy) = (xf as i32, yf as i32);
+    let (ix, iy) = (ffloor(x), ffloor(y));
+    let (xf, yf) = (ix as f32, iy as f32);
     let (fx, fy) = (x - xf, y - yf);
     let sx = fx * fx * (3.0 - 2.0 * fx);
     let sy = fy * fy * (3.0 - 2.0 * fy);
@@ -189,9 +199,9 @@ pub fn albedo(m: &Material, u: f32, v: f32, ul: f32, vl: f32, px: f32) -> Option
     };
     let c = match m.tex {
         Tex::Concrete => {
-            let g = fbm(u * s, v * s, sd, 4, spx);
+            let g = fbm(u * s, v * s, sd, 3, spx);
             let blot = vnoise(u * 0.35, v * 0.35, sd ^ 7);
-            let streak = fbm(u * 2.5, v * 0.12, sd ^ 13, 2, px * 2.5);
+            let streak = vnoise(u * 2.5, v * 0.12, sd ^ 13);
             let k = 1.0 + m.var * (2.0 * g - 1.0) + 0.25 * m.var * (2.0 * blot - 1.0)
                 - 0.35 * m.var * (streak - 0.35).max(0.0);
             mul(m.albedo, k * edge)
@@ -199,7 +209,7 @@ pub fn albedo(m: &Material, u: f32, v: f32, ul: f32, vl: f32, px: f32) -> Option
         Tex::Plywood => {
             let (pu, pv) = (1.22, 2.44);
             let seam = grid_line(u, pu, 0.012, px).max(grid_line(v, pv, 0.012, px));
-            let panel = hash2((u / pu).floor() as i32, (v / pv).floor() as i32, sd);
+            let panel = hash2(ffloor(u / pu), ffloor(v / pv), sd);
             let g = fbm(u * s, v * s, sd, 3, spx);
             let k = (1.0 + m.var * (2.0 * g - 1.0) + 0.2 * (panel - 0.5)) * (1.0 - 0.5 * seam);
             mul(m.albedo, k * edge)
@@ -228,14 +238,14 @@ pub fn albedo(m: &Material, u: f32, v: f32, ul: f32, vl: f32, px: f32) -> Option
                 * (1.0 - aastep(wh, fv, px));
             let g = fbm(u * s, v * s, sd, 3, spx);
             let wall = mul(m.albedo, 1.0 + m.var * (2.0 * g - 1.0));
-            let cell = hash2((u / pu).floor() as i32, (v / pv).floor() as i32, sd ^ 3);
+            let cell = hash2(ffloor(u / pu), ffloor(v / pv), sd ^ 3);
             let frame = grid_line(fu - 0.5 * ww, ww, 0.05, px).max(grid_line(fv, wh, 0.06, px));
             let glass = mul(m.alt, 0.6 + 0.9 * cell);
             let win = lerp3(glass, mul(m.albedo, 0.8), frame * 0.8);
             lerp3(wall, win, inside)
         }
         Tex::Ground => {
-            let g = fbm(u * s, v * s, sd, 4, spx);
+            let g = fbm(u * s, v * s, sd, 3, spx);
             let big = vnoise(u * 0.08, v * 0.08, sd ^ 5);
             let wet = aastep(0.72, vnoise(u * 0.2, v * 0.2, sd ^ 9), 0.05);
             let k = (1.0 + m.var * (2.0 * g - 1.0)) * (0.8 + 0.4 * big) * (1.0 - 0.45 * wet);

@@ -38,6 +38,8 @@ pub struct CameraPose {
 
 /// A sampled world: scene, light, sky, building.
 pub struct World {
+    /// Texture detail: multiplier on the pixel footprint (1 full detail).
+    pub px_scale: f32,
     pub scene: Scene,
     pub light: Light,
     pub atmos: Atmosphere,
@@ -169,6 +171,7 @@ pub fn build_world(
     building::build(&mut scene, &mut rng.fork(1), k, &b, eye);
     distractors::add(&mut scene, &mut rng.fork(2), k, &b, toward);
     World {
+        px_scale: 1.0,
         scene,
         light,
         atmos,
@@ -235,6 +238,7 @@ pub fn render_with(
         shadow,
         footprint: scene.footprint,
         eye: cam.c,
+        px_scale: world.px_scale,
     };
     let mut order: Vec<(f32, usize)> = Vec::with_capacity(scene.quads.len());
     for (i, q) in scene.quads.iter().enumerate() {

@@ -158,6 +158,7 @@ fn lone_post(pitch_deg: f32, blocker: bool) -> (World, Camera) {
     );
     (
         World {
+            px_scale: 1.0,
             scene,
             light,
             atmos,
