@@ -152,7 +152,21 @@ pub fn develop(mut buf: Vec<f32>, w: u32, h: u32, p: &Photo, rng: &mut Rng) -> R
         logsum += ((l + 1e-3) as f64).ln();
     }
     let mean = (logsum / n as f64).exp() as f32;
-    let gain = 0.2 / mean.max(1e-4) * 2f32.powf(p.ev);
+    // Keep the bright end (sky, sunlit concrete) from blowing out: the 97th
+    // percentile of luminance (on a subsample) should land below the shoulder.
+    let mut lums: Vec<f32> = buf
+        .chunks_exact(3)
+        .step_by(7)
+        .map(|px| 0.2126 * px[0] + 0.7152 * px[1] + 0.0722 * px[2])
+        .collect();
+    let hi = if lums.is_empty() {
+        1.0
+    } else {
+        let k = (lums.len() as f32 * 0.97) as usize;
+        let k = k.min(lums.len() - 1);
+        *lums.select_nth_unstable_by(k, |a, b| a.total_cmp(b)).1
+    };
+    let gain = (0.2 / mean.max(1e-4)).min(1.6 / hi.max(1e-4)) * 2f32.powf(p.ev);
     let (cx, cy) = (0.5 * w as f32, 0.5 * h as f32);
     let rn = 1.0 / (cx * cx + cy * cy);
     for y in 0..hu {
