@@ -1,0 +1,9 @@
+<annotation>
+	<folder>JPEGImages</folder>
+	<filename>a.jpg</filename>
+	<size><width>64</width><height>48</height><depth>3</depth></size>
+	<object>
+		<name>guardrail_post</name><pose>Unspecified</pose><truncated>1</truncated><difficult>0</difficult>
+		<bndbox><xmin>2</xmin><ymin>3</ymin><xmax>4</xmax><ymax>6</ymax></bndbox>
+	</object>
+</annotation>
