@@ -1,0 +1,88 @@
+//! Floor lines and the floor filter on the lead's synthetic scenes (railwatch-synth).
+//!
+//! `cargo run --release -p railwatch-floors --example synth_eval -- [N_TRAIN] [N_TEST]`
+//!
+//! Renders 1920x1080 views (train and test splits), runs [`analyze`] (focal unknown:
+//! the typical drone camera is assumed) and reports
+//! - the share of labelled floor lines found: a GT line counts as found when some
+//!   detected floor lies within 3 px on average along the GT line's visible part
+//!   (vertical distance, sampled every 8 px);
+//! - the floor filter's tolerance fitted on the training posts and the share of
+//!   test posts it drops.
+
+use railwatch_core::{BBox, FloorLine};
+use railwatch_floors::{analyze, fit_tolerance, FloorParams};
+use railwatch_synth::{render_sample, Split, SynthConfig};
+
+const FOUND_MEAN_PX: f32 = 3.0;
+const SAMPLE_STEP_PX: f32 = 8.0;
+
+fn mean_distance(gt: (railwatch_core::Point, railwatch_core::Point), det: &FloorLine) -> Option<f32> {
+    let (a, b) = gt;
+    let n = ((b.x - a.x).abs() / SAMPLE_STEP_PX).ceil().max(1.0) as usize;
+    let mut sum = 0.0;
+    for i in 0..=n {
+        let t = i as f32 / n as f32;
+        let x = a.x + t * (b.x - a.x);
+        let y = a.y + t * (b.y - a.y);
+        sum += (det.y_at(x)? - y).abs();
+    }
+    Some(sum / (n + 1) as f32)
+}
+
+fn run(split: Split, n: u64, cfg: &SynthConfig, params: &FloorParams) -> (usize, usize, Vec<(Vec<FloorLine>, Vec<BBox>)>, f64) {
+    let (mut found, mut total) = (0usize, 0usize);
+    let mut samples = Vec::new();
+    let mut ms = 0.0;
+    for i in 0..n {
+        let s = render_sample(cfg, split, i);
+        let t0 = std::time::Instant::now();
+        let Ok(a) = analyze(&s.image, params, None) else { continue };
+        ms += t0.elapsed().as_secs_f64() * 1e3;
+        let gts = s.record.floor_lines().unwrap_or_default();
+        let mut f_here = 0;
+        for g in &gts {
+            total += 1;
+            let ok = a
+                .floors
+                .iter()
+                .filter_map(|d| mean_distance((g.p1, g.p2), d))
+                .any(|m| m <= FOUND_MEAN_PX);
+            if ok {
+                found += 1;
+                f_here += 1;
+            }
+        }
+        let posts: Vec<BBox> = s.annotations.iter().filter(|a| !a.ignore).map(|a| a.bbox).collect();
+        if std::env::var_os("VERBOSE").is_some() {
+            println!("{split} {i}: GT floors {} found {f_here}, detected {}, posts {}", gts.len(), a.floors.len(), posts.len());
+        }
+        samples.push((a.floors, posts));
+    }
+    (found, total, samples, ms / n.max(1) as f64)
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let n_train: u64 = args.next().and_then(|a| a.parse().ok()).unwrap_or(20);
+    let n_test: u64 = args.next().and_then(|a| a.parse().ok()).unwrap_or(20);
+    let cfg = SynthConfig::default();
+    let params = FloorParams::default();
+    let (f1, t1, train, ms1) = run(Split::Train, n_train, &cfg, &params);
+    let (f2, t2, test, ms2) = run(Split::Test, n_test, &cfg, &params);
+    println!(
+        "synthetic {}x{}: GT floor lines found (mean dist <= {FOUND_MEAN_PX} px): train {f1}/{t1} = {:.1}%, test {f2}/{t2} = {:.1}%; analyze {:.0} / {:.0} ms per image",
+        cfg.width, cfg.height,
+        100.0 * f1 as f64 / t1.max(1) as f64,
+        100.0 * f2 as f64 / t2.max(1) as f64,
+        ms1, ms2
+    );
+    let tol = fit_tolerance(&train);
+    let posts = |s: &[(Vec<FloorLine>, Vec<BBox>)]| s.iter().map(|x| x.1.len()).sum::<usize>();
+    println!(
+        "floor tolerance fitted on {} train posts: k = {:.4}, c = {:.1} px; posts dropped: train {:.1}%, test {:.1}% ({} posts); default tolerance drops {:.1}% of test posts",
+        posts(&train), tol.k, tol.c,
+        100.0 * tol.loss(&train), 100.0 * tol.loss(&test), posts(&test),
+        100.0 * params.tolerance.loss(&test)
+    );
+}

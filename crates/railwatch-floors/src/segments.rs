@@ -1,0 +1,243 @@
+//! Line segments of an image: the LSD detector (Grompone von Gioi et al., IPOL 2012)
+//! run on a grey, possibly downscaled copy, with results in full-resolution pixels.
+//!
+//! The detector itself is the `lsdetect` crate (a pure-Rust implementation of the
+//! article, MIT/Apache); it was measured against the York Urban ground-truth
+//! segments before being adopted (see the crate README section and
+//! `examples/lsd_eval.rs`). This module only prepares the input (grey conversion,
+//! downscale of big frames), converts the output to the project's pixel convention
+//! (origin at the top-left *corner* of the top-left pixel) and drops short segments.
+//!
+//! It does not group segments by vanishing point: see [`crate::vp`].
+
+use fast_image_resize as fr;
+use image::{GrayImage, RgbImage};
+use railwatch_core::Point;
+use serde::{Deserialize, Serialize};
+
+use crate::FloorError;
+
+/// One line segment in full-resolution pixel coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Segment {
+    /// First endpoint.
+    pub p: Point,
+    /// Second endpoint.
+    pub q: Point,
+    /// Width of the line-support rectangle, pixels.
+    pub width: f32,
+    /// `-log10(NFA)` of the detection: larger is more meaningful (LSD keeps > 0).
+    pub significance: f32,
+    /// Index of the vanishing point the segment was assigned to (into
+    /// [`crate::FloorAnalysis::vanishing_points`]), `None` when it fits none.
+    pub vp: Option<usize>,
+}
+
+impl Segment {
+    /// Makes a segment with no VP assignment.
+    pub fn new(p: Point, q: Point, width: f32, significance: f32) -> Self {
+        Self {
+            p,
+            q,
+            width,
+            significance,
+            vp: None,
+        }
+    }
+
+    /// Length in pixels.
+    pub fn length(&self) -> f32 {
+        self.p.distance(self.q)
+    }
+
+    /// Midpoint.
+    pub fn midpoint(&self) -> Point {
+        Point::new(0.5 * (self.p.x + self.q.x), 0.5 * (self.p.y + self.q.y))
+    }
+
+    /// The homogeneous line through the two endpoints, `p x q`.
+    pub fn line(&self) -> [f64; 3] {
+        cross(
+            [self.p.x as f64, self.p.y as f64, 1.0],
+            [self.q.x as f64, self.q.y as f64, 1.0],
+        )
+    }
+}
+
+/// Cross product of two 3-vectors.
+pub(crate) fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+/// Parameters of the segment detector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SegmentParams {
+    /// Frames whose longest side exceeds this are downscaled to it before LSD
+    /// (results are mapped back). 0 disables the downscale.
+    pub max_side: u32,
+    /// LSD's own Gaussian sub-sampling factor (the article's `S = 0.8`).
+    pub lsd_scale: f64,
+    /// Segments shorter than this fraction of the working image's longest side are
+    /// dropped (they carry little direction information).
+    pub min_length_frac: f32,
+}
+
+impl Default for SegmentParams {
+    fn default() -> Self {
+        Self {
+            max_side: 1280,
+            lsd_scale: lsdetect::SCALE,
+            min_length_frac: 0.02,
+        }
+    }
+}
+
+/// Grey conversion (Rec. 601 luma), as LSD expects one channel.
+pub fn to_gray(img: &RgbImage) -> GrayImage {
+    image::imageops::grayscale(img)
+}
+
+/// Downscales `gray` so that its longest side is at most `max_side`.
+///
+/// Returns the (possibly unchanged) image and the factor `full / working` by which
+/// working coordinates are multiplied to get full-resolution ones.
+///
+/// # Errors
+/// [`FloorError::Resize`] when the resizer rejects the buffer.
+pub fn downscale(gray: GrayImage, max_side: u32) -> Result<(GrayImage, f32), FloorError> {
+    let (w, h) = gray.dimensions();
+    let long = w.max(h);
+    if max_side == 0 || long <= max_side {
+        return Ok((gray, 1.0));
+    }
+    let s = max_side as f64 / long as f64;
+    let nw = ((w as f64 * s).round() as u32).max(1);
+    let nh = ((h as f64 * s).round() as u32).max(1);
+    let src = fr::images::TypedImageRef::<fr::pixels::U8>::from_buffer(w, h, gray.as_raw())
+        .map_err(|e| FloorError::Resize(e.to_string()))?;
+    let mut out = vec![0u8; nw as usize * nh as usize];
+    let mut dst = fr::images::TypedImage::<fr::pixels::U8>::from_buffer(nw, nh, &mut out)
+        .map_err(|e| FloorError::Resize(e.to_string()))?;
+    let opts = fr::ResizeOptions::new().resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Box));
+    fr::Resizer::new()
+        .resize_typed(&src, &mut dst, &opts)
+        .map_err(|e| FloorError::Resize(e.to_string()))?;
+    let out = GrayImage::from_raw(nw, nh, out)
+        .ok_or_else(|| FloorError::Resize("resized buffer has the wrong size".into()))?;
+    // Map back by the exact per-axis ratio (the two differ by rounding only).
+    Ok((out, w as f32 / nw as f32))
+}
+
+/// Detects line segments in a grey image, in its own pixel coordinates.
+///
+/// Coordinates follow the project convention: `(0, 0)` is the top-left corner of
+/// the top-left pixel, so a step edge between columns 47 and 48 lies at `x = 48`.
+///
+/// # Errors
+/// [`FloorError::Lsd`] if the detector rejects the buffer (cannot happen for a
+/// well-formed `GrayImage`).
+pub fn detect_gray(gray: &GrayImage, params: &SegmentParams) -> Result<Vec<Segment>, FloorError> {
+    let (w, h) = gray.dimensions();
+    let raw = lsdetect::detect(gray.as_raw(), w as usize, h as usize, params.lsd_scale)
+        .map_err(|e| FloorError::Lsd(e.to_string()))?;
+    let min_len = params.min_length_frac * w.max(h) as f32;
+    // lsdetect reports pixel centres at integer coordinates; ours are at +0.5.
+    const CENTRE: f32 = 0.5;
+    Ok(raw
+        .iter()
+        .map(|s| {
+            Segment::new(
+                Point::new(s.x1 as f32 + CENTRE, s.y1 as f32 + CENTRE),
+                Point::new(s.x2 as f32 + CENTRE, s.y2 as f32 + CENTRE),
+                s.width as f32,
+                (-s.log_nfa / std::f64::consts::LN_10) as f32,
+            )
+        })
+        .filter(|s| s.length() >= min_len)
+        .collect())
+}
+
+/// Detects line segments in an RGB frame, downscaling big frames first.
+///
+/// Returns segments in full-resolution coordinates (endpoints and width scaled back).
+///
+/// # Errors
+/// As [`downscale`] and [`detect_gray`].
+pub fn detect_segments(img: &RgbImage, params: &SegmentParams) -> Result<Vec<Segment>, FloorError> {
+    let (gray, factor) = downscale(to_gray(img), params.max_side)?;
+    let mut segs = detect_gray(&gray, params)?;
+    if factor != 1.0 {
+        for s in &mut segs {
+            s.p = Point::new(s.p.x * factor, s.p.y * factor);
+            s.q = Point::new(s.q.x * factor, s.q.y * factor);
+            s.width *= factor;
+        }
+    }
+    Ok(segs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Perpendicular distance from `p` to the infinite line of `s`.
+    fn off_line(s: &Segment, p: Point) -> f32 {
+        let (dx, dy) = (s.q.x - s.p.x, s.q.y - s.p.y);
+        ((p.x - s.p.x) * dy - (p.y - s.p.y) * dx).abs() / (dx * dx + dy * dy).sqrt()
+    }
+
+    /// A dark square on a light background: its four edges are known lines.
+    ///
+    /// The lines must lie within 0.5 px of the true edges and the endpoints within
+    /// 1.5 px: LSD stops about a pixel short of a 90-degree corner, where the
+    /// gradient direction turns (the endpoints are otherwise sub-pixel).
+    #[test]
+    fn square_edges_are_found_with_subpixel_lines_and_endpoints() {
+        let mut img = GrayImage::from_pixel(200, 160, image::Luma([200]));
+        for y in 40..120 {
+            for x in 50..150 {
+                img.put_pixel(x, y, image::Luma([60]));
+            }
+        }
+        let segs = detect_gray(&img, &SegmentParams::default()).unwrap();
+        assert_eq!(segs.len(), 4, "{segs:?}");
+        // Expected edges (corner convention): x = 50, x = 150, y = 40, y = 120.
+        let edges = [
+            (Point::new(50.0, 40.0), Point::new(50.0, 120.0)),
+            (Point::new(150.0, 40.0), Point::new(150.0, 120.0)),
+            (Point::new(50.0, 40.0), Point::new(150.0, 40.0)),
+            (Point::new(50.0, 120.0), Point::new(150.0, 120.0)),
+        ];
+        for (a, b) in edges {
+            let found = segs.iter().any(|s| {
+                let d1 = s.p.distance(a).max(s.q.distance(b));
+                let d2 = s.p.distance(b).max(s.q.distance(a));
+                d1.min(d2) <= 1.5 && off_line(s, a) <= 0.5 && off_line(s, b) <= 0.5
+            });
+            assert!(found, "edge {a:?}-{b:?} not found in {segs:?}");
+        }
+    }
+
+    #[test]
+    fn big_frames_are_mapped_back_to_full_resolution() {
+        let mut img = RgbImage::from_pixel(2560, 1440, image::Rgb([210, 210, 210]));
+        for y in 700..1440 {
+            for x in 0..2560 {
+                img.put_pixel(x, y, image::Rgb([40, 40, 40]));
+            }
+        }
+        let params = SegmentParams::default();
+        let segs = detect_segments(&img, &params).unwrap();
+        let long = segs
+            .iter()
+            .max_by(|a, b| a.length().total_cmp(&b.length()))
+            .expect("the step edge is found");
+        assert!(long.length() > 2000.0, "{long:?}");
+        assert!((long.p.y - 700.0).abs() < 2.0 && (long.q.y - 700.0).abs() < 2.0, "{long:?}");
+    }
+}
