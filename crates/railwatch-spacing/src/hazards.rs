@@ -279,13 +279,17 @@ mod tests {
 
     #[test]
     fn enclosed_spans_are_not_unprotected() {
-        let model = fitted();
+        let mut model = fitted();
+        model.openness = crate::openness::tests::toy_model();
         let line = FloorLine::new(Point::new(0.0, 190.0), Point::new(400.0, 190.0), 1.0);
         let facade = RgbImage::from_fn(400, 200, |x, y| {
             let v = if x % 24 < 3 || y % 60 < 4 { 70 } else { 190 };
+            image::Rgb([v, v, v + 20])
+        });
+        let dark = RgbImage::from_fn(400, 200, |x, y| {
+            let v = if (x / 7 + y / 5) % 9 == 0 { 140 } else { 30 };
             image::Rgb([v, v, v])
         });
-        let dark = RgbImage::from_pixel(400, 200, image::Rgb([30, 30, 30]));
         assert!(unprotected_edges(&model, &facade, &line, None, &[], 50.0, 40.0).is_empty());
         assert_eq!(
             unprotected_edges(&model, &dark, &line, None, &[], 50.0, 40.0).len(),

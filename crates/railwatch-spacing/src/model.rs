@@ -5,8 +5,9 @@
 //! chosen by BIC ([`crate::gmm`]), tabulates its log-density
 //! ([`crate::ubiquity`]) and sets the threshold at a low quantile of the
 //! training gaps' log-densities, so that almost every training gap scores
-//! non-negative. The "module" is the mean of the component that holds the
-//! one-module gaps (the tallest peak near 1), the "spread" its standard deviation.
+//! non-negative. The "module" is the mean of the one-module mode (the tallest
+//! peak near 1, merged with concentric components), the "spread" its standard
+//! deviation.
 //!
 //! Selection, hazards and tuning live in their own modules and read this model.
 
@@ -58,6 +59,12 @@ pub struct SpacingConfig {
     pub min_floor_posts: usize,
     /// Fewest gaps a fit accepts.
     pub min_gaps: usize,
+    /// Leave out the gap that defines a floor's median (odd counts): it is 1 by
+    /// construction, carries no information, and piles up into a spike at 1.
+    pub drop_median_gap: bool,
+    /// Training gaps longer than this (normalised) are open spans between guarded
+    /// runs, not spacing, and are left out.
+    pub max_training_gap: f64,
     pub select: SelectConfig,
     pub hazards: HazardConfig,
 }
@@ -74,6 +81,8 @@ impl Default for SpacingConfig {
             score_weight: 0.0,
             min_floor_posts: 3,
             min_gaps: 20,
+            drop_median_gap: true,
+            max_training_gap: 4.0,
             select: SelectConfig::default(),
             hazards: HazardConfig::default(),
         }
@@ -92,9 +101,9 @@ pub struct SpacingModel {
     pub normalisation: Normalisation,
     /// Weight of the detector score in the selection objective.
     pub score_weight: f64,
-    /// Normalised gap of one module: the mean of the one-module component.
+    /// Normalised gap of one module: the mean of the one-module mode (see `module_moments`).
     pub module: f64,
-    /// Standard deviation of the one-module component (normalised units).
+    /// Standard deviation of the one-module mode (normalised units).
     pub spread: f64,
     pub select: SelectConfig,
     pub hazards: HazardConfig,
@@ -136,6 +145,35 @@ pub(crate) fn module_component(comps: &[Component]) -> usize {
     })
 }
 
+/// Relative distance of components merged into the one-module mode.
+const MODULE_MERGE: f64 = 0.25;
+
+/// Mean and standard deviation of the one-module mode: the one-module
+/// component merged (by moments) with every sharp component (sd under 25 % of
+/// the module) whose mean is within 25 % of it; broad background components
+/// are not part of the mode. When module spacing jitter differs between buildings, BIC
+/// represents the one-module mode by several concentric components (a scale
+/// mixture); the merged moments are its honest spread.
+pub(crate) fn module_moments(comps: &[Component]) -> (f64, f64) {
+    let Some(c0) = comps.get(module_component(comps)) else {
+        return (1.0, 0.0);
+    };
+    let near: Vec<&Component> = comps
+        .iter()
+        .filter(|c| {
+            (c.mean - c0.mean).abs() <= MODULE_MERGE * c0.mean && c.sd <= MODULE_MERGE * c0.mean
+        })
+        .collect();
+    let w: f64 = near.iter().map(|c| c.weight).sum();
+    let mean = near.iter().map(|c| c.weight * c.mean).sum::<f64>() / w;
+    let var = near
+        .iter()
+        .map(|c| c.weight * (c.sd * c.sd + (c.mean - mean).powi(2)))
+        .sum::<f64>()
+        / w;
+    (mean, var.sqrt())
+}
+
 /// The `q`-quantile of `v` (nearest rank); `None` when empty.
 pub(crate) fn quantile(v: &[f64], q: f64) -> Option<f64> {
     if v.is_empty() {
@@ -145,6 +183,18 @@ pub(crate) fn quantile(v: &[f64], q: f64) -> Option<f64> {
     s.sort_by(f64::total_cmp);
     let i = ((q.clamp(0.0, 1.0) * (s.len() - 1) as f64).round() as usize).min(s.len() - 1);
     Some(s[i])
+}
+
+/// The normalised gaps of one training floor, as [`SpacingConfig`] says.
+fn training_gaps(fp: &FloorPosts, cfg: &SpacingConfig) -> Vec<f64> {
+    let mut g = normalised_gaps(fp, cfg.normalisation);
+    if cfg.drop_median_gap && g.len() % 2 == 1 {
+        let mut order: Vec<usize> = (0..g.len()).collect();
+        order.sort_by(|&a, &b| g[a].total_cmp(&g[b]));
+        g.remove(order[g.len() / 2]);
+    }
+    g.retain(|&x| x <= cfg.max_training_gap);
+    g
 }
 
 impl SpacingModel {
@@ -178,7 +228,7 @@ impl SpacingModel {
                 });
             }
             if fp.posts.len() >= cfg.min_floor_posts.max(2) {
-                gaps.extend(normalised_gaps(fp, cfg.normalisation));
+                gaps.extend(training_gaps(fp, cfg));
             }
         }
         if gaps.len() < cfg.min_gaps.max(2) {
@@ -191,8 +241,7 @@ impl SpacingModel {
         let fit = Gmm::fit_bic(&gaps, cfg.k_min..=cfg.k_max, &cfg.gmm)?;
         tracing::debug!(k = fit.gmm.components.len(), bic = ?fit.bic, "spacing mixture fitted");
         let table = UbiquityTable::from_gmm(&fit.gmm, &cfg.table);
-        let mc = module_component(&fit.gmm.components);
-        let comp = fit.gmm.components[mc];
+        let (module, spread) = module_moments(&fit.gmm.components);
         let lds: Vec<f64> = gaps.iter().map(|&g| table.log_density(g)).collect();
         let threshold = quantile(&lds, cfg.threshold_quantile).unwrap_or(0.0);
         Ok(SpacingModel {
@@ -202,8 +251,8 @@ impl SpacingModel {
             threshold,
             normalisation: cfg.normalisation,
             score_weight: cfg.score_weight,
-            module: comp.mean,
-            spread: comp.sd,
+            module,
+            spread,
             select: cfg.select.clone(),
             hazards: cfg.hazards.clone(),
             openness: OpennessModel::default(),
@@ -288,6 +337,7 @@ pub(crate) mod tests {
             m.ubiquity(1.0) > 0.0 && m.ubiquity(0.4) < 0.0 && m.ubiquity(1.5) < m.ubiquity(1.0)
         );
         let pd = m.plot_data();
+        // 14 gaps per floor, an even count: none is dropped as the median.
         assert_eq!(pd.gaps.len(), 30 * 14);
         assert_eq!(pd.components.len(), m.gmm.components.len());
         let below = pd
@@ -299,6 +349,27 @@ pub(crate) mod tests {
             below as f64 <= 0.03 * pd.gaps.len() as f64,
             "{below} training gaps below zero"
         );
+    }
+
+    #[test]
+    fn the_median_gap_is_left_out_and_long_spans_too() {
+        let mut fl = training_floors(1, 3);
+        fl[0].posts.truncate(6); // 5 gaps: the middle one is the median
+        let g = training_gaps(&fl[0], &SpacingConfig::default());
+        let all = normalised_gaps(&fl[0], Normalisation::default());
+        assert_eq!(all.len(), 5);
+        assert!(all.iter().any(|x| (x - 1.0).abs() < 1e-12));
+        assert_eq!(g.len(), 4);
+        assert!(
+            g.iter().all(|x| (x - 1.0).abs() > 1e-12)
+                || all.iter().filter(|x| (**x - 1.0).abs() < 1e-12).count() > 1
+        );
+        let far = BBox::new(5000.0, 80.0, 4.0, 20.0);
+        fl[0].posts.push(far);
+        fl[0].line.p2.x = 6000.0;
+        assert!(training_gaps(&fl[0], &SpacingConfig::default())
+            .iter()
+            .all(|&x| x <= 4.0));
     }
 
     #[test]

@@ -20,11 +20,26 @@
 //! * `grid`: the share of the band's luma variance explained by row means plus
 //!   column means (a two-way additive model). Facades are grid-like (floor
 //!   bands, window columns): high; an interior scene is not.
+//! * `saturation`: mean colour saturation. Tinted glass and painted or brick
+//!   masonry are coloured; bare concrete and shadowed interiors are grey.
+//! * `dark`: share of samples with luma below 0.25: the unlit depth of an open floor.
+//! * `vertical_edges`: horizontal-gradient energy over the sum of horizontal and
+//!   vertical gradient energy. Mullions and jambs make it high; slab undersides,
+//!   rails and stacked material make an open floor's band more horizontal.
+//! * `relative_brightness`: band brightness minus that of the slab's front face
+//!   (`face_lo..face_hi` post heights below the line). A facade is flush with
+//!   the slab edge and lit like it; an open storey is recessed in the shadow of
+//!   the slab above, darker than the face below it.
 //!
 //! A logistic model on the standardised features gives `P(open)`
-//! ([`OpennessModel`]); its parameters have hand-set defaults and are fitted
-//! from labelled floors with [`fit_openness`] (floors of state
-//! guarded/partial/unprotected are open behind the edge, `enclosed` is not).
+//! ([`OpennessModel`]); it is fitted from labelled floors with
+//! [`fit_openness`] (floors of state guarded/partial/unprotected are open
+//! behind the edge, `enclosed` is not) and the default is such a fit on
+//! synthetic views. On 351 synthetic test floors it reaches a balanced
+//! accuracy of about 0.75 (enclosed called open 5/42, open called enclosed
+//! 120/309): the features separate well-lit facades from dark interiors, but
+//! see-through or sunlit open storeys still pass for facades. The post height
+//! for floors without posts comes from [`storey_post_height`].
 //! When too little of the band is inside the image the answer is "open"
 //! (flag rather than miss a hazard) with `reliable = false`.
 //!
@@ -35,7 +50,7 @@ use railwatch_core::FloorLine;
 use serde::{Deserialize, Serialize};
 
 /// Number of features in [`EdgeFeatures::to_array`].
-pub const N_FEATURES: usize = 4;
+pub const N_FEATURES: usize = 8;
 
 /// Descriptors of the band above a slab edge (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -44,12 +59,27 @@ pub struct EdgeFeatures {
     pub contrast: f32,
     pub periodicity: f32,
     pub grid: f32,
+    pub saturation: f32,
+    pub dark: f32,
+    pub vertical_edges: f32,
+    /// Band brightness minus the brightness of the slab's front face just below the line.
+    pub relative_brightness: f32,
 }
 
 impl EdgeFeatures {
-    /// The features in a fixed order: brightness, contrast, periodicity, grid.
+    /// The features in a fixed order: brightness, contrast, periodicity, grid,
+    /// saturation, dark, vertical_edges.
     pub fn to_array(&self) -> [f32; N_FEATURES] {
-        [self.brightness, self.contrast, self.periodicity, self.grid]
+        [
+            self.brightness,
+            self.contrast,
+            self.periodicity,
+            self.grid,
+            self.saturation,
+            self.dark,
+            self.vertical_edges,
+            self.relative_brightness,
+        ]
     }
 }
 
@@ -72,6 +102,9 @@ pub struct OpennessModel {
     /// Band above the line, in post heights.
     pub band_lo: f32,
     pub band_hi: f32,
+    /// Strip below the line holding the slab's front face, in post heights.
+    pub face_lo: f32,
+    pub face_hi: f32,
     /// Largest resampled grid (columns x rows).
     pub max_cols: usize,
     pub rows: usize,
@@ -86,59 +119,122 @@ pub struct OpennessModel {
 }
 
 impl Default for OpennessModel {
+    /// Parameters fitted by [`fit_openness`] (L2 = 1, class-balanced) on the
+    /// 706 labelled floors of 80 synthetic training views (`railwatch-synth`,
+    /// seed 1, 960x540), with the post height from [`storey_post_height`];
+    /// reproduce with `cargo run --release -p railwatch-spacing --example
+    /// synth_eval -- 80 40`. Refit on your own labelled floors when you have them.
     fn default() -> Self {
-        // Hand-set: dark, irregular, non-grid bands are open. Replaced by
-        // `fit_openness` when labelled floors are available.
         Self {
             band_lo: 1.15,
             band_hi: 2.6,
+            face_lo: 0.05,
+            face_hi: 0.25,
             max_cols: 256,
             rows: 24,
             min_inside: 0.5,
-            mean: [0.4, 0.15, 0.3, 0.5],
-            scale: [0.15, 0.08, 0.2, 0.2],
-            weights: [-1.5, 0.5, -1.0, -1.0],
-            bias: 0.0,
+            mean: [
+                0.3578, 0.1054, 0.3458, 0.6428, 0.1519, 0.2837, 0.5430, -0.0942,
+            ],
+            scale: [
+                0.1995, 0.0747, 0.1922, 0.2164, 0.1730, 0.3724, 0.1280, 0.2118,
+            ],
+            weights: [
+                0.8477, 0.2701, 0.2097, 0.4523, -1.1248, 2.0987, -1.2620, -0.6232,
+            ],
+            bias: 0.8640,
             threshold: 0.5,
         }
     }
+}
+
+/// Storey heights per post height: a 3.6–4.3 m floor-to-floor height over a 1.07 m post.
+pub const STOREY_POST_HEIGHTS: f32 = 3.7;
+
+/// A post-height scale for floor line `index` from the image storey height:
+/// the vertical distance at its midpoint to the nearest other line of
+/// `lines` (more than 4 px away), over [`STOREY_POST_HEIGHTS`]. Use it for
+/// floors without detections (enclosed floors have none); `None` when there
+/// is no other line.
+pub fn storey_post_height(lines: &[FloorLine], index: usize) -> Option<f32> {
+    let mid = lines.get(index)?.point_at(0.5);
+    lines
+        .iter()
+        .enumerate()
+        .filter(|(j, _)| *j != index)
+        .filter_map(|(_, o)| o.y_at(mid.x).map(|y| (y - mid.y).abs()))
+        .filter(|d| *d > 4.0)
+        .min_by(f32::total_cmp)
+        .map(|d| d / STOREY_POST_HEIGHTS)
 }
 
 fn luma(p: &image::Rgb<u8>) -> f32 {
     (0.299 * f32::from(p[0]) + 0.587 * f32::from(p[1]) + 0.114 * f32::from(p[2])) / 255.0
 }
 
-/// Resamples the band above `line` into `rows x cols` luma samples (`NaN` outside the image).
+fn saturation(p: &image::Rgb<u8>) -> f32 {
+    let mx = p.0.iter().copied().max().unwrap_or(0);
+    let mn = p.0.iter().copied().min().unwrap_or(0);
+    if mx == 0 {
+        0.0
+    } else {
+        f32::from(mx - mn) / f32::from(mx)
+    }
+}
+
+/// The band above a line resampled into a `rows x cols` grid (`NaN` outside the image).
+struct Band {
+    luma: Vec<f32>,
+    sat: Vec<f32>,
+    rows: usize,
+    cols: usize,
+}
+
+/// Resamples the band above `line` (row 0 at the top of the band).
+/// `lo..hi` are post heights above the line (negative: below).
 fn sample_band(
     img: &RgbImage,
     line: &FloorLine,
     post_h: f32,
     m: &OpennessModel,
-) -> (Vec<f32>, usize, usize) {
+    lo: f32,
+    hi: f32,
+) -> Band {
     let len = line.length();
     let cols = (len.round() as usize).clamp(2, m.max_cols.max(2));
     let rows = m.rows.max(2);
     let (w, h) = (img.width() as f32, img.height() as f32);
-    let lo = m.band_lo * post_h;
-    let hi = m.band_hi * post_h;
-    let mut out = vec![f32::NAN; rows * cols];
+    let lo = lo * post_h;
+    let hi = hi * post_h;
+    let mut luma_g = vec![f32::NAN; rows * cols];
+    let mut sat_g = vec![f32::NAN; rows * cols];
     for c in 0..cols {
         let t = (c as f32 + 0.5) / cols as f32;
         let base = line.point_at(t);
         for r in 0..rows {
-            // Row 0 is the top of the band.
             let up = hi - (hi - lo) * (r as f32 + 0.5) / rows as f32;
             let (x, y) = (base.x, base.y - up);
             if x >= 0.0 && y >= 0.0 && x < w && y < h {
-                out[r * cols + c] = luma(img.get_pixel(x as u32, y as u32));
+                let p = img.get_pixel(x as u32, y as u32);
+                luma_g[r * cols + c] = luma(p);
+                sat_g[r * cols + c] = saturation(p);
             }
         }
     }
-    (out, rows, cols)
+    Band {
+        luma: luma_g,
+        sat: sat_g,
+        rows,
+        cols,
+    }
 }
 
-/// Features of a `rows x cols` grid that may contain `NaN` (outside the image).
-fn features(g: &[f32], rows: usize, cols: usize) -> (EdgeFeatures, f32) {
+/// Luma below which a sample counts as dark.
+const DARK_LUMA: f32 = 0.25;
+
+/// Features of a band; also the share of its samples inside the image.
+fn features(b: &Band) -> (EdgeFeatures, f32) {
+    let (g, rows, cols) = (&b.luma, b.rows, b.cols);
     let valid: Vec<f32> = g.iter().copied().filter(|v| v.is_finite()).collect();
     let inside = valid.len() as f32 / g.len().max(1) as f32;
     if valid.len() < 4 {
@@ -147,25 +243,46 @@ fn features(g: &[f32], rows: usize, cols: usize) -> (EdgeFeatures, f32) {
             contrast: 0.0,
             periodicity: 0.0,
             grid: 0.0,
+            saturation: 0.0,
+            dark: 0.0,
+            vertical_edges: 0.0,
+            relative_brightness: 0.0,
         };
         return (f, inside);
     }
     let n = valid.len() as f32;
     let mean = valid.iter().sum::<f32>() / n;
     let var = valid.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / n;
-    // Column profile of horizontal-gradient energy.
+    let dark = valid.iter().filter(|&&v| v < DARK_LUMA).count() as f32 / n;
+    let sats: Vec<f32> = b.sat.iter().copied().filter(|v| v.is_finite()).collect();
+    let saturation = sats.iter().sum::<f32>() / sats.len().max(1) as f32;
+    // Column profile of horizontal-gradient energy, and the two gradient energies.
     let mut prof = vec![0.0f32; cols.saturating_sub(1)];
+    let (mut ex, mut nx, mut ey, mut ny) = (0.0f32, 0usize, 0.0f32, 0usize);
     for (c, p) in prof.iter_mut().enumerate() {
         let (mut s, mut k) = (0.0, 0);
         for r in 0..rows {
-            let (a, b) = (g[r * cols + c], g[r * cols + c + 1]);
-            if a.is_finite() && b.is_finite() {
-                s += (b - a).abs();
+            let (a, bb) = (g[r * cols + c], g[r * cols + c + 1]);
+            if a.is_finite() && bb.is_finite() {
+                s += (bb - a).abs();
                 k += 1;
             }
         }
+        ex += s;
+        nx += k;
         *p = if k > 0 { s / k as f32 } else { 0.0 };
     }
+    for r in 0..rows.saturating_sub(1) {
+        for c in 0..cols {
+            let (a, bb) = (g[r * cols + c], g[(r + 1) * cols + c]);
+            if a.is_finite() && bb.is_finite() {
+                ey += (bb - a).abs();
+                ny += 1;
+            }
+        }
+    }
+    let (mx, my) = (ex / nx.max(1) as f32, ey / ny.max(1) as f32);
+    let vertical_edges = if mx + my > 1e-9 { mx / (mx + my) } else { 0.5 };
     let periodicity = autocorr_peak(&prof, 3, prof.len() / 3);
     // Two-way additive fit: value ~ row mean + column mean - grand mean.
     let mut rs = vec![(0.0f32, 0usize); rows];
@@ -201,6 +318,10 @@ fn features(g: &[f32], rows: usize, cols: usize) -> (EdgeFeatures, f32) {
         contrast: var.sqrt(),
         periodicity,
         grid,
+        saturation,
+        dark,
+        vertical_edges,
+        relative_brightness: 0.0,
     };
     (f, inside)
 }
@@ -250,8 +371,26 @@ impl OpennessModel {
         line: &FloorLine,
         post_h_px: f32,
     ) -> (EdgeFeatures, f32) {
-        let (g, rows, cols) = sample_band(img, line, post_h_px.max(1.0), self);
-        features(&g, rows, cols)
+        let ph = post_h_px.max(1.0);
+        let (mut f, inside) = features(&sample_band(
+            img,
+            line,
+            ph,
+            self,
+            self.band_lo,
+            self.band_hi,
+        ));
+        let face = sample_band(img, line, ph, self, -self.face_hi, -self.face_lo);
+        let v: Vec<f32> = face
+            .luma
+            .iter()
+            .copied()
+            .filter(|x| x.is_finite())
+            .collect();
+        if !v.is_empty() {
+            f.relative_brightness = f.brightness - v.iter().sum::<f32>() / v.len() as f32;
+        }
+        (f, inside)
     }
 }
 
@@ -283,7 +422,9 @@ pub fn edge_openness(
 ///
 /// Features are standardised by their sample mean and deviation, then the
 /// weights are found by Newton's method (IRLS) with an L2 penalty `l2` on the
-/// weights (not the bias). Band geometry is copied from `base`. With fewer
+/// weights (not the bias). The classes are weighted to equal total weight, so
+/// a rare class (enclosed floors are few on a construction site) is not
+/// simply voted down. Band geometry is copied from `base`. With fewer
 /// than one sample of each class `base` is returned unchanged.
 #[allow(clippy::needless_range_loop)] // small dense matrix arithmetic
 pub fn fit_openness(
@@ -321,6 +462,8 @@ pub fn fit_openness(
         })
         .collect();
     const D: usize = N_FEATURES + 1;
+    let w_open = 0.5 * n / n_open as f64;
+    let w_closed = 0.5 * n / (samples.len() - n_open) as f64;
     let mut w = [0.0f64; D];
     for _ in 0..50 {
         let mut grad = [0.0f64; D];
@@ -328,8 +471,9 @@ pub fn fit_openness(
         for (x, (_, y)) in xs.iter().zip(samples) {
             let z: f64 = (0..D).map(|i| w[i] * x[i]).sum();
             let p = 1.0 / (1.0 + (-z).exp());
-            let r = p - f64::from(u8::from(*y));
-            let s = (p * (1.0 - p)).max(1e-9);
+            let cw = if *y { w_open } else { w_closed };
+            let r = cw * (p - f64::from(u8::from(*y)));
+            let s = cw * (p * (1.0 - p)).max(1e-9);
             for i in 0..D {
                 grad[i] += r * x[i];
                 for j in 0..D {
@@ -389,7 +533,7 @@ fn solve<const D: usize>(mut a: [[f64; D]; D], mut b: [f64; D]) -> Option<[f64; 
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use railwatch_core::rng::SplitMix64;
     use railwatch_core::Point;
@@ -429,8 +573,29 @@ mod tests {
         assert!(ff.brightness > fo.brightness + 0.2, "{ff:?} {fo:?}");
         assert!(ff.periodicity > fo.periodicity + 0.2, "{ff:?} {fo:?}");
         assert!(ff.grid > fo.grid, "{ff:?} {fo:?}");
-        assert!(!edge_openness(&m, &facade(400, 200), &line, 40.0).open);
-        assert!(edge_openness(&m, &interior(400, 200, 4), &line, 40.0).open);
+        let toy = toy_model();
+        assert!(!edge_openness(&toy, &facade(400, 200), &line, 40.0).open);
+        assert!(edge_openness(&toy, &interior(400, 200, 4), &line, 40.0).open);
+    }
+
+    /// A classifier fitted on shaded toy facades and toy interiors.
+    pub(crate) fn toy_model() -> OpennessModel {
+        let line = FloorLine::new(Point::new(10.0, 190.0), Point::new(390.0, 190.0), 1.0);
+        let base = OpennessModel::default();
+        let mut samples = Vec::new();
+        for s in 0..12u64 {
+            let shade = 0.7 + 0.05 * s as f32;
+            let mut f = facade(400, 200);
+            for p in f.pixels_mut() {
+                p[0] = (f32::from(p[0]) * shade) as u8;
+            }
+            samples.push((base.features(&f, &line, 40.0).0, false));
+            samples.push((
+                base.features(&interior(400, 200, 10 + s), &line, 40.0).0,
+                true,
+            ));
+        }
+        fit_openness(&base, &samples, 1.0)
     }
 
     #[test]
