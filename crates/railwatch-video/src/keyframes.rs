@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-use ffmpeg_next::{format, frame, software, Packet};
+use ffmpeg_next::{color, format, frame, software, Packet};
 use image::RgbImage;
 use railwatch_core::{NoProgress, Progress};
 use serde::{Deserialize, Serialize};
@@ -238,7 +238,7 @@ struct Run<'a> {
     progress: &'a dyn Progress,
 }
 
-type ScalerKey = (format::Pixel, u32, u32);
+type ScalerKey = (format::Pixel, u32, u32, color::Space, color::Range);
 
 impl Run<'_> {
     /// Takes every frame the decoder has ready.
@@ -308,6 +308,8 @@ impl Run<'_> {
             self.decoded.format(),
             self.decoded.width(),
             self.decoded.height(),
+            self.decoded.color_space(),
+            self.decoded.color_range(),
         );
         let ff = |what: &str, source| VideoError::Ffmpeg {
             path: self.path.to_path_buf(),
@@ -325,6 +327,8 @@ impl Run<'_> {
                 software::scaling::Flags::BILINEAR,
             )
             .map_err(|e| ff("cannot set up conversion to RGB", e))?;
+            let mut ctx = ctx;
+            set_source_colorspace(&mut ctx, key.3, key.4);
             self.scaler = Some((key, ctx));
         }
         let mut rgb = frame::Video::empty();
@@ -373,3 +377,60 @@ impl Run<'_> {
         })
     }
 }
+
+/// Tells swscale which YUV matrix and range the decoded frames use, as tagged in the
+/// stream (drone cameras tag HD/4K video BT.709; untagged video is taken as BT.601,
+/// swscale's default, which is also what [`crate::VideoWriter`] writes).
+fn set_source_colorspace(
+    ctx: &mut software::scaling::Context,
+    space: color::Space,
+    range: color::Range,
+) {
+    use ffmpeg_next::ffi;
+    let cs = match space {
+        color::Space::BT709 => ffi::SWS_CS_ITU709,
+        color::Space::BT2020NCL | color::Space::BT2020CL => ffi::SWS_CS_BT2020,
+        color::Space::SMPTE240M => ffi::SWS_CS_SMPTE240M,
+        color::Space::FCC => ffi::SWS_CS_FCC,
+        _ => ffi::SWS_CS_DEFAULT,
+    };
+    // SAFETY: `ctx` is a valid, initialised SwsContext owned by us; the pointers written by
+    // sws_getColorspaceDetails point at swscale's static tables, valid for the process.
+    unsafe {
+        let c = ctx.as_mut_ptr();
+        let mut inv_table: *mut CInt = std::ptr::null_mut();
+        let mut table: *mut CInt = std::ptr::null_mut();
+        let (mut src_range, mut dst_range, mut brightness, mut contrast, mut saturation) =
+            (0, 0, 0, 0, 0);
+        let got = ffi::sws_getColorspaceDetails(
+            c,
+            &mut inv_table,
+            &mut src_range,
+            &mut table,
+            &mut dst_range,
+            &mut brightness,
+            &mut contrast,
+            &mut saturation,
+        );
+        if got < 0 {
+            return;
+        }
+        let src_full = match range {
+            color::Range::JPEG => 1,
+            color::Range::MPEG => 0,
+            _ => src_range,
+        };
+        ffi::sws_setColorspaceDetails(
+            c,
+            ffi::sws_getCoefficients(cs),
+            src_full,
+            table,
+            dst_range,
+            brightness,
+            contrast,
+            saturation,
+        );
+    }
+}
+
+type CInt = std::os::raw::c_int;

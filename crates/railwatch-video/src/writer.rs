@@ -33,7 +33,7 @@ impl Default for EncoderConfig {
     fn default() -> Self {
         Self {
             crf: 18,
-            preset: "fast".into(),
+            preset: "veryfast".into(),
             keyframe_interval: 0,
         }
     }

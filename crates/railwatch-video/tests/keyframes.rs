@@ -278,3 +278,73 @@ fn write_keyframes_saves_named_jpegs_and_an_index() {
     // Only the frames and the index: no temporary files left behind.
     assert_eq!(std::fs::read_dir(&out).unwrap().count(), 4);
 }
+
+#[test]
+fn bt709_tagged_video_is_converted_with_the_bt709_matrix() {
+    if !have_ffmpeg_program() {
+        eprintln!("SKIP: the ffmpeg program is needed to make a BT.709 file");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let v = numbered_video(dir.path());
+    let hd = dir.path().join("bt709.mp4");
+    let ok = Command::new("ffmpeg")
+        .args(["-v", "error", "-i"])
+        .arg(&v)
+        .args(["-vf", "scale=out_color_matrix=bt709:out_range=tv"])
+        .args([
+            "-colorspace",
+            "bt709",
+            "-color_primaries",
+            "bt709",
+            "-color_trc",
+            "bt709",
+        ])
+        .args(["-c:v", "libx264", "-crf", "12"])
+        .arg(&hd)
+        .status()
+        .unwrap()
+        .success();
+    assert!(ok);
+    // FFmpeg's own decoder to RGB honours the BT.709 tag: our frames must match it.
+    let reference = Command::new("ffmpeg")
+        .args(["-v", "error", "-i"])
+        .arg(&hd)
+        .args([
+            "-vf",
+            "select=eq(n\\,50)",
+            "-frames:v",
+            "1",
+            "-pix_fmt",
+            "rgb24",
+            "-f",
+            "rawvideo",
+            "-",
+        ])
+        .output()
+        .unwrap();
+    assert!(reference.status.success());
+    let reference = image::RgbImage::from_raw(W, H, reference.stdout).expect("one RGB frame");
+    let mut ours = None;
+    for_each_keyframe(&hd, &cfg(50, None, 0.0, 0.0), |kf| {
+        if kf.index == 50 {
+            ours = Some(kf.image);
+        }
+        Ok::<(), String>(())
+    })
+    .unwrap();
+    let ours = ours.expect("frame 50");
+    let diff: f64 = ours
+        .as_raw()
+        .iter()
+        .zip(reference.as_raw())
+        .map(|(a, b)| (*a as f64 - *b as f64).abs())
+        .sum::<f64>()
+        / ours.as_raw().len() as f64;
+    eprintln!("mean |ours - ffmpeg| = {diff:.3}");
+    // Decoding this BT.709 clip with the BT.601 matrix differs from the reference by 1.56.
+    assert!(
+        diff < 1.0,
+        "BT.709 frame differs from FFmpeg's conversion by {diff:.3} on average"
+    );
+}
