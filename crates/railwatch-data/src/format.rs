@@ -300,6 +300,44 @@ pub fn save_as(ds: &Dataset, format: Format, out: &Path) -> Result<Vec<Warning>,
     }
 }
 
+/// Converts labels from one format to another: [`load_any`], then, for COCO
+/// and CVAT output, [`rebase_file_names`] onto the output file's folder, then
+/// [`save_as`]. Returns the reader's and the writer's warnings.
+///
+/// VOC and YOLO outputs keep `file_name`s relative to the input's image
+/// folder (their label files are named after them); read them back with
+/// `LoadOptions::images_dir` set to that folder.
+///
+/// # Errors
+/// Those of [`load_any`] and [`save_as`].
+///
+/// # Example
+/// ```no_run
+/// use railwatch_data::{format::convert, Format, LoadOptions};
+/// for w in convert("labels.xml".as_ref(), None, Format::Coco, "labels.json".as_ref(), &LoadOptions::default())? {
+///     eprintln!("warning: {w}");
+/// }
+/// # Ok::<(), railwatch_data::DataError>(())
+/// ```
+pub fn convert(
+    input: &Path,
+    from: Option<Format>,
+    to: Format,
+    out: &Path,
+    opts: &LoadOptions,
+) -> Result<Vec<Warning>, DataError> {
+    let Loaded {
+        mut dataset,
+        mut warnings,
+    } = load_any(input, from, opts)?;
+    if matches!(to, Format::Coco | Format::Cvat) {
+        let dir = out.parent().map(Path::to_path_buf).unwrap_or_default();
+        rebase_file_names(&mut dataset, &dir);
+    }
+    warnings.extend(save_as(&dataset, to, out)?);
+    Ok(warnings)
+}
+
 /// Rewrites relative `file_name`s so that they still name the same images
 /// when resolved against `new_root` instead of `ds.root`, and sets `ds.root`.
 ///

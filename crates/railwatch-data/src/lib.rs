@@ -26,7 +26,7 @@ pub mod yolo;
 pub use error::{DataError, Problem};
 pub use eval::{best_threshold, evaluate, evaluate_dataset, EvalMetrics, ImageEval};
 pub use format::{
-    detect_format, load_any, rebase_file_names, save_as, Format, LoadOptions, Loaded,
+    convert, detect_format, load_any, rebase_file_names, save_as, Format, LoadOptions, Loaded,
 };
 pub use results::{load_results, save_results, CocoResult};
 pub use validate::Warning;

@@ -234,3 +234,23 @@ fn voc_layout_with_annotations_folder_is_found() {
     assert_eq!(l.dataset.images.len(), 3);
     assert_eq!(l.dataset.root, root.join("JPEGImages"));
 }
+
+#[test]
+fn convert_keeps_image_paths_valid_in_another_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let ds = sample(dir.path());
+    let cvat = dir.path().join("labels/in.xml");
+    let mut to_save = ds.clone();
+    rebase_file_names(&mut to_save, cvat.parent().unwrap());
+    save_as(&to_save, Format::Cvat, &cvat).unwrap();
+    let out = dir.path().join("elsewhere/deep/out.json");
+    let opts = LoadOptions {
+        images_dir: None,
+        check_files: true,
+    };
+    let w = railwatch_data::convert(&cvat, Some(Format::Cvat), Format::Coco, &out, &opts).unwrap();
+    assert!(w.is_empty(), "{w:?}");
+    let back = coco::load(&out, &opts).unwrap().dataset;
+    assert_eq!(back.images.len(), 3);
+    assert_eq!(back.images[0].file_name, "../../images/a.png");
+}
