@@ -14,7 +14,8 @@ fuzz_target!(|data: &[u8]| {
     if let Ok(mut loaded) = cvat::from_str(text, path) {
         if validate::validate(&mut loaded.dataset, path, false).is_ok() {
             // What was read must be writable and read back.
-            let (out, _) = cvat::to_string(&loaded.dataset, path).expect("a valid data set is writable");
+            let (out, _) =
+                cvat::to_string(&loaded.dataset, path).expect("a valid data set is writable");
             cvat::from_str(&out, path).expect("what the writer writes the reader reads");
         }
     }
