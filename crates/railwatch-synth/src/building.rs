@@ -698,6 +698,7 @@ fn guardrail(scene: &mut Scene, rng: &mut Rng, k: &Knobs, edge: usize, a: f32, b
     let jitter = rng.range(0.02, 0.12);
     let p_half = rng.range(0.0, 0.15);
     let p_miss = rng.range(0.0, 0.15);
+    let lean = rng.range(0.0, 0.025);
     let up = v3(0.0, 1.0, 0.0);
     let post_at = |s: f32| {
         let foot = e.start + e.dir * s - e.out * (setback + pd * 0.5);
@@ -722,9 +723,11 @@ fn guardrail(scene: &mut Scene, rng: &mut Rng, k: &Knobs, edge: usize, a: f32, b
     for (i, &s) in pos.iter().enumerate() {
         let interior = i > 0 && i + 1 < pos.len();
         let (foot, o) = post_at(s);
-        let c = |o: V3| -> [V3; 8] {
-            let (ea, eb, ec) = (e.dir * pw, up * POST_HEIGHT, e.out * pd);
-            [
+        // Real posts are rarely plumb: a small random lean.
+        let eb = (up + e.dir * (lean * rng.normal()) + e.out * (lean * rng.normal())) * POST_HEIGHT;
+        let (ea, ec) = (e.dir * pw, e.out * pd);
+        if interior && rng.chance(p_miss) && present.last().is_some_and(|&j: &usize| j + 1 == i) {
+            let corners = [
                 o,
                 o + ea,
                 o + eb,
@@ -733,14 +736,12 @@ fn guardrail(scene: &mut Scene, rng: &mut Rng, k: &Knobs, edge: usize, a: f32, b
                 o + ea + ec,
                 o + eb + ec,
                 o + ea + eb + ec,
-            ]
-        };
-        if interior && rng.chance(p_miss) && present.last().is_some_and(|&j: &usize| j + 1 == i) {
-            scene.missing.push(Missing { corners: c(o) });
+            ];
+            scene.missing.push(Missing { corners });
             continue;
         }
         let id = scene.posts.len() as u32 + 1;
-        let corners = scene.obox(o, e.dir * pw, up * POST_HEIGHT, e.out * pd, pm, id);
+        let corners = scene.obox(o, ea, eb, ec, pm, id);
         scene.posts.push(Post {
             corners,
             foot,
@@ -773,6 +774,22 @@ fn guardrail(scene: &mut Scene, rng: &mut Rng, k: &Knobs, edge: usize, a: f32, b
         ),
     };
     let toe = rng.chance(0.3);
+    let mesh = rng.chance(0.15).then(|| {
+        let col = palette::pick(
+            rng,
+            &[[0.35, 0.36, 0.37], [0.1, 0.3, 0.12], [0.7, 0.5, 0.05]],
+            0.1,
+        );
+        let pitch = rng.range(0.05, 0.2);
+        scene.mat(
+            Material::new(Tex::Mesh, col, rng.next_u64() as u32).params([
+                pitch,
+                rng.range(0.004, 0.008),
+                0.0,
+                0.0,
+            ]),
+        )
+    });
     let heights = [rng.range(0.98, 1.05), rng.range(0.45, 0.55)];
     let p_gap = rng.range(0.0, 0.12);
     let outer = setback - 0.0; // rails sit against the posts' outer faces
@@ -795,6 +812,10 @@ fn guardrail(scene: &mut Scene, rng: &mut Rng, k: &Knobs, edge: usize, a: f32, b
                 scene.beam(p0, mid, rw, rm);
                 scene.beam(mid, p1, rw, rm);
             }
+        }
+        if let Some(mm) = mesh {
+            let o = base(sa, 0.05, 0.005);
+            scene.face(o, e.dir * (sb - sa), up * 0.95, mm, 0, true);
         }
         if toe {
             let tm = scene.mat(

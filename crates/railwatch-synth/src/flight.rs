@@ -149,7 +149,15 @@ pub fn render_flight(
     let (light, atmos) = sample_light(&mut rng.fork(12), &knobs);
     let hfov = rng.fork(11).range(65.0, 80.0).to_radians();
     let front = v3(b.w * 0.5, 10.0, 60.0);
-    let mut world = build_world(&mut rng.fork(13), &knobs, b.clone(), light, atmos, None, front);
+    let mut world = build_world(
+        &mut rng.fork(13),
+        &knobs,
+        b.clone(),
+        light,
+        atmos,
+        None,
+        front,
+    );
     world.px_scale = cfg.texture_coarseness.max(0.1);
     let shadow = shadow_map(&world, cfg.shadow_res);
     let mut photo = Photo::sample(&mut rng.fork(14), &knobs);

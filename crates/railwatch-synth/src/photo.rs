@@ -187,7 +187,9 @@ pub fn develop(mut buf: Vec<f32>, w: u32, h: u32, p: &Photo, rng: &mut Rng) -> R
         motion(&mut buf, wu, hu, p.motion_px, p.motion_angle);
     }
     // Tone curve + sRGB as a table over the tone-mapped value.
-    let lut: Vec<f32> = (0..=LUT_N).map(|i| srgb(i as f32 / LUT_N as f32) * 255.0).collect();
+    let lut: Vec<f32> = (0..=LUT_N)
+        .map(|i| srgb(i as f32 / LUT_N as f32) * 255.0)
+        .collect();
     let mut img = RgbImage::new(w, h);
     for (i, px) in img.pixels_mut().enumerate() {
         let o = i * 3;

@@ -85,7 +85,7 @@ impl ShadowMap {
         };
         for q in &scene.quads {
             let m = &scene.materials[q.mat as usize];
-            if m.tex == Tex::Foliage || !q.pts.iter().all(inside) {
+            if matches!(m.tex, Tex::Foliage | Tex::Mesh) || !q.pts.iter().all(inside) {
                 continue;
             }
             sm.fill(q);

@@ -135,7 +135,7 @@ pub fn contact_sheet(ds: &Dataset, n: usize, out: &Path) -> Result<(), SynthErro
             (gap + r * (th + gap)) as i64,
         );
     }
-    let bytes = encode_jpeg(&sheet, 80, out)?;
+    let bytes = encode_jpeg(&sheet, 72, out)?;
     write_atomic(out, &bytes)?;
     Ok(())
 }

@@ -116,6 +116,8 @@ pub enum Tex {
     Foliage,
     /// Uniform colour with faint noise (clothes, plastic, sheeting).
     Plain,
+    /// Alpha-tested wire mesh: `p[0]` mesh pitch, `p[1]` wire width (metres).
+    Mesh,
 }
 
 /// A surface material.
@@ -268,6 +270,23 @@ pub fn albedo(m: &Material, u: f32, v: f32, ul: f32, vl: f32, px: f32) -> Option
                 mul(m.albedo, shade),
                 (-y * 0.5 + 0.5).clamp(0.0, 1.0),
             )
+        }
+        Tex::Mesh => {
+            let (pitch, wire) = (m.p[0].max(0.01), m.p[1].max(0.001));
+            if px * 1.5 < pitch {
+                let on = grid_line(u, pitch, wire, px).max(grid_line(v, pitch, wire, px));
+                if on < 0.5 {
+                    return None;
+                }
+            } else {
+                // Wires finer than a pixel: keep the covered fraction, dithered.
+                let open = 1.0 - wire / pitch;
+                let cover = 1.0 - open * open;
+                if hash2(ffloor(u / px), ffloor(v / px), sd) >= cover.min(1.0) {
+                    return None;
+                }
+            }
+            m.albedo
         }
         Tex::Plain => {
             let g = fbm(u * s, v * s, sd, 2, spx);

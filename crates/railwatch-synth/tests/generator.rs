@@ -78,8 +78,10 @@ fn boxes_inside_taller_than_wide_and_on_their_floor_lines() {
                 let f = &floors[fi as usize];
                 let line = FloorLine::new(f.p1, f.p2, 0.0);
                 let d = line.distance_to(b.bottom_center());
+                // Posts stand up to ~0.2 m (a fifth of their height) behind
+                // the edge and may lean a little.
                 assert!(
-                    d <= (0.15 * b.h).max(3.0),
+                    d <= 0.2 * b.h + 2.0,
                     "post {b:?} {d} px from its floor line"
                 );
                 checked_lines += 1;
