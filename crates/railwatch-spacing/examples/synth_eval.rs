@@ -20,8 +20,8 @@ use railwatch_spacing::gaps::median;
 use railwatch_spacing::openness::{storey_post_height, OpennessModel};
 use railwatch_spacing::tune::tune_with;
 use railwatch_spacing::{
-    evaluate, fit_openness, missing_posts, normalised_gaps, select, EdgeFeatures, FloorPosts,
-    Normalisation, SpacingConfig, SpacingModel, TuneCase,
+    evaluate, fit_openness, missing_posts, normalised_gaps, open_spans, select, EdgeFeatures,
+    FloorPosts, Normalisation, SpacingConfig, SpacingModel, TuneCase,
 };
 use railwatch_synth::{render_sample, Sample, Split, SynthConfig};
 use rayon::prelude::*;
@@ -197,6 +197,48 @@ fn missing_pr(model: &SpacingModel, floors: &[Floor]) -> (usize, usize, usize) {
     (tp, n_pred, n_gt)
 }
 
+/// Floor-level hazard check: a floor is flagged when it has an open span (from
+/// its ground-truth posts) and the classifier calls the band above the line
+/// open; truth: partial or unprotected.
+fn floor_hazards(model: &SpacingModel, floors: &[Floor]) {
+    let mut conf = [[0usize; 2]; 2]; // [truth hazard][flagged]
+    let mut enclosed_flagged = (0, 0);
+    for f in floors {
+        let dets: Vec<Detection> = f
+            .posts
+            .posts
+            .iter()
+            .map(|b| Detection::new(*b, 1.0, DetectorKind::Cascade))
+            .collect();
+        let sel = select(model, &f.posts.line, f.posts.vp.as_ref(), &dets);
+        let kept: Vec<BBox> = sel.kept.iter().map(|&k| f.posts.posts[k]).collect();
+        let spans = open_spans(
+            model,
+            &f.posts.line,
+            f.posts.vp.as_ref(),
+            &kept,
+            sel.module_px,
+        );
+        let flagged =
+            !spans.is_empty() && model.openness.p_open(&f.features) >= model.openness.threshold;
+        let truth = matches!(f.state, EdgeState::Partial | EdgeState::Unprotected);
+        conf[usize::from(truth)][usize::from(flagged)] += 1;
+        if f.state == EdgeState::Enclosed {
+            enclosed_flagged.1 += 1;
+            enclosed_flagged.0 += usize::from(flagged);
+        }
+    }
+    println!(
+        "unprotected floors (test, GT posts): hazard floors flagged {}/{}, safe floors flagged {}/{} (of which enclosed {}/{})",
+        conf[1][1],
+        conf[1][0] + conf[1][1],
+        conf[0][1],
+        conf[0][0] + conf[0][1],
+        enclosed_flagged.0,
+        enclosed_flagged.1
+    );
+}
+
 fn main() {
     let args: Vec<usize> = std::env::args()
         .skip(1)
@@ -323,6 +365,7 @@ fn main() {
             "selection on {} test floors (GT + 60% random FPs; keeping all: precision {:.3}): untuned F1 {:.3} (P {:.3} R {:.3}); tuned (thr {:.2}, w {}) val F1 {:.3}, test F1 {:.3} (P {:.3} R {:.3})",
             test_cases.len(), keep_all_p, before.f1, before.precision, before.recall, tuned.threshold, tuned.score_weight, val_score.f1, after.f1, after.precision, after.recall
         );
+        floor_hazards(&tuned, &test);
         let (tp, np, ng) = missing_pr(&tuned, &test);
         println!(
             "missing posts on test floors (GT posts as input): {tp} hits / {np} predicted / {ng} labelled: P {:.3} R {:.3}",
@@ -362,6 +405,24 @@ fn main() {
         "fitted openness model: {}",
         serde_json::to_string(&fitted).unwrap_or_default()
     );
+    // Threshold sweep: a safety tool wants most open floors called open.
+    for thr in [0.2f32, 0.3, 0.4, 0.5] {
+        let rate = |fl: &[(EdgeFeatures, bool)], open: bool| {
+            let v: Vec<bool> = fl
+                .iter()
+                .filter(|s| s.1 == open)
+                .map(|s| om.p_open(&s.0) >= thr)
+                .collect();
+            v.iter().filter(|b| **b).count() as f64 / v.len().max(1) as f64
+        };
+        println!(
+            "default model, threshold {thr}: open called open train {:.3} / test {:.3}; enclosed called open train {:.3} / test {:.3}",
+            rate(&tr, true),
+            rate(&te, true),
+            rate(&tr, false),
+            rate(&te, false)
+        );
+    }
     let mean_of = |fl: &[(EdgeFeatures, bool)], open: bool| {
         let v: Vec<[f32; 8]> = fl
             .iter()

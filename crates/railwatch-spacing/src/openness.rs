@@ -36,8 +36,9 @@
 //! [`fit_openness`] (floors of state guarded/partial/unprotected are open
 //! behind the edge, `enclosed` is not) and the default is such a fit on
 //! synthetic views. On 351 synthetic test floors it reaches a balanced
-//! accuracy of about 0.75 (enclosed called open 5/42, open called enclosed
-//! 120/309): the features separate well-lit facades from dark interiors, but
+//! accuracy of about 0.76 (enclosed called open 2/42, open called enclosed
+//! 134/309 at threshold 0.5; at 0.4: 24 % / 29 %, at 0.3: 41 % / 18 %): the
+//! features separate lit, flush facades from dark recessed interiors, but
 //! see-through or sunlit open storeys still pass for facades. The post height
 //! for floors without posts comes from [`storey_post_height`].
 //! When too little of the band is inside the image the answer is "open"
