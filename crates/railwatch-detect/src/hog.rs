@@ -78,7 +78,11 @@ impl HogParams {
 const EPS_PER_PIXEL: f32 = 0.25;
 
 /// Cell rows per parallel band (more rows, less overlap between bands).
-const BAND_CELL_ROWS: usize = 8;
+const BAND_CELL_ROWS: usize = 16;
+
+/// 2^23: adding it to a small non-negative float rounds it to an integer
+/// held in the low mantissa bits.
+const ROUND_MAGIC: f32 = 8_388_608.0;
 
 /// Lower bound on a denominator that may be zero (zero gradients, empty blocks).
 const TINY: f32 = 1e-12;
@@ -220,7 +224,6 @@ impl HogGrid {
             return;
         }
         let l = p.block_len();
-        let run = p.block * p.bins;
         let eps = EPS_PER_PIXEL * (p.block * p.block * p.cell * p.cell) as f32;
         let eps2 = eps * eps;
         let cells = &self.cells;
@@ -229,36 +232,88 @@ impl HogGrid {
         blocks
             .par_chunks_mut(bx_n * l)
             .enumerate()
-            .for_each(|(by, row)| {
-                for (bx, v) in row.chunks_exact_mut(l).enumerate() {
-                    for cy in 0..p.block {
-                        let src = ((by + cy) * cells_x + bx) * p.bins;
-                        v[cy * run..(cy + 1) * run].copy_from_slice(&cells[src..src + run]);
-                    }
-                    l2_hys(v, eps2, p.clip);
-                }
-            });
+            .for_each(|(by, row)| block_row(cells, cells_x, &p, by, eps2, row));
         self.blocks = blocks;
     }
 }
 
 /// L2-Hys normalisation of one block vector in place.
+#[inline(always)]
 fn l2_hys(v: &mut [f32], eps2: f32, clip: f32) {
-    let n2: f32 = v.iter().map(|a| a * a).sum();
+    let n2 = sum_sq(v);
     let s = 1.0 / (n2 + eps2).sqrt();
-    let mut m2 = 0f32;
     for a in v.iter_mut() {
-        let c = (*a * s).min(clip);
-        *a = c;
-        m2 += c * c;
+        *a = (*a * s).min(clip);
     }
-    let s2 = 1.0 / (m2 + TINY).sqrt();
+    let m2 = sum_sq(v);
     // Renormalise only if something is left; a zero block stays zero.
     if m2 > TINY {
+        let s2 = 1.0 / m2.sqrt();
         for a in v.iter_mut() {
             *a *= s2;
         }
     }
+}
+
+/// Sum of squares with four independent lanes (so it vectorises).
+#[inline(always)]
+fn sum_sq(v: &[f32]) -> f32 {
+    let mut acc = [0f32; 4];
+    let c = v.chunks_exact(4);
+    let rest: f32 = c.remainder().iter().map(|a| a * a).sum();
+    for q in c {
+        for k in 0..4 {
+            acc[k] += q[k] * q[k];
+        }
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + rest
+}
+
+/// Fills one row of blocks (block row `by`) from the cell histograms.
+#[inline(always)]
+fn block_row_impl(
+    cells: &[f32],
+    cells_x: usize,
+    p: &HogParams,
+    by: usize,
+    eps2: f32,
+    row: &mut [f32],
+) {
+    let l = p.block_len();
+    let run = p.block * p.bins;
+    for (bx, v) in row.chunks_exact_mut(l).enumerate() {
+        for cy in 0..p.block {
+            let src = ((by + cy) * cells_x + bx) * p.bins;
+            v[cy * run..(cy + 1) * run].copy_from_slice(&cells[src..src + run]);
+        }
+        l2_hys(v, eps2, p.clip);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn block_row_avx2(
+    cells: &[f32],
+    cells_x: usize,
+    p: &HogParams,
+    by: usize,
+    eps2: f32,
+    row: &mut [f32],
+) {
+    block_row_impl(cells, cells_x, p, by, eps2, row);
+}
+
+/// [`block_row_impl`] compiled for AVX2+FMA when the CPU has them.
+fn block_row(cells: &[f32], cells_x: usize, p: &HogParams, by: usize, eps2: f32, row: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if crate::simd::has_avx2() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked above).
+            unsafe { block_row_avx2(cells, cells_x, p, by, eps2, row) };
+            return;
+        }
+    }
+    block_row_impl(cells, cells_x, p, by, eps2, row);
 }
 
 /// Per-column spatial interpolation: padded left cell index and right weight.
@@ -332,8 +387,6 @@ struct Scratch {
     planes: Vec<f32>,
     /// Which image row each of the three slots holds.
     slot_row: [usize; 3],
-    gx: Vec<f32>,
-    gy: Vec<f32>,
     bin0: Vec<u32>,
     bin1: Vec<u32>,
     w0: Vec<f32>,
@@ -342,8 +395,50 @@ struct Scratch {
     acc: Vec<f32>,
 }
 
+/// Runs [`band_impl`] compiled for AVX2+FMA when the CPU has them.
 #[allow(clippy::too_many_arguments)]
 fn compute_band(
+    img: &RgbImage,
+    p: &HogParams,
+    cols: &ColumnTable,
+    o: Orient,
+    cells_x: usize,
+    cells_y: usize,
+    r0: usize,
+    rows: usize,
+    out: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if crate::simd::has_avx2() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked above).
+            unsafe { band_avx2(img, p, cols, o, cells_x, cells_y, r0, rows, out) };
+            return;
+        }
+    }
+    band_impl(img, p, cols, o, cells_x, cells_y, r0, rows, out);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn band_avx2(
+    img: &RgbImage,
+    p: &HogParams,
+    cols: &ColumnTable,
+    o: Orient,
+    cells_x: usize,
+    cells_y: usize,
+    r0: usize,
+    rows: usize,
+    out: &mut [f32],
+) {
+    band_impl(img, p, cols, o, cells_x, cells_y, r0, rows, out);
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn band_impl(
     img: &RgbImage,
     p: &HogParams,
     cols: &ColumnTable,
@@ -364,8 +459,6 @@ fn compute_band(
     let mut s = Scratch {
         planes: vec![0f32; 9 * (width + 2)],
         slot_row: [usize::MAX; 3],
-        gx: vec![0f32; width],
-        gy: vec![0f32; width],
         bin0: vec![0u32; width],
         bin1: vec![0u32; width],
         w0: vec![0f32; width],
@@ -381,8 +474,7 @@ fn compute_band(
         let w_down = v - vf;
         // Local row of the upper target cell: global (vf) - (r0 - 1).
         let local = (vf as i64 - r0 as i64 + 1) as usize;
-        gradient_row(img, y, img_h, width, &mut s);
-        orient_row(o, &mut s);
+        gradient_orient_row(img, y, img_h, width, o, &mut s);
         s.acc.fill(0.0);
         vote_row(cols, bins, &mut s);
         let up = &mut hist[local * padded_row..(local + 1) * padded_row];
@@ -396,7 +488,7 @@ fn compute_band(
     }
 }
 
-#[inline]
+#[inline(always)]
 fn axpy(dst: &mut [f32], src: &[f32], a: f32) {
     for (d, s) in dst.iter_mut().zip(src) {
         *d += a * s;
@@ -404,6 +496,7 @@ fn axpy(dst: &mut [f32], src: &[f32], a: f32) {
 }
 
 /// Loads image row `y` into its plane slot (`y % 3`) unless already there; returns the slot.
+#[inline(always)]
 fn load_row(img: &RgbImage, y: usize, width: usize, s: &mut Scratch) -> usize {
     let k = y % 3;
     if s.slot_row[k] == y {
@@ -433,39 +526,80 @@ fn load_row(img: &RgbImage, y: usize, width: usize, s: &mut Scratch) -> usize {
     k
 }
 
-/// Centred gradients of row `y` on the channel of largest magnitude into `s.gx`, `s.gy`.
-fn gradient_row(img: &RgbImage, y: usize, img_h: usize, width: usize, s: &mut Scratch) {
+/// Centred gradients of row `y` on the channel of largest magnitude, their
+/// magnitudes and angles, turned into two bins and two weights per pixel
+/// (`s.bin0/bin1`, `s.w0/w1`). One branch-free pass so it vectorises.
+#[inline(always)]
+fn gradient_orient_row(
+    img: &RgbImage,
+    y: usize,
+    img_h: usize,
+    width: usize,
+    o: Orient,
+    s: &mut Scratch,
+) {
+    use std::f32::consts::{FRAC_PI_2, PI, TAU};
     let ym = y.saturating_sub(1);
     let yp = (y + 1).min(img_h - 1);
     let kc = load_row(img, y, width, s);
     let km = load_row(img, ym, width, s);
     let kp = load_row(img, yp, width, s);
     let stride = width + 2;
-    let pl = |k: usize, ch: usize| (k * 3 + ch) * stride;
     let planes = &s.planes;
-    let gx = &mut s.gx;
-    let gy = &mut s.gy;
-    // Channel 0 initialises, channels 1 and 2 replace it when stronger.
-    for ch in 0..3 {
-        let c = &planes[pl(kc, ch)..pl(kc, ch) + stride];
-        let m = &planes[pl(km, ch) + 1..pl(km, ch) + 1 + width];
-        let p = &planes[pl(kp, ch) + 1..pl(kp, ch) + 1 + width];
-        let left = &c[..width];
-        let right = &c[2..width + 2];
-        if ch == 0 {
-            for x in 0..width {
-                gx[x] = right[x] - left[x];
-                gy[x] = p[x] - m[x];
-            }
-        } else {
-            for x in 0..width {
-                let dx = right[x] - left[x];
-                let dy = p[x] - m[x];
-                let better = dx * dx + dy * dy > gx[x] * gx[x] + gy[x] * gy[x];
-                gx[x] = if better { dx } else { gx[x] };
-                gy[x] = if better { dy } else { gy[x] };
-            }
-        }
+    let row = |k: usize, ch: usize, off: usize| {
+        let b = (k * 3 + ch) * stride + off;
+        &planes[b..b + width]
+    };
+    let (l0, l1, l2) = (row(kc, 0, 0), row(kc, 1, 0), row(kc, 2, 0));
+    let (r0, r1, r2) = (row(kc, 0, 2), row(kc, 1, 2), row(kc, 2, 2));
+    let (u0, u1, u2) = (row(km, 0, 1), row(km, 1, 1), row(km, 2, 1));
+    let (d0, d1, d2) = (row(kp, 0, 1), row(kp, 1, 1), row(kp, 2, 1));
+    let b0 = &mut s.bin0[..width];
+    let b1 = &mut s.bin1[..width];
+    let w0 = &mut s.w0[..width];
+    let w1 = &mut s.w1[..width];
+    let nb = o.bins as f32;
+    let nbi = o.bins as i32;
+    for x in 0..width {
+        let (mut dx, mut dy) = (r0[x] - l0[x], d0[x] - u0[x]);
+        let mut m2 = dx * dx + dy * dy;
+        let (ex, ey) = (r1[x] - l1[x], d1[x] - u1[x]);
+        let e2 = ex * ex + ey * ey;
+        let better = e2 > m2;
+        dx = if better { ex } else { dx };
+        dy = if better { ey } else { dy };
+        m2 = if better { e2 } else { m2 };
+        let (ex, ey) = (r2[x] - l2[x], d2[x] - u2[x]);
+        let e2 = ex * ex + ey * ey;
+        let better = e2 > m2;
+        dx = if better { ex } else { dx };
+        dy = if better { ey } else { dy };
+        m2 = if better { e2 } else { m2 };
+        let mag = m2.sqrt();
+        let ax = dx.abs();
+        let ay = dy.abs();
+        let mn = ax.min(ay);
+        let mx = ax.max(ay).max(TINY);
+        let mut a = atan01(mn / mx);
+        a = if ay > ax { FRAC_PI_2 - a } else { a };
+        a = if dx < 0.0 { PI - a } else { a }; // [0, pi] on the half plane dy >= 0
+                                               // Signed: reflect to (pi, 2 pi) below the x axis. Unsigned: (dx, dy)
+                                               // and (-dx, -dy) are one orientation, fold to [0, pi].
+        let below = if o.signed { TAU - a } else { PI - a };
+        let theta = if dy < 0.0 { below } else { a };
+        // pos lies in [nb - 0.5, 2 nb - 0.5]. Rounding pos - 0.5 to an
+        // integer by the 2^23 trick (a plain bit cast, unlike a saturating
+        // `as i32`) gives floor(pos), or at exact integers pos - 1 with f = 1,
+        // which votes the same.
+        let pos = theta * o.per_rad - 0.5 + nb;
+        let fi = ((pos - 0.5 + ROUND_MAGIC).to_bits() as i32) - ROUND_MAGIC.to_bits() as i32;
+        let f = pos - fi as f32;
+        let i0 = if fi >= nbi { fi - nbi } else { fi };
+        let i1 = if i0 + 1 >= nbi { i0 + 1 - nbi } else { i0 + 1 };
+        b0[x] = i0 as u32;
+        b1[x] = i1 as u32;
+        w0[x] = mag * (1.0 - f);
+        w1[x] = mag * f;
     }
 }
 
@@ -476,54 +610,11 @@ fn atan01(t: f32) -> f32 {
     t * (0.999_866 + t2 * (-0.330_299_5 + t2 * (0.180_141 + t2 * (-0.085_133 + t2 * 0.020_835_1))))
 }
 
-/// Angle and magnitude of every gradient of the row into bins and weights.
-fn orient_row(o: Orient, s: &mut Scratch) {
-    use std::f32::consts::{FRAC_PI_2, PI, TAU};
-    let nb = o.bins as f32;
-    let n = s.gx.len();
-    let (gx, gy) = (&s.gx[..n], &s.gy[..n]);
-    let (b0, b1) = (&mut s.bin0[..n], &mut s.bin1[..n]);
-    let (w0, w1) = (&mut s.w0[..n], &mut s.w1[..n]);
-    for x in 0..n {
-        let (dx, dy) = (gx[x], gy[x]);
-        let mag = (dx * dx + dy * dy).sqrt();
-        let ax = dx.abs();
-        let ay = dy.abs();
-        let mn = ax.min(ay);
-        let mx = ax.max(ay).max(TINY);
-        let mut a = atan01(mn / mx);
-        a = if ay > ax { FRAC_PI_2 - a } else { a };
-        a = if dx < 0.0 { PI - a } else { a }; // [0, pi] for the half plane dy >= 0
-        let theta = if o.signed {
-            if dy < 0.0 {
-                TAU - a
-            } else {
-                a
-            }
-        } else if dy < 0.0 {
-            // Unsigned: (dx, dy) and (-dx, -dy) are the same orientation.
-            PI - a
-        } else {
-            a
-        };
-        let pos = theta * o.per_rad - 0.5;
-        let fl = pos.floor();
-        let f = pos - fl;
-        let mut i0 = fl + if fl < 0.0 { nb } else { 0.0 };
-        i0 = if i0 >= nb { i0 - nb } else { i0 };
-        let mut i1 = i0 + 1.0;
-        i1 = if i1 >= nb { i1 - nb } else { i1 };
-        b0[x] = i0 as u32;
-        b1[x] = i1 as u32;
-        w0[x] = mag * (1.0 - f);
-        w1[x] = mag * f;
-    }
-}
-
 /// Scatters the row's votes into `s.acc` with linear interpolation in x.
+#[inline(always)]
 fn vote_row(cols: &ColumnTable, bins: usize, s: &mut Scratch) {
     let acc = &mut s.acc;
-    let n = s.gx.len();
+    let n = s.w0.len();
     for x in 0..n {
         let base = cols.cell[x] as usize * bins;
         let wr = cols.w_right[x];

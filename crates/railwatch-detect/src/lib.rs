@@ -16,6 +16,10 @@ pub mod mining;
 pub mod nms;
 pub mod pyramid;
 pub mod rng;
+pub mod simd;
+pub mod svm;
+pub mod svm_detector;
+pub mod train;
 pub mod window;
 
 pub use detector::Detector;
@@ -24,4 +28,6 @@ pub use hog::{HogGrid, HogParams};
 pub use mining::{SampleConfig, WindowSamples};
 pub use nms::{nms, NmsConfig};
 pub use pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
+pub use svm_detector::{CvScore, SvmDetector};
+pub use train::{train_svm, SvmTrainConfig, TrainReport};
 pub use window::{WindowPos, WindowShape};

@@ -359,6 +359,8 @@ pub struct HardNegatives {
     pub samples: WindowSamples,
     /// Their scores, row by row.
     pub scores: Vec<f32>,
+    /// Their window positions in their image's pyramid, row by row.
+    pub positions: Vec<WindowPos>,
     /// False-positive windows above the threshold in all images, kept or not.
     pub total_false_positives: usize,
 }
@@ -382,7 +384,8 @@ where
     F: Fn(&HogGrid, usize, usize) -> f32 + Sync,
 {
     let dim = window.descriptor_len(hog);
-    let parts: Vec<(WindowSamples, Vec<f32>, usize)> = images
+    type Part = (WindowSamples, Vec<f32>, Vec<WindowPos>, usize);
+    let parts: Vec<Part> = images
         .par_iter()
         .enumerate()
         .map(|(i, li)| {
@@ -404,16 +407,18 @@ where
                 sc.push(w.score);
             }
             progress.inc(1);
-            (s, sc, count)
+            let pos = wins.iter().map(|w| w.pos).collect();
+            (s, sc, pos, count)
         })
         .collect();
     let mut out = HardNegatives {
         samples: WindowSamples::new(dim),
         ..HardNegatives::default()
     };
-    for (s, sc, c) in &parts {
+    for (s, sc, pos, c) in &parts {
         out.samples.extend(s);
         out.scores.extend_from_slice(sc);
+        out.positions.extend_from_slice(pos);
         out.total_false_positives += c;
     }
     out

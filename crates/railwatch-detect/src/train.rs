@@ -1,0 +1,557 @@
+//! Training of the linear-SVM post detector.
+//!
+//! [`train_svm`]:
+//! 1. chooses the window from the training boxes (median aspect, fixed
+//!    height in cells) unless given, and the pyramid scales from the post
+//!    heights (so every post fills the window's object box at some level);
+//! 2. cuts aligned positives (plus mirrors and jitter) and random negatives;
+//! 3. mines hard negatives on all training images with the middle C of the
+//!    grid, round after round, until a round brings fewer than
+//!    [`SvmTrainConfig::mining_stop_fraction`] new ones (or the round limit);
+//! 4. picks C by k-fold cross-validation with folds *by image*: every fold
+//!    model detects posts on its held-out images (full pyramid, NMS) and C is
+//!    judged by strict-IoU F1 at the best score threshold over all held-out
+//!    images, the threshold being chosen the same way and stored;
+//! 5. trains the final model on everything with the chosen C.
+//!
+//! Evaluation uses `railwatch_data::eval`. Deterministic for a seed.
+
+use std::collections::HashSet;
+
+use railwatch_core::{LabelledImage, Progress};
+use railwatch_data::eval::{best_threshold, ImageEval};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::error::DetectError;
+use crate::hog::HogParams;
+use crate::mining::{
+    mine_hard_negatives, positive_samples, random_negatives, SampleConfig, WindowSamples,
+};
+use crate::nms::NmsConfig;
+use crate::pyramid::{FeaturePyramid, PyramidConfig};
+use crate::rng::SplitMix64;
+use crate::svm::{train, LinearModel, SvmParams};
+use crate::svm_detector::{CvScore, SvmDetector};
+use crate::window::{WindowPos, WindowShape};
+
+/// Everything [`train_svm`] can be told.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct SvmTrainConfig {
+    pub hog: HogParams,
+    /// The window; `None` chooses it from the training boxes.
+    pub window: Option<WindowShape>,
+    /// Window height in cells when choosing the window.
+    pub window_cells_h: usize,
+    /// Cells of context above and below the post when choosing the window.
+    pub window_context: f32,
+    /// The pyramid; `None` derives it from the post heights.
+    pub pyramid: Option<PyramidConfig>,
+    /// Levels per octave of a derived pyramid.
+    pub scales_per_octave: usize,
+    /// Largest upsampling of a derived pyramid.
+    pub max_upscale: f32,
+    pub samples: SampleConfig,
+    /// Solver parameters; `c` is replaced by the cross-validated choice.
+    pub svm: SvmParams,
+    /// The values of C tried.
+    pub c_grid: Vec<f32>,
+    /// Cross-validation folds (by image).
+    pub folds: usize,
+    /// At most this many hard-negative mining rounds.
+    pub mining_rounds: usize,
+    /// Stop mining when a round adds fewer new hard negatives than this fraction of all negatives.
+    pub mining_stop_fraction: f32,
+    /// Windows scoring above this margin are hard-negative candidates.
+    pub hard_margin: f32,
+    /// Held-out detections are collected down to this score for threshold selection.
+    pub cv_floor: f32,
+    pub nms: NmsConfig,
+    /// IoU of the strict match used to judge C and the threshold.
+    pub iou: f32,
+}
+
+impl Default for SvmTrainConfig {
+    fn default() -> Self {
+        Self {
+            hog: HogParams {
+                cell: 4,
+                ..HogParams::default()
+            },
+            window: None,
+            window_cells_h: 6,
+            window_context: 1.0,
+            pyramid: None,
+            scales_per_octave: 4,
+            max_upscale: 2.0,
+            samples: SampleConfig::default(),
+            svm: SvmParams::default(),
+            c_grid: vec![0.003, 0.01, 0.03, 0.1],
+            folds: 3,
+            mining_rounds: 3,
+            mining_stop_fraction: 0.05,
+            hard_margin: -1.0,
+            cv_floor: -1.0,
+            nms: NmsConfig::default(),
+            iou: 0.5,
+        }
+    }
+}
+
+/// One hard-negative mining round.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MiningRound {
+    /// Hard negatives added (new windows).
+    pub added: usize,
+    /// False-positive windows above the margin in all images.
+    pub false_positives: usize,
+    /// Negatives in the training set after the round.
+    pub negatives: usize,
+}
+
+/// What [`train_svm`] did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainReport {
+    pub images: usize,
+    pub posts: usize,
+    /// Posts not used (too small, or window leaving the image).
+    pub skipped_posts: usize,
+    /// Positive windows (with mirrors and jitter).
+    pub positives: usize,
+    pub random_negatives: usize,
+    pub hard_negatives: usize,
+    pub rounds: Vec<MiningRound>,
+    pub window: WindowShape,
+    pub pyramid: PyramidConfig,
+    /// Cross-validation result per C.
+    pub cv: Vec<CvScore>,
+    pub chosen_c: f32,
+    pub threshold: f32,
+    /// Solver passes of the final model.
+    pub final_passes: usize,
+}
+
+/// Trains a linear-SVM detector on `images` (see the module documentation).
+///
+/// # Errors
+/// [`DetectError::NoTrainingData`] when there are no images or no usable
+/// posts; [`DetectError::InvalidConfig`] for an empty C grid, invalid HOG
+/// parameters or an invalid given window/pyramid.
+pub fn train_svm(
+    images: &[LabelledImage],
+    cfg: &SvmTrainConfig,
+    progress: &dyn Progress,
+) -> Result<(SvmDetector, TrainReport), DetectError> {
+    validate_config(cfg)?;
+    if images.is_empty() {
+        return Err(DetectError::NoTrainingData("no training images".into()));
+    }
+    let hog = cfg.hog;
+    let usable: Vec<_> = images
+        .iter()
+        .flat_map(|i| i.posts.iter())
+        .filter(|b| b.is_valid() && b.h >= cfg.samples.min_post_height)
+        .copied()
+        .collect();
+    if usable.is_empty() {
+        return Err(DetectError::NoTrainingData(format!(
+            "no post of at least {} px height in {} images",
+            cfg.samples.min_post_height,
+            images.len()
+        )));
+    }
+    let window = match cfg.window {
+        Some(w) => w,
+        None => WindowShape::from_boxes(&usable, cfg.window_cells_h, cfg.window_context)
+            .ok_or_else(|| {
+                DetectError::InvalidConfig(format!(
+                    "no window of {} cells with {} cells of context",
+                    cfg.window_cells_h, cfg.window_context
+                ))
+            })?,
+    };
+    if !window.is_valid(&hog) {
+        return Err(DetectError::InvalidConfig(format!(
+            "window {window:?} is invalid"
+        )));
+    }
+    let pyramid = match cfg.pyramid {
+        Some(p) => p,
+        None => derived_pyramid(cfg, &window, &usable),
+    };
+    progress.message(&format!(
+        "window {}x{} cells (aspect {:.3}), scales {:.3}..{:.3}",
+        window.cells_w, window.cells_h, window.aspect, pyramid.min_scale, pyramid.max_scale
+    ));
+
+    // Positives and random negatives.
+    progress.start("positives", 0);
+    let (pos, skipped) = positive_samples(images, &hog, &window, &cfg.samples);
+    progress.finish();
+    if pos.is_empty() {
+        return Err(DetectError::NoTrainingData(format!(
+            "all {} posts were skipped (too small or at the image border)",
+            usable.len()
+        )));
+    }
+    progress.start("random negatives", images.len() as u64);
+    let neg_parts: Vec<WindowSamples> = images
+        .par_iter()
+        .enumerate()
+        .map(|(i, li)| {
+            let pyr = FeaturePyramid::build(&li.image, &hog, &pyramid);
+            let n = random_negatives(li, i, &pyr, &window, &cfg.samples);
+            progress.inc(1);
+            n
+        })
+        .collect();
+    progress.finish();
+    let mut neg = WindowSamples::new(pos.dim);
+    for n in &neg_parts {
+        neg.extend(n);
+    }
+    let random_count = neg.len();
+
+    // Hard-negative mining with the middle C.
+    let mut grid = cfg.c_grid.clone();
+    grid.sort_by(f32::total_cmp);
+    grid.dedup();
+    let c_mid = grid[grid.len() / 2];
+    let params_for = |c: f32| SvmParams { c, ..cfg.svm };
+    let mut seen: HashSet<(usize, WindowPos)> = HashSet::new();
+    let mut rounds = Vec::new();
+    for round in 0..cfg.mining_rounds {
+        let m = fit(&pos, &neg, &params_for(c_mid));
+        let det = assemble(&hog, &window, &pyramid, cfg, &m, params_for(c_mid), 0.0);
+        progress.start(
+            &format!("hard negatives, round {}", round + 1),
+            images.len() as u64,
+        );
+        let score = |g: &crate::hog::HogGrid, cx: usize, cy: usize| det.score_window(g, cx, cy);
+        let hn = mine_hard_negatives(
+            images,
+            &hog,
+            &pyramid,
+            &window,
+            &cfg.samples,
+            cfg.hard_margin,
+            &score,
+            progress,
+        );
+        progress.finish();
+        let mut added = 0;
+        for k in 0..hn.samples.len() {
+            let key = (hn.samples.image[k], hn.positions[k]);
+            if seen.insert(key) {
+                neg.push(hn.samples.row(k), hn.samples.image[k]);
+                added += 1;
+            }
+        }
+        rounds.push(MiningRound {
+            added,
+            false_positives: hn.total_false_positives,
+            negatives: neg.len(),
+        });
+        progress.message(&format!(
+            "mining round {}: {added} new hard negatives ({} false positives above margin)",
+            round + 1,
+            hn.total_false_positives
+        ));
+        if (added as f32) < cfg.mining_stop_fraction * neg.len() as f32 {
+            break;
+        }
+    }
+
+    // Cross-validation over C, folds by image.
+    let cv = cross_validate(
+        images, &pos, &neg, &grid, cfg, &hog, &window, &pyramid, progress,
+    );
+    let best = cv
+        .iter()
+        .copied()
+        .fold(None::<CvScore>, |b, s| match b {
+            Some(b) if b.f1 >= s.f1 => Some(b),
+            _ => Some(s),
+        })
+        .ok_or_else(|| DetectError::InvalidConfig("empty C grid".into()))?;
+    progress.message(&format!(
+        "chosen C = {} (CV F1 {:.3}, threshold {:.3})",
+        best.c, best.f1, best.threshold
+    ));
+
+    // Final model.
+    let params = params_for(best.c);
+    let m = fit(&pos, &neg, &params);
+    let mut det = assemble(&hog, &window, &pyramid, cfg, &m, params, best.threshold);
+    det.cv = cv.clone();
+    det.validate()?;
+    let report = TrainReport {
+        images: images.len(),
+        posts: images.iter().map(|i| i.posts.len()).sum(),
+        skipped_posts: skipped,
+        positives: pos.len(),
+        random_negatives: random_count,
+        hard_negatives: neg.len() - random_count,
+        rounds,
+        window,
+        pyramid,
+        cv,
+        chosen_c: best.c,
+        threshold: best.threshold,
+        final_passes: m.passes,
+    };
+    Ok((det, report))
+}
+
+fn validate_config(cfg: &SvmTrainConfig) -> Result<(), DetectError> {
+    if !cfg.hog.is_valid() {
+        return Err(DetectError::InvalidConfig(format!(
+            "HOG parameters {:?}",
+            cfg.hog
+        )));
+    }
+    if cfg.c_grid.is_empty() || cfg.c_grid.iter().any(|c| !(c.is_finite() && *c > 0.0)) {
+        return Err(DetectError::InvalidConfig(format!(
+            "C grid {:?} must be non-empty and positive",
+            cfg.c_grid
+        )));
+    }
+    if let Some(p) = cfg.pyramid {
+        if !p.is_valid() {
+            return Err(DetectError::InvalidConfig(format!("pyramid {p:?}")));
+        }
+    }
+    Ok(())
+}
+
+fn derived_pyramid(
+    cfg: &SvmTrainConfig,
+    window: &WindowShape,
+    posts: &[railwatch_core::BBox],
+) -> PyramidConfig {
+    let min_h = posts.iter().map(|b| b.h).fold(f32::INFINITY, f32::min);
+    let max_h = posts.iter().map(|b| b.h).fold(0f32, f32::max);
+    let mut p = PyramidConfig::for_object_heights(
+        window.object_height_px(cfg.hog.cell),
+        min_h,
+        max_h,
+        cfg.scales_per_octave,
+    );
+    p.max_scale = p.max_scale.min(cfg.max_upscale);
+    p.min_scale = p.min_scale.min(p.max_scale);
+    p
+}
+
+/// Trains on positives and negatives.
+fn fit(pos: &WindowSamples, neg: &WindowSamples, p: &SvmParams) -> LinearModel {
+    let mut rows = Vec::with_capacity(pos.data.len() + neg.data.len());
+    rows.extend_from_slice(&pos.data);
+    rows.extend_from_slice(&neg.data);
+    let mut labels = vec![true; pos.len()];
+    labels.resize(pos.len() + neg.len(), false);
+    train(&rows, pos.dim, &labels, p)
+}
+
+fn assemble(
+    hog: &HogParams,
+    window: &WindowShape,
+    pyramid: &PyramidConfig,
+    cfg: &SvmTrainConfig,
+    m: &LinearModel,
+    svm: SvmParams,
+    threshold: f32,
+) -> SvmDetector {
+    SvmDetector {
+        hog: *hog,
+        window: *window,
+        pyramid: *pyramid,
+        weights: m.weights.clone(),
+        bias: m.bias,
+        threshold,
+        nms: cfg.nms,
+        subcell: true,
+        svm,
+        samples: cfg.samples,
+        cv: Vec::new(),
+    }
+}
+
+/// Strict-F1 cross-validation of every C in `grid`.
+#[allow(clippy::too_many_arguments)]
+fn cross_validate(
+    images: &[LabelledImage],
+    pos: &WindowSamples,
+    neg: &WindowSamples,
+    grid: &[f32],
+    cfg: &SvmTrainConfig,
+    hog: &HogParams,
+    window: &WindowShape,
+    pyramid: &PyramidConfig,
+    progress: &dyn Progress,
+) -> Vec<CvScore> {
+    let n = images.len();
+    let k = cfg.folds.clamp(1, n.max(1));
+    // Fold of every image: a seeded shuffle dealt round-robin.
+    let mut order: Vec<usize> = (0..n).collect();
+    SplitMix64::new(cfg.samples.seed ^ 0xF01D).shuffle(&mut order);
+    let mut fold = vec![0usize; n];
+    for (rank, &i) in order.iter().enumerate() {
+        fold[i] = rank % k;
+    }
+    // With one fold there is no held-out data: evaluate in-sample.
+    let held_out = |f: usize, img: usize| k > 1 && fold[img] == f;
+    progress.start("cross-validation: training", (k * grid.len()) as u64);
+    let jobs: Vec<(usize, usize)> = (0..k)
+        .flat_map(|f| (0..grid.len()).map(move |c| (f, c)))
+        .collect();
+    let models: Vec<SvmDetector> = jobs
+        .par_iter()
+        .map(|&(f, c)| {
+            let p = pos.filter_images(|i| !held_out(f, i));
+            let q = neg.filter_images(|i| !held_out(f, i));
+            let params = SvmParams {
+                c: grid[c],
+                ..cfg.svm
+            };
+            let m = fit(&p, &q, &params);
+            progress.inc(1);
+            assemble(hog, window, pyramid, cfg, &m, params, cfg.cv_floor)
+        })
+        .collect();
+    progress.finish();
+    progress.start("cross-validation: detecting", n as u64);
+    // evals[i][c]: held-out detections of image i by the fold model with C = grid[c].
+    let evals: Vec<Vec<ImageEval>> = images
+        .par_iter()
+        .enumerate()
+        .map(|(i, li)| {
+            let pyr = FeaturePyramid::build(&li.image, hog, pyramid);
+            let f = fold[i];
+            let out = (0..grid.len())
+                .map(|c| {
+                    let d = models[f * grid.len() + c].detect_with_threshold(&pyr, cfg.cv_floor);
+                    ImageEval {
+                        gt: li.posts.clone(),
+                        ignored: li.ignored.clone(),
+                        dets: d.iter().map(|d| (d.bbox, d.score)).collect(),
+                    }
+                })
+                .collect();
+            progress.inc(1);
+            out
+        })
+        .collect();
+    progress.finish();
+    (0..grid.len())
+        .map(|c| {
+            let per: Vec<ImageEval> = evals.iter().map(|e| e[c].clone()).collect();
+            let (t, m) = best_threshold(&per, cfg.iou);
+            // No true positive at any threshold: fall back to the SVM's own boundary.
+            let threshold = if m.strict.tp == 0 { 0.0 } else { t };
+            CvScore {
+                c: grid[c],
+                f1: m.strict.f1,
+                precision: m.strict.precision,
+                recall: m.strict.recall,
+                threshold,
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::detector::Detector;
+    use image::{Rgb, RgbImage};
+    use railwatch_core::{BBox, NoProgress};
+    use railwatch_data::eval::evaluate;
+
+    /// A textured scene with dark posts on a light slab band, posts 4 x 20 px.
+    fn scene(seed: u64, w: u32, h: u32) -> LabelledImage {
+        let mut g = SplitMix64::new(seed);
+        let mut img = RgbImage::from_fn(w, h, |x, y| {
+            let v = ((x / 3 + y / 5) % 23) as u8 + (((x * 13) ^ (y * 29)) % 17) as u8;
+            Rgb([120 + v, 125 + v, 130 + v])
+        });
+        let mut posts = Vec::new();
+        let rows = h / 50;
+        for r in 0..rows {
+            let y0 = 12 + r * 50;
+            let mut x = 10 + g.below(20) as u32;
+            while x + 10 < w {
+                let (pw, ph) = (3 + g.below(3) as u32, 18 + g.below(6) as u32);
+                for y in y0..y0 + ph {
+                    for xx in x..x + pw {
+                        img.put_pixel(xx, y, Rgb([35, 30, 25]));
+                    }
+                }
+                // A rail on top, and distractor speckles.
+                posts.push(BBox::new(x as f32, y0 as f32, pw as f32, ph as f32));
+                x += 24 + g.below(16) as u32;
+            }
+            for xx in 0..w {
+                img.put_pixel(xx, y0 + 26, Rgb([60, 60, 60]));
+            }
+        }
+        LabelledImage {
+            image_id: seed,
+            image: img,
+            posts,
+            ignored: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn trains_a_detector_that_finds_bars() {
+        let train: Vec<LabelledImage> = (0..6).map(|s| scene(s, 240, 160)).collect();
+        let cfg = SvmTrainConfig {
+            c_grid: vec![0.01, 0.1],
+            mining_rounds: 2,
+            scales_per_octave: 2,
+            ..SvmTrainConfig::default()
+        };
+        let (det, rep) = train_svm(&train, &cfg, &NoProgress).unwrap();
+        det.validate().unwrap();
+        assert_eq!(rep.cv.len(), 2);
+        assert!(rep.positives > 0 && rep.hard_negatives > 0);
+        let test = scene(99, 240, 160);
+        let dets = det.detect(&test.image);
+        let m = evaluate(
+            &[ImageEval {
+                gt: test.posts.clone(),
+                ignored: vec![],
+                dets: dets.iter().map(|d| (d.bbox, d.score)).collect(),
+            }],
+            0.5,
+        );
+        assert!(m.strict.f1 > 0.6, "{:?} / report {rep:?}", m.strict);
+        // Deterministic.
+        let (det2, _) = train_svm(&train, &cfg, &NoProgress).unwrap();
+        assert_eq!(det, det2);
+    }
+
+    #[test]
+    fn rejects_empty_training_sets() {
+        let cfg = SvmTrainConfig::default();
+        assert!(matches!(
+            train_svm(&[], &cfg, &NoProgress),
+            Err(DetectError::NoTrainingData(_))
+        ));
+        let mut s = scene(1, 100, 60);
+        s.posts.clear();
+        assert!(matches!(
+            train_svm(&[s], &cfg, &NoProgress),
+            Err(DetectError::NoTrainingData(_))
+        ));
+        let bad = SvmTrainConfig {
+            c_grid: vec![],
+            ..SvmTrainConfig::default()
+        };
+        assert!(matches!(
+            train_svm(&[scene(1, 100, 60)], &bad, &NoProgress),
+            Err(DetectError::InvalidConfig(_))
+        ));
+    }
+}
