@@ -222,7 +222,12 @@ impl Dataset {
 
     /// The next free annotation id (one more than the largest in use).
     pub fn next_annotation_id(&self) -> u64 {
-        self.annotations.iter().map(|a| a.id).max().unwrap_or(0) + 1
+        self.annotations
+            .iter()
+            .map(|a| a.id)
+            .max()
+            .unwrap_or(0)
+            .saturating_add(1)
     }
 }
 
