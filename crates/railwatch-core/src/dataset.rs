@@ -105,13 +105,18 @@ fn de_flag<'de, D: Deserializer<'de>>(d: D) -> Result<bool, D::Error> {
     match v {
         Value::Null => Ok(false),
         Value::Bool(b) => Ok(b),
-        Value::Number(n) => match n.as_f64() {
-            Some(x) if x == 0.0 => Ok(false),
-            Some(x) if x == 1.0 => Ok(true),
-            _ => Err(serde::de::Error::custom(format!(
-                "flag must be 0 or 1, got {n}"
-            ))),
-        },
+        Value::Number(n) => {
+            let x = n.as_f64();
+            if x == Some(0.0) {
+                Ok(false)
+            } else if x == Some(1.0) {
+                Ok(true)
+            } else {
+                Err(serde::de::Error::custom(format!(
+                    "flag must be 0 or 1, got {n}"
+                )))
+            }
+        }
         other => Err(serde::de::Error::custom(format!(
             "flag must be 0, 1, true or false, got {other}"
         ))),
