@@ -115,17 +115,34 @@ impl BBox {
         self.intersection(other).is_some()
     }
 
-    /// Intersection over union, in `[0, 1]`; 0 when either box is empty.
+    /// Intersection over union, in `[0, 1]`; 0 when either box is empty, 1 for identical boxes.
+    ///
+    /// Computed in `f64` so that boxes far from the origin keep their precision.
     pub fn iou(&self, other: &BBox) -> f32 {
-        let inter = self.intersection(other).map_or(0.0, |b| b.area());
-        if inter <= 0.0 {
+        if self.area() <= 0.0 || other.area() <= 0.0 {
             return 0.0;
         }
-        let union = self.area() + other.area() - inter;
+        if self == other {
+            return 1.0;
+        }
+        let (ax0, ay0, aw, ah) = (self.x as f64, self.y as f64, self.w as f64, self.h as f64);
+        let (bx0, by0, bw, bh) = (
+            other.x as f64,
+            other.y as f64,
+            other.w as f64,
+            other.h as f64,
+        );
+        let iw = (ax0 + aw).min(bx0 + bw) - ax0.max(bx0);
+        let ih = (ay0 + ah).min(by0 + bh) - ay0.max(by0);
+        if iw <= 0.0 || ih <= 0.0 {
+            return 0.0;
+        }
+        let inter = iw * ih;
+        let union = aw * ah + bw * bh - inter;
         if union <= 0.0 {
             0.0
         } else {
-            (inter / union).clamp(0.0, 1.0)
+            (inter / union).clamp(0.0, 1.0) as f32
         }
     }
 
