@@ -175,9 +175,10 @@ pub enum SynthError {
 impl SynthConfig {
     /// Checks sizes and ranges.
     pub fn validate(&self) -> Result<(), SynthError> {
-        if self.width < 64 || self.height < 64 || self.width > 8192 || self.height > 8192 {
+        // The multisampled frame takes 80 bytes a pixel: keep it within ~1.3 GB.
+        if self.width < 64 || self.height < 64 || self.width > 4096 || self.height > 4096 {
             return Err(SynthError::Config(format!(
-                "image size {}x{} outside 64..8192",
+                "image size {}x{} outside 64..4096",
                 self.width, self.height
             )));
         }
@@ -195,8 +196,8 @@ impl SynthConfig {
 ///
 /// Panics never; invalid sizes are clamped by the caller's [`SynthConfig::validate`].
 pub fn render_sample(cfg: &SynthConfig, split: Split, index: u64) -> Sample {
-    let width = cfg.width.clamp(16, 8192);
-    let height = cfg.height.clamp(16, 8192);
+    let width = cfg.width.clamp(16, 4096);
+    let height = cfg.height.clamp(16, 4096);
     let knobs = cfg.style.knobs();
     let mut rng = Rng::from_keys(&[cfg.seed, split.key(), index]);
     let b = building::BuildingSpec::sample(&mut rng.fork(10));
