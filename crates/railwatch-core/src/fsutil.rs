@@ -9,6 +9,10 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// Permission bits of every output file (`rw-r--r--`), as a plain `File::create` would give.
+#[cfg(unix)]
+const OUTPUT_MODE: u32 = 0o644;
+
 /// Why an output could not be written.
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: cannot write: {source}")]
@@ -81,6 +85,15 @@ impl AtomicFile {
             path: path.clone(),
             source,
         };
+        #[cfg(unix)]
+        {
+            // Temporary files are created 0600; outputs are ordinary files others may read.
+            use std::os::unix::fs::PermissionsExt;
+            self.tmp
+                .as_file()
+                .set_permissions(std::fs::Permissions::from_mode(OUTPUT_MODE))
+                .map_err(err)?;
+        }
         self.tmp.as_file().sync_all().map_err(err)?;
         self.tmp.persist(&path).map_err(|e| err(e.error))?;
         Ok(())
@@ -119,5 +132,11 @@ mod tests {
         assert_eq!(leftovers.len(), 1, "temporary file removed on drop");
         write_atomic(&p, b"new").unwrap();
         assert_eq!(std::fs::read(&p).unwrap(), b"new");
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, 0o644, "outputs are readable by others");
+        }
     }
 }
