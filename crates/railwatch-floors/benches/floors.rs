@@ -61,7 +61,11 @@ fn analyze_640x480(b: divan::Bencher) {
 
 #[divan::bench(sample_count = 10)]
 fn analyze_3840x2160(b: divan::Bencher) {
-    let img = load(&["drone-facade", "images", "001_new_bakul3_001_000100.jpg"], 3840, 2160);
+    let img = load(
+        &["drone-facade", "images", "001_new_bakul3_001_000100.jpg"],
+        3840,
+        2160,
+    );
     let params = FloorParams::default();
     b.bench(|| analyze(divan::black_box(&img), &params, None));
 }

@@ -24,28 +24,57 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let t0 = std::time::Instant::now();
         let a = analyze(&img, &params, None)?;
         let ms = t0.elapsed().as_secs_f64() * 1e3;
-        println!("{}: {} segments, {:.1} ms", path.display(), a.segments.len(), ms);
+        println!(
+            "{}: {} segments, {:.1} ms",
+            path.display(),
+            a.segments.len(),
+            ms
+        );
         for (i, v) in a.vanishing_points.iter().enumerate() {
-            println!("  vp{i} {:?} h=[{:.1}, {:.1}, {:.4}] support {:.0} px, {} segs", v.kind, v.vp.h[0], v.vp.h[1], v.vp.h[2], v.vp.support, v.segments);
+            println!(
+                "  vp{i} {:?} h=[{:.1}, {:.1}, {:.4}] support {:.0} px, {} segs",
+                v.kind, v.vp.h[0], v.vp.h[1], v.vp.h[2], v.vp.support, v.segments
+            );
         }
         for f in &a.floors {
-            println!("  floor ({:.1},{:.1})-({:.1},{:.1}) support {:.0}", f.p1.x, f.p1.y, f.p2.x, f.p2.y, f.support);
+            println!(
+                "  floor ({:.1},{:.1})-({:.1},{:.1}) support {:.0}",
+                f.p1.x, f.p1.y, f.p2.x, f.p2.y, f.support
+            );
         }
         let s = OUT_WIDTH as f32 / img.width() as f32;
-        let mut out = image::imageops::resize(&img, OUT_WIDTH, (img.height() as f32 * s).round() as u32, image::imageops::FilterType::Triangle);
+        let mut out = image::imageops::resize(
+            &img,
+            OUT_WIDTH,
+            (img.height() as f32 * s).round() as u32,
+            image::imageops::FilterType::Triangle,
+        );
         // Dim the photo so the overlay reads.
         for p in out.pixels_mut() {
             p.0 = p.0.map(|c| (c as u16 * 3 / 5) as u8);
         }
         let colours = [Rgb([255, 60, 60]), Rgb([60, 255, 60]), Rgb([80, 140, 255])];
         for seg in &a.segments {
-            let c = seg.vp.and_then(|k| colours.get(k).copied()).unwrap_or(Rgb([150, 150, 150]));
-            draw_line_segment_mut(&mut out, (seg.p.x * s, seg.p.y * s), (seg.q.x * s, seg.q.y * s), c);
+            let c = seg
+                .vp
+                .and_then(|k| colours.get(k).copied())
+                .unwrap_or(Rgb([150, 150, 150]));
+            draw_line_segment_mut(
+                &mut out,
+                (seg.p.x * s, seg.p.y * s),
+                (seg.q.x * s, seg.q.y * s),
+                c,
+            );
         }
         for f in &a.floors {
             for d in -1..=1 {
                 let o = d as f32;
-                draw_line_segment_mut(&mut out, (f.p1.x * s, f.p1.y * s + o), (f.p2.x * s, f.p2.y * s + o), Rgb([255, 230, 0]));
+                draw_line_segment_mut(
+                    &mut out,
+                    (f.p1.x * s, f.p1.y * s + o),
+                    (f.p2.x * s, f.p2.y * s + o),
+                    Rgb([255, 230, 0]),
+                );
             }
         }
         let name = path.file_stem().and_then(|n| n.to_str()).unwrap_or("image");

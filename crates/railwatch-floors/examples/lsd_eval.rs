@@ -52,14 +52,24 @@ fn covered(a: Point, b: Point, others: &[Segment]) -> (f32, f32) {
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let dir = PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "/work/shared/data/yud".into()));
+    let dir = PathBuf::from(
+        std::env::args()
+            .nth(1)
+            .unwrap_or_else(|| "/work/shared/data/yud".into()),
+    );
     let gt = YudGroundTruth::load(&dir)?;
-    let params = SegmentParams { min_length_frac: 0.0, ..SegmentParams::default() };
+    let params = SegmentParams {
+        min_length_frac: 0.0,
+        ..SegmentParams::default()
+    };
     let (mut rec_hit, mut rec_tot, mut pre_hit, mut pre_tot) = (0f64, 0f64, 0f64, 0f64);
     let mut times = Vec::new();
     let mut count = 0usize;
     for img in &gt.images {
-        let rgb = load_rgb(&dir.join("images").join(&img.file), &DecodeLimits::default())?;
+        let rgb = load_rgb(
+            &dir.join("images").join(&img.file),
+            &DecodeLimits::default(),
+        )?;
         let t0 = Instant::now();
         let segs = detect_segments(&rgb, &params)?;
         times.push(t0.elapsed().as_secs_f64() * 1e3);

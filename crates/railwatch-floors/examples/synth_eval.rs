@@ -17,7 +17,10 @@ use railwatch_synth::{render_sample, Split, SynthConfig};
 const FOUND_MEAN_PX: f32 = 3.0;
 const SAMPLE_STEP_PX: f32 = 8.0;
 
-fn mean_distance(gt: (railwatch_core::Point, railwatch_core::Point), det: &FloorLine) -> Option<f32> {
+fn mean_distance(
+    gt: (railwatch_core::Point, railwatch_core::Point),
+    det: &FloorLine,
+) -> Option<f32> {
     let (a, b) = gt;
     let n = ((b.x - a.x).abs() / SAMPLE_STEP_PX).ceil().max(1.0) as usize;
     let mut sum = 0.0;
@@ -30,14 +33,21 @@ fn mean_distance(gt: (railwatch_core::Point, railwatch_core::Point), det: &Floor
     Some(sum / (n + 1) as f32)
 }
 
-fn run(split: Split, n: u64, cfg: &SynthConfig, params: &FloorParams) -> (usize, usize, Vec<(Vec<FloorLine>, Vec<BBox>)>, f64) {
+fn run(
+    split: Split,
+    n: u64,
+    cfg: &SynthConfig,
+    params: &FloorParams,
+) -> (usize, usize, Vec<(Vec<FloorLine>, Vec<BBox>)>, f64) {
     let (mut found, mut total) = (0usize, 0usize);
     let mut samples = Vec::new();
     let mut ms = 0.0;
     for i in 0..n {
         let s = render_sample(cfg, split, i);
         let t0 = std::time::Instant::now();
-        let Ok(a) = analyze(&s.image, params, None) else { continue };
+        let Ok(a) = analyze(&s.image, params, None) else {
+            continue;
+        };
         ms += t0.elapsed().as_secs_f64() * 1e3;
         let gts = s.record.floor_lines().unwrap_or_default();
         let mut f_here = 0;
@@ -48,14 +58,73 @@ fn run(split: Split, n: u64, cfg: &SynthConfig, params: &FloorParams) -> (usize,
                 .iter()
                 .filter_map(|d| mean_distance((g.p1, g.p2), d))
                 .any(|m| m <= FOUND_MEAN_PX);
+            if std::env::var_os("VERBOSE").is_some() {
+                let best = a
+                    .floors
+                    .iter()
+                    .filter_map(|d| mean_distance((g.p1, g.p2), d))
+                    .fold(f32::INFINITY, f32::min);
+                println!(
+                    "    GT ({:.0},{:.0})-({:.0},{:.0}) best mean dist {best:.1}",
+                    g.p1.x, g.p1.y, g.p2.x, g.p2.y
+                );
+            }
             if ok {
                 found += 1;
                 f_here += 1;
             }
         }
-        let posts: Vec<BBox> = s.annotations.iter().filter(|a| !a.ignore).map(|a| a.bbox).collect();
+        let posts: Vec<BBox> = s
+            .annotations
+            .iter()
+            .filter(|a| !a.ignore)
+            .map(|a| a.bbox)
+            .collect();
         if std::env::var_os("VERBOSE").is_some() {
-            println!("{split} {i}: GT floors {} found {f_here}, detected {}, posts {}", gts.len(), a.floors.len(), posts.len());
+            println!(
+                "{split} {i}: GT floors {} found {f_here}, detected {}, posts {}",
+                gts.len(),
+                a.floors.len(),
+                posts.len()
+            );
+        }
+        if let Some(dir) = std::env::var_os("DUMP") {
+            let mut img = s.image.clone();
+            for g in &gts {
+                imageproc::drawing::draw_line_segment_mut(
+                    &mut img,
+                    (g.p1.x, g.p1.y),
+                    (g.p2.x, g.p2.y),
+                    image::Rgb([0, 255, 255]),
+                );
+            }
+            for d in &a.floors {
+                imageproc::drawing::draw_line_segment_mut(
+                    &mut img,
+                    (d.p1.x, d.p1.y + 1.0),
+                    (d.p2.x, d.p2.y + 1.0),
+                    image::Rgb([255, 230, 0]),
+                );
+            }
+            for sg in &a.segments {
+                let c = match sg.vp {
+                    Some(0) => image::Rgb([255, 0, 0]),
+                    Some(1) => image::Rgb([0, 255, 0]),
+                    Some(_) => image::Rgb([0, 0, 255]),
+                    None => image::Rgb([128, 128, 128]),
+                };
+                imageproc::drawing::draw_line_segment_mut(
+                    &mut img,
+                    (sg.p.x, sg.p.y),
+                    (sg.q.x, sg.q.y),
+                    c,
+                );
+            }
+            let _ = img.save(std::path::Path::new(&dir).join(format!("{split}_{i}.jpg")));
+            for v in &a.vanishing_points {
+                println!("  {:?} {:?} support {:.0}", v.kind, v.vp.h, v.vp.support);
+            }
+            println!("  GT vp {:?}", s.record.vanishing_point());
         }
         samples.push((a.floors, posts));
     }
@@ -67,7 +136,12 @@ fn main() {
     let n_train: u64 = args.next().and_then(|a| a.parse().ok()).unwrap_or(20);
     let n_test: u64 = args.next().and_then(|a| a.parse().ok()).unwrap_or(20);
     let cfg = SynthConfig::default();
-    let params = FloorParams::default();
+    // Optional overrides for tuning on the train split, e.g.
+    // FLOOR_PARAMS='{"floors": {"max_floors": 20}}'.
+    let params: FloorParams = std::env::var("FLOOR_PARAMS")
+        .ok()
+        .and_then(|j| serde_json::from_str(&j).ok())
+        .unwrap_or_default();
     let (f1, t1, train, ms1) = run(Split::Train, n_train, &cfg, &params);
     let (f2, t2, test, ms2) = run(Split::Test, n_test, &cfg, &params);
     println!(

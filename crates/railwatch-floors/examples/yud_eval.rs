@@ -27,7 +27,10 @@ fn median(v: &mut [f64]) -> f64 {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let dir = PathBuf::from(args.next().unwrap_or_else(|| "/work/shared/data/yud".into()));
+    let dir = PathBuf::from(
+        args.next()
+            .unwrap_or_else(|| "/work/shared/data/yud".into()),
+    );
     let split = args.next().unwrap_or_else(|| "test".into());
     let verbose = std::env::var_os("VERBOSE").is_some();
     let gt = YudGroundTruth::load(&dir)?;
@@ -35,15 +38,28 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         focal_px: gt.camera.focal_px,
         principal_point: gt.camera.principal_point,
     };
-    let params = FloorParams::default();
+    // Optional overrides for tuning on the train split, e.g. FLOOR_PARAMS='{"vp": {"hypotheses": 100}}'.
+    let params: FloorParams = std::env::var("FLOOR_PARAMS")
+        .ok()
+        .and_then(|j| serde_json::from_str(&j).ok())
+        .unwrap_or_default();
     let (mut first, mut best2, mut vert, mut times) = (vec![], vec![], vec![], vec![]);
-    for img in gt.images.iter().filter(|i| split == "all" || i.split == split) {
-        let rgb = load_rgb(&dir.join("images").join(&img.file), &DecodeLimits::default())?;
+    for img in gt
+        .images
+        .iter()
+        .filter(|i| split == "all" || i.split == split)
+    {
+        let rgb = load_rgb(
+            &dir.join("images").join(&img.file),
+            &DecodeLimits::default(),
+        )?;
         let t0 = Instant::now();
         let mut segs = detect_segments(&rgb, &params.segments)?;
         let vps = estimate_vps(&mut segs, &cam, &params.vp);
         times.push(t0.elapsed().as_secs_f64() * 1e3);
-        let Some(gv) = YudGroundTruth::vertical_index(img) else { continue };
+        let Some(gv) = YudGroundTruth::vertical_index(img) else {
+            continue;
+        };
         let gh: Vec<[f64; 3]> = (0..img.vp_directions_camera.len())
             .filter(|&k| k != gv)
             .filter_map(|k| img.direction(k, &gt.camera))
@@ -63,7 +79,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let ev = vps
             .iter()
             .find(|v| v.kind == VpKind::Vertical)
-            .map_or(90.0, |v| img.direction(gv, &gt.camera).map_or(90.0, |d| angular_error_deg(v.vp.h, d, &gt.camera)));
+            .map_or(90.0, |v| {
+                img.direction(gv, &gt.camera)
+                    .map_or(90.0, |d| angular_error_deg(v.vp.h, d, &gt.camera))
+            });
         if verbose {
             println!(
                 "{:<16} segs {:>4} vps {} first {:>6.2} best2 {:>6.2} vert {:>6.2}",
@@ -81,15 +100,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let n = first.len();
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-    let within = |v: &[f64], t: f64| 100.0 * v.iter().filter(|&&e| e <= t).count() as f64 / v.len().max(1) as f64;
-    println!("York Urban {split} split, {n} images, focal {:.1}", cam.focal_px);
+    let within = |v: &[f64], t: f64| {
+        100.0 * v.iter().filter(|&&e| e <= t).count() as f64 / v.len().max(1) as f64
+    };
+    println!(
+        "York Urban {split} split, {n} images, focal {:.1}",
+        cam.focal_px
+    );
     println!("| VP | median err (deg) | mean err (deg) | <= 2 deg | <= 5 deg |");
     println!("| --- | --- | --- | --- | --- |");
-    for (name, v) in [("first horizontal", &mut first), ("best of first two horizontal", &mut best2), ("vertical", &mut vert)] {
+    for (name, v) in [
+        ("first horizontal", &mut first),
+        ("best of first two horizontal", &mut best2),
+        ("vertical", &mut vert),
+    ] {
         let m = mean(v);
         let (w2, w5) = (within(v, 2.0), within(v, 5.0));
-        println!("| {name} | {:.2} | {:.2} | {:.0}% | {:.0}% |", median(v), m, w2, w5);
+        println!(
+            "| {name} | {:.2} | {:.2} | {:.0}% | {:.0}% |",
+            median(v),
+            m,
+            w2,
+            w5
+        );
     }
-    println!("segments + VPs per image: median {:.1} ms", median(&mut times));
+    println!(
+        "segments + VPs per image: median {:.1} ms",
+        median(&mut times)
+    );
     Ok(())
 }

@@ -175,14 +175,25 @@ mod tests {
     #[test]
     fn filter_keeps_posts_within_tolerance_and_drops_the_rest() {
         let tol = FloorTolerance { k: 0.1, c: 2.0 }; // 6 px for a 40 px box
-        let det = |y2: f32| Detection::new(BBox::new(310.0, y2 - 40.0, 20.0, 40.0), 1.0, DetectorKind::Svm);
-        let (kept, removed) = floor_filter(vec![det(297.0), det(290.0), det(105.0)], &floors(), &tol);
+        let det = |y2: f32| {
+            Detection::new(
+                BBox::new(310.0, y2 - 40.0, 20.0, 40.0),
+                1.0,
+                DetectorKind::Svm,
+            )
+        };
+        let (kept, removed) =
+            floor_filter(vec![det(297.0), det(290.0), det(105.0)], &floors(), &tol);
         assert_eq!(kept.len(), 2);
         assert!(kept.iter().all(|d| d.stage == Stage::Floors));
         assert_eq!(removed.len(), 1);
         assert_eq!(removed[0].bbox.y2(), 290.0);
         let (kept, removed) = floor_filter(vec![det(10.0)], &[], &tol);
-        assert_eq!((kept.len(), removed.len()), (1, 0), "no floors: nothing judged");
+        assert_eq!(
+            (kept.len(), removed.len()),
+            (1, 0),
+            "no floors: nothing judged"
+        );
     }
 
     #[test]

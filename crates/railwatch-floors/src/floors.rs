@@ -22,7 +22,8 @@ pub struct FloorLineParams {
     /// Segments whose lines through the VP are closer than this (pixels at the
     /// segment, as a fraction of the image's longest side) belong to one floor line.
     pub merge_tol_frac: f32,
-    /// At most this many floor lines are kept (the paper kept ten).
+    /// At most this many floor lines are kept (the paper kept ten; slabs have two
+    /// edges and scaffold rails compete, so more are kept here).
     pub max_floors: usize,
     /// A floor line must cover at least this fraction of the image width.
     pub min_coverage_frac: f32,
@@ -43,8 +44,8 @@ pub struct FloorLineParams {
 impl Default for FloorLineParams {
     fn default() -> Self {
         Self {
-            merge_tol_frac: 0.004,
-            max_floors: 10,
+            merge_tol_frac: 0.0015,
+            max_floors: 16,
             min_coverage_frac: 0.08,
             min_separation_frac: 0.006,
             second_vp_support_ratio: 0.5,
@@ -236,7 +237,9 @@ pub fn find_floors(
             else {
                 continue;
             };
-            let idx: Vec<usize> = (0..segments.len()).filter(|&i| segments[i].vp == Some(k)).collect();
+            let idx: Vec<usize> = (0..segments.len())
+                .filter(|&i| segments[i].vp == Some(k))
+                .collect();
             cands.extend(merge_pencil(segments, &idx, pencil, tol));
         }
     } else {
@@ -316,8 +319,14 @@ mod tests {
         let floors = find_floors(&segs, &[(vp, true)], 640, 480, &params);
         assert_eq!(floors.len(), 2, "{floors:?}");
         let a = floors[0];
-        assert!((a.p1.x - 50.0).abs() < 1.0 && (a.p2.x - 630.0).abs() < 1.0, "{a:?}");
-        assert!((a.y_at(300.0).unwrap() - on(300.0, 300.0)).abs() < 0.5, "{a:?}");
+        assert!(
+            (a.p1.x - 50.0).abs() < 1.0 && (a.p2.x - 630.0).abs() < 1.0,
+            "{a:?}"
+        );
+        assert!(
+            (a.y_at(300.0).unwrap() - on(300.0, 300.0)).abs() < 0.5,
+            "{a:?}"
+        );
         assert!((a.support - (150.0 + 140.0 + 210.0)).abs() < 2.0);
         assert!((floors[1].y_at(150.0).unwrap() - on(420.0, 150.0)).abs() < 0.5);
     }
@@ -342,6 +351,9 @@ mod tests {
 
     #[test]
     fn union_of_overlapping_intervals() {
-        assert_eq!(union_length(vec![(0.0, 10.0), (5.0, 20.0), (30.0, 31.0)]), 21.0);
+        assert_eq!(
+            union_length(vec![(0.0, 10.0), (5.0, 20.0), (30.0, 31.0)]),
+            21.0
+        );
     }
 }

@@ -81,7 +81,11 @@ pub struct FloorAnalysis {
 ///
 /// # Errors
 /// [`FloorError`] if the working copy cannot be made (not for well-formed images).
-pub fn analyze(img: &RgbImage, params: &FloorParams, focal_px: Option<f32>) -> Result<FloorAnalysis, FloorError> {
+pub fn analyze(
+    img: &RgbImage,
+    params: &FloorParams,
+    focal_px: Option<f32>,
+) -> Result<FloorAnalysis, FloorError> {
     let cam = Camera::for_image(img.width(), img.height(), focal_px);
     analyze_with_camera(img, params, &cam)
 }
@@ -90,7 +94,11 @@ pub fn analyze(img: &RgbImage, params: &FloorParams, focal_px: Option<f32>) -> R
 ///
 /// # Errors
 /// As [`analyze`].
-pub fn analyze_with_camera(img: &RgbImage, params: &FloorParams, cam: &Camera) -> Result<FloorAnalysis, FloorError> {
+pub fn analyze_with_camera(
+    img: &RgbImage,
+    params: &FloorParams,
+    cam: &Camera,
+) -> Result<FloorAnalysis, FloorError> {
     let mut segments = detect_segments(img, &params.segments)?;
     let vanishing_points = estimate_vps(&mut segments, cam, &params.vp);
     let pts: Vec<(VanishingPoint, bool)> = vanishing_points

@@ -238,6 +238,9 @@ mod tests {
             .max_by(|a, b| a.length().total_cmp(&b.length()))
             .expect("the step edge is found");
         assert!(long.length() > 2000.0, "{long:?}");
-        assert!((long.p.y - 700.0).abs() < 2.0 && (long.q.y - 700.0).abs() < 2.0, "{long:?}");
+        assert!(
+            (long.p.y - 700.0).abs() < 2.0 && (long.q.y - 700.0).abs() < 2.0,
+            "{long:?}"
+        );
     }
 }

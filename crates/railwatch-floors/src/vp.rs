@@ -38,9 +38,7 @@ impl Camera {
         let (w, h) = (width as f64, height as f64);
         let f = match focal_px {
             Some(f) if f.is_finite() && f > 0.0 => f as f64,
-            _ => {
-                0.5 * w.hypot(h) / (0.5 * Self::TYPICAL_DIAGONAL_FOV_DEG).to_radians().tan()
-            }
+            _ => 0.5 * w.hypot(h) / (0.5 * Self::TYPICAL_DIAGONAL_FOV_DEG).to_radians().tan(),
         };
         Self {
             focal_px: f,
@@ -123,7 +121,7 @@ pub struct VpParams {
 impl Default for VpParams {
     fn default() -> Self {
         Self {
-            hypotheses: 300,
+            hypotheses: 80,
             search_step_deg: 1.0,
             grid_cell_deg: 1.0,
             max_grid_segments: 250,
@@ -358,11 +356,14 @@ pub fn estimate_vps(segments: &mut [Segment], cam: &Camera, params: &VpParams) -
                 continue;
             }
             let eig = m.symmetric_eigen();
-            let (imin, _) = eig
-                .eigenvalues
-                .iter()
-                .enumerate()
-                .fold((0, f64::INFINITY), |acc, (i, &v)| if v < acc.1 { (i, v) } else { acc });
+            let (imin, _) =
+                eig.eigenvalues
+                    .iter()
+                    .enumerate()
+                    .fold(
+                        (0, f64::INFINITY),
+                        |acc, (i, &v)| if v < acc.1 { (i, v) } else { acc },
+                    );
             let e = eig.eigenvectors.column(imin);
             if let Some(nd) = normalize([e[0], e[1], e[2]]) {
                 dirs[k] = nd;
@@ -392,7 +393,8 @@ pub fn estimate_vps(segments: &mut [Segment], cam: &Camera, params: &VpParams) -
         .unwrap_or(0);
     let mut ks: Vec<usize> = (0..3)
         .filter(|&k| {
-            count[k] >= params.min_segments && support[k] >= params.min_support_frac as f64 * total_len
+            count[k] >= params.min_segments
+                && support[k] >= params.min_support_frac as f64 * total_len
         })
         .collect();
     ks.sort_by(|&a, &b| support[b].total_cmp(&support[a]));
@@ -490,10 +492,7 @@ mod tests {
                 .fold(f64::INFINITY, f64::min);
             assert!(err < 0.2, "direction {d:?} off by {err} deg: {vps:?}");
         }
-        assert_eq!(
-            vps.iter().filter(|v| v.kind == VpKind::Vertical).count(),
-            1
-        );
+        assert_eq!(vps.iter().filter(|v| v.kind == VpKind::Vertical).count(), 1);
         let vert = vps.iter().find(|v| v.kind == VpKind::Vertical).unwrap();
         assert!(dot(vert.direction, dirs[1]).abs() > 0.999);
         assert!(segs.iter().all(|s| s.vp.is_some()));

@@ -79,17 +79,17 @@ impl YudGroundTruth {
         let path = dir.join("ground_truth.json");
         let text = std::fs::read_to_string(&path)
             .map_err(|e| FloorError::Data(format!("{}: {e}", path.display())))?;
-        serde_json::from_str(&text).map_err(|e| FloorError::Data(format!("{}: {e}", path.display())))
+        serde_json::from_str(&text)
+            .map_err(|e| FloorError::Data(format!("{}: {e}", path.display())))
     }
 
     /// Index of the ground-truth vertical direction of an image (largest `|y|`).
     pub fn vertical_index(img: &YudImage) -> Option<usize> {
-        (0..img.vp_directions_camera.len())
-            .max_by(|&a, &b| {
-                img.vp_directions_camera[a][1]
-                    .abs()
-                    .total_cmp(&img.vp_directions_camera[b][1].abs())
-            })
+        (0..img.vp_directions_camera.len()).max_by(|&a, &b| {
+            img.vp_directions_camera[a][1]
+                .abs()
+                .total_cmp(&img.vp_directions_camera[b][1].abs())
+        })
     }
 }
 
@@ -106,7 +106,9 @@ pub fn angular_error_deg(v: [f64; 3], d: [f64; 3], cam: &YudCamera) -> f64 {
     if n == 0.0 {
         return 90.0;
     }
-    let c = ((r[0] * d[0] + r[1] * d[1] + r[2] * d[2]) / n).abs().min(1.0);
+    let c = ((r[0] * d[0] + r[1] * d[1] + r[2] * d[2]) / n)
+        .abs()
+        .min(1.0);
     c.acos().to_degrees()
 }
 

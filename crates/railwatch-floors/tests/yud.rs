@@ -9,7 +9,10 @@ use railwatch_floors::{analyze_with_camera, FloorParams};
 #[test]
 fn yud_vanishing_points_are_accurate_on_a_few_images() {
     let here = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
-    let Some(dir) = locate_shared_data(here).map(|d| d.join("yud")).filter(|d| d.is_dir()) else {
+    let Some(dir) = locate_shared_data(here)
+        .map(|d| d.join("yud"))
+        .filter(|d| d.is_dir())
+    else {
         eprintln!("SKIPPED: York Urban data not found (set RAILWATCH_DATA or put it at ../shared/data/yud)");
         return;
     };
@@ -20,7 +23,11 @@ fn yud_vanishing_points_are_accurate_on_a_few_images() {
     };
     let mut errs = Vec::new();
     for img in gt.images.iter().filter(|i| i.split == "train").take(6) {
-        let rgb = load_rgb(&dir.join("images").join(&img.file), &DecodeLimits::default()).unwrap();
+        let rgb = load_rgb(
+            &dir.join("images").join(&img.file),
+            &DecodeLimits::default(),
+        )
+        .unwrap();
         let a = analyze_with_camera(&rgb, &FloorParams::default(), &cam).unwrap();
         let gv = YudGroundTruth::vertical_index(img).unwrap();
         let best = a
@@ -40,13 +47,19 @@ fn yud_vanishing_points_are_accurate_on_a_few_images() {
             .vanishing_points
             .iter()
             .find(|v| v.kind == VpKind::Vertical)
-            .map_or(90.0, |v| img.direction(gv, &gt.camera).map_or(90.0, |d| angular_error_deg(v.vp.h, d, &gt.camera)));
+            .map_or(90.0, |v| {
+                img.direction(gv, &gt.camera)
+                    .map_or(90.0, |d| angular_error_deg(v.vp.h, d, &gt.camera))
+            });
         errs.push((img.file.clone(), best, vert));
     }
     let mut b: Vec<f64> = errs.iter().map(|e| e.1).collect();
     b.sort_by(f64::total_cmp);
     let median = b[b.len() / 2];
-    assert!(median < 3.0, "median best-horizontal error {median} deg: {errs:?}");
+    assert!(
+        median < 3.0,
+        "median best-horizontal error {median} deg: {errs:?}"
+    );
     let vert_ok = errs.iter().filter(|e| e.2 < 5.0).count();
     assert!(vert_ok >= errs.len() - 1, "vertical VP errors: {errs:?}");
 }
