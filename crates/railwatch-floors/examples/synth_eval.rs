@@ -15,6 +15,9 @@ use railwatch_floors::{analyze, fit_tolerance, FloorParams};
 use railwatch_synth::{render_sample, Split, SynthConfig};
 
 const FOUND_MEAN_PX: f32 = 3.0;
+
+/// Detected floors and labelled post boxes of one image.
+type FitSample = (Vec<FloorLine>, Vec<BBox>);
 const SAMPLE_STEP_PX: f32 = 8.0;
 
 fn mean_distance(
@@ -38,7 +41,7 @@ fn run(
     n: u64,
     cfg: &SynthConfig,
     params: &FloorParams,
-) -> (usize, usize, Vec<(Vec<FloorLine>, Vec<BBox>)>, f64) {
+) -> (usize, usize, Vec<FitSample>, f64) {
     let (mut found, mut total) = (0usize, 0usize);
     let mut samples = Vec::new();
     let mut ms = 0.0;
