@@ -1,0 +1,79 @@
+//! The detector stage (pyramid + template scoring + NMS) on a procedural 1080p frame.
+//! Run: `cargo bench -p railwatch-detect --bench detect`
+//! (one core: `RAYON_NUM_THREADS=1 cargo bench -p railwatch-detect --bench detect`).
+//!
+//! The model has the shape `train_svm` picks by default for posts 15-80 px
+//! tall (cell 4, 3x6-cell window, 4 scales per octave) and fixed
+//! pseudo-random weights; the cost does not depend on the weight values.
+
+use image::{Rgb, RgbImage};
+use railwatch_detect::mining::SampleConfig;
+use railwatch_detect::svm::SvmParams;
+use railwatch_detect::{
+    Detector, FeaturePyramid, HogParams, NmsConfig, PyramidConfig, SvmDetector, WindowShape,
+};
+
+fn main() {
+    divan::main();
+}
+
+fn frame(w: u32, h: u32) -> RgbImage {
+    RgbImage::from_fn(w, h, |x, y| {
+        let n = x
+            .wrapping_mul(2_654_435_761)
+            .wrapping_add(y.wrapping_mul(40_503))
+            .rotate_left(11)
+            .wrapping_mul(2_246_822_519)
+            >> 27;
+        let bar = (x % 97) < 6 && (y % 300) < 80;
+        let base = if bar {
+            40
+        } else {
+            120 + ((x / 7 + y / 5) % 60)
+        };
+        Rgb([(base + n) as u8, (base / 2 + n) as u8, (base + 2 * n) as u8])
+    })
+}
+
+fn model() -> SvmDetector {
+    let hog = HogParams {
+        cell: 4,
+        ..HogParams::default()
+    };
+    let window = WindowShape::default();
+    let n = window.descriptor_len(&hog);
+    let weights = (0..n)
+        .map(|i| ((i * 7919 % 101) as f32 - 50.0) * 0.002)
+        .collect();
+    let mut pyramid =
+        PyramidConfig::for_object_heights(window.object_height_px(hog.cell), 15.0, 80.0, 4);
+    pyramid.max_scale = pyramid.max_scale.min(2.0);
+    SvmDetector {
+        hog,
+        window,
+        pyramid,
+        weights,
+        bias: 0.0,
+        threshold: 0.3,
+        nms: NmsConfig::default(),
+        subcell: true,
+        svm: SvmParams::default(),
+        samples: SampleConfig::default(),
+        cv: Vec::new(),
+    }
+}
+
+#[divan::bench]
+fn detector_stage_1080p(bencher: divan::Bencher) {
+    let img = frame(1920, 1080);
+    let det = model();
+    bencher.bench(|| det.detect(divan::black_box(&img)));
+}
+
+#[divan::bench]
+fn scoring_and_nms_1080p(bencher: divan::Bencher) {
+    let img = frame(1920, 1080);
+    let det = model();
+    let pyr = FeaturePyramid::build(&img, det.hog(), det.pyramid_config());
+    bencher.bench(|| det.detect_pyramid(divan::black_box(&pyr)));
+}
