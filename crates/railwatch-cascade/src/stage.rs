@@ -36,8 +36,13 @@ impl Default for StageConfig {
         Self {
             true_positive_rate: 0.995,
             false_alarm_rate: 0.5,
-            max_weak_learners: 128,
-            boost: BoostConfig::default(),
+            max_weak_learners: 64,
+            // Depth-2 trees: on synthetic scenes they reach the stage targets with
+            // about half the learners of stumps and train faster.
+            boost: BoostConfig {
+                max_depth: 2,
+                ..BoostConfig::default()
+            },
             binning: BinningConfig::default(),
         }
     }

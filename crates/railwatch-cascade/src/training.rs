@@ -48,6 +48,10 @@ pub struct CascadeTrainConfig {
     pub pyramid: Option<PyramidConfig>,
     /// Pyramid levels per octave when the range is derived.
     pub scales_per_octave: usize,
+    /// Upper bound of a derived scale range: posts so small that they would
+    /// need more upsampling are not searched (upsampled levels cost the square
+    /// of the scale in time and memory).
+    pub max_scale_cap: f32,
     /// Positive sampling (mirrors, jitter, smallest post) and the negative-box rule.
     pub samples: SampleConfig,
     /// The stage loop: MATLAB's NumCascadeStages 20, TruePositiveRate 0.995,
@@ -76,6 +80,7 @@ impl Default for CascadeTrainConfig {
             window: None,
             pyramid: None,
             scales_per_octave: 4,
+            max_scale_cap: 2.0,
             samples: SampleConfig::default(),
             stages: StageLoopConfig::default(),
             nms: NmsConfig::default(),
@@ -168,12 +173,17 @@ pub fn train_cascade(
             let (lo, hi) = posts
                 .iter()
                 .fold((f32::MAX, 0.0f32), |(lo, hi), b| (lo.min(b.h), hi.max(b.h)));
-            PyramidConfig::for_object_heights(
+            let mut p = PyramidConfig::for_object_heights(
                 window.object_height_px(cfg.hog.cell),
                 lo,
                 hi,
                 cfg.scales_per_octave,
-            )
+            );
+            if cfg.max_scale_cap.is_finite() && cfg.max_scale_cap > 0.0 {
+                p.max_scale = p.max_scale.min(cfg.max_scale_cap);
+                p.min_scale = p.min_scale.min(p.max_scale);
+            }
+            p
         }
     };
     if !pyramid.is_valid() {
