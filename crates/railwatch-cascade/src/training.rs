@@ -84,7 +84,7 @@ impl Default for CascadeTrainConfig {
             samples: SampleConfig::default(),
             stages: StageLoopConfig::default(),
             nms: NmsConfig::default(),
-            calibration_fraction: 0.0,
+            calibration_fraction: 0.2,
             calibration_iou: 0.5,
             calibration_depth: 2,
             cache_pyramids: true,
