@@ -5,7 +5,7 @@
 //! cargo run --release -p railwatch-detect --example train_eval -- \
 //!     [--train 30] [--test 10] [--train-style default] [--train-seed 1] \
 //!     [--test-style hard] [--test-seed 7] [--cache /work/tmp-detect] [--out model.json] \
-//!     [--cells-h 6] [--spo 4]
+//!     [--cells-h 10] [--spo 4]
 //! ```
 //! Data sets are rendered once with `railwatch_synth::write_dataset` (JPEG,
 //! as real data would be) into the cache folder and reused.
@@ -130,7 +130,7 @@ fn main() {
     );
 
     let cfg = SvmTrainConfig {
-        window_cells_h: arg("--cells-h", 6),
+        window_cells_h: arg("--cells-h", 10),
         scales_per_octave: arg("--spo", 4),
         ..SvmTrainConfig::default()
     };

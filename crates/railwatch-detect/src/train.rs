@@ -80,7 +80,10 @@ impl Default for SvmTrainConfig {
                 ..HogParams::default()
             },
             window: None,
-            window_cells_h: 6,
+            // Measured on synthetic 1080p scenes (examples/train_eval.rs):
+            // 10 cells (posts 32 px tall in the window) detect far better
+            // than 6 (strict F1 0.50 vs 0.31), at about 3x the cost.
+            window_cells_h: 10,
             window_context: 1.0,
             pyramid: None,
             scales_per_octave: 4,
@@ -508,6 +511,7 @@ mod tests {
         let train: Vec<LabelledImage> = (0..6).map(|s| scene(s, 240, 160)).collect();
         let cfg = SvmTrainConfig {
             c_grid: vec![0.01, 0.1],
+            window_cells_h: 6,
             mining_rounds: 2,
             scales_per_octave: 2,
             ..SvmTrainConfig::default()
