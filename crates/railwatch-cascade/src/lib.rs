@@ -23,6 +23,7 @@ pub mod training;
 pub use cascade::{Cascade, Evaluation};
 pub use detector::CascadeDetector;
 pub use error::CascadeError;
+pub use mining::NegativeRule;
 pub use stage::{CascadeStage, StageConfig};
 pub use train::{StageLoopConfig, StopReason};
 pub use training::{train_cascade, CascadeReport, CascadeTrainConfig};

@@ -1,7 +1,11 @@
 //! Negatives for each cascade stage, mined afresh from the training images:
 //! windows of their HOG pyramids that every stage trained so far accepts and
 //! whose object box is not a post (IoU at most `negative_max_iou` with every
-//! post, no contact with an ignored box; `railwatch_detect::mining`'s rule).
+//! post, no contact with an ignored box; `railwatch_detect::mining`'s rule),
+//! tightened for thin boxes by [`NegativeRule`]: a window whose box is
+//! centred on a post's column (within a margin of cells) at a similar height
+//! and overlaps it vertically holds most of that post and is not used as a
+//! negative, whatever its IoU (off by default: measured worse).
 //!
 //! Each round scans every window of every image (early rejection makes the
 //! scan cheap once a few stages exist), keeps the accepted positions, and
@@ -15,17 +19,72 @@
 use std::borrow::Cow;
 
 use railwatch_core::rng::SplitMix64;
+use railwatch_core::BBox;
 use railwatch_core::LabelledImage;
 use railwatch_detect::hog::HogParams;
 use railwatch_detect::mining::is_negative_box;
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig};
 use railwatch_detect::window::{WindowPos, WindowShape};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::cascade::Cascade;
 use crate::error::CascadeError;
 use crate::grid::OffsetTable;
 use crate::train::{MinedNegatives, NegativeSource};
+
+/// Which windows may serve as cascade negatives, beyond the IoU rule.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct NegativeRule {
+    /// A window box is negative only when its IoU with every post is at most this.
+    pub max_iou: f32,
+    /// Exclude windows whose centre lies within the post's x-range widened by
+    /// this many cells (of the window's level) on each side; negative: off.
+    pub column_margin_cells: f32,
+    /// ... when the heights differ by at most this factor ...
+    pub height_ratio: f32,
+    /// ... and the vertical overlap is at least this fraction of the shorter box.
+    pub min_y_overlap: f32,
+}
+
+impl Default for NegativeRule {
+    fn default() -> Self {
+        Self {
+            max_iou: 0.2,
+            // Off: on synthetic scenes (16 train / 8 test images, 1080p) excluding
+            // windows within a cell of a post's column lowered held-out strict F1
+            // from 0.25 to 0.17 - the excluded shifted windows then fire as
+            // false positives beside every post. They are the hard negatives.
+            column_margin_cells: -1.0,
+            height_ratio: 1.6,
+            min_y_overlap: 0.3,
+        }
+    }
+}
+
+impl NegativeRule {
+    /// True when window object box `b` (with `cell_px` image pixels per cell)
+    /// may be a negative of `img`.
+    pub fn is_negative(&self, b: &BBox, cell_px: f32, img: &LabelledImage) -> bool {
+        if !is_negative_box(b, img, self.max_iou) {
+            return false;
+        }
+        if self.column_margin_cells < 0.0 {
+            return true;
+        }
+        let cx = b.x + 0.5 * b.w;
+        let margin = self.column_margin_cells * cell_px;
+        !img.posts.iter().any(|p| {
+            let ratio = p.h.max(b.h) / p.h.min(b.h).max(1e-6);
+            let y_overlap = (p.y2().min(b.y2()) - p.y.max(b.y)).max(0.0) / p.h.min(b.h).max(1e-6);
+            cx >= p.x - margin
+                && cx <= p.x2() + margin
+                && ratio <= self.height_ratio
+                && y_overlap >= self.min_y_overlap
+        })
+    }
+}
 
 /// One image's pyramid and which of its windows may serve as negatives.
 #[derive(Debug, Clone)]
@@ -42,7 +101,7 @@ impl ImageWindows {
         hog: &HogParams,
         pyramid: &PyramidConfig,
         window: &WindowShape,
-        max_iou: f32,
+        rule: &NegativeRule,
     ) -> Self {
         let pyr = FeaturePyramid::build(&img.image, hog, pyramid);
         let eligible = pyr
@@ -50,11 +109,12 @@ impl ImageWindows {
             .iter()
             .map(|l| {
                 let (nx, ny) = window.positions(&l.grid);
+                let cell_px = hog.cell as f32 / l.scale_x;
                 let mut v = Vec::with_capacity(nx * ny);
                 for cy in 0..ny {
                     for cx in 0..nx {
                         let b = window.object_box(l, cx as f32, cy as f32);
-                        v.push(is_negative_box(&b, img, max_iou));
+                        v.push(rule.is_negative(&b, cell_px, img));
                     }
                 }
                 v
@@ -81,7 +141,7 @@ pub struct PyramidNegatives<'a> {
     hog: HogParams,
     pyramid: PyramidConfig,
     window: WindowShape,
-    max_iou: f32,
+    rule: NegativeRule,
     cached: Option<Vec<ImageWindows>>,
 }
 
@@ -93,7 +153,7 @@ impl<'a> PyramidNegatives<'a> {
         hog: HogParams,
         pyramid: PyramidConfig,
         window: WindowShape,
-        max_iou: f32,
+        rule: NegativeRule,
         cache: bool,
     ) -> Self {
         let mut s = Self {
@@ -101,7 +161,7 @@ impl<'a> PyramidNegatives<'a> {
             hog,
             pyramid,
             window,
-            max_iou,
+            rule,
             cached: None,
         };
         if cache {
@@ -121,7 +181,7 @@ impl<'a> PyramidNegatives<'a> {
             &self.hog,
             &self.pyramid,
             &self.window,
-            self.max_iou,
+            &self.rule,
         )
     }
 
@@ -221,5 +281,46 @@ impl NegativeSource for PyramidNegatives<'_> {
             examined,
             passed,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::RgbImage;
+
+    fn image_with_post(post: BBox) -> LabelledImage {
+        LabelledImage {
+            image_id: 1,
+            image: RgbImage::new(200, 200),
+            posts: vec![post],
+            ignored: vec![],
+        }
+    }
+
+    #[test]
+    fn windows_centred_near_a_post_column_are_not_negatives_even_at_zero_iou() {
+        let post = BBox::new(100.0, 50.0, 5.0, 48.0);
+        let img = image_with_post(post);
+        let rule = NegativeRule {
+            column_margin_cells: 1.0,
+            ..NegativeRule::default()
+        };
+        // Shifted by one 8-px cell: IoU 0 with the post, but the window holds it.
+        let shifted = BBox::new(108.0, 50.0, 5.0, 48.0);
+        assert_eq!(shifted.iou(&post), 0.0);
+        assert!(!rule.is_negative(&shifted, 8.0, &img));
+        // The plain IoU rule alone would accept it.
+        let off = NegativeRule {
+            column_margin_cells: -1.0,
+            ..rule
+        };
+        assert!(off.is_negative(&shifted, 8.0, &img));
+        // Far to the side, or at a very different height, it is a negative.
+        assert!(rule.is_negative(&BBox::new(130.0, 50.0, 5.0, 48.0), 8.0, &img));
+        assert!(rule.is_negative(&BBox::new(103.0, 50.0, 1.0, 10.0), 8.0, &img));
+        assert!(rule.is_negative(&BBox::new(100.0, 150.0, 5.0, 48.0), 8.0, &img));
+        // The post itself never is.
+        assert!(!off.is_negative(&post, 8.0, &img));
     }
 }

@@ -29,7 +29,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::detector::CascadeDetector;
 use crate::error::CascadeError;
-use crate::mining::PyramidNegatives;
+use crate::mining::{NegativeRule, PyramidNegatives};
 use crate::train::{train_stages, StageLoopConfig, StagesReport};
 
 /// Everything `train_cascade` needs besides the images. Stored with the model.
@@ -54,6 +54,8 @@ pub struct CascadeTrainConfig {
     pub max_scale_cap: f32,
     /// Positive sampling (mirrors, jitter, smallest post) and the negative-box rule.
     pub samples: SampleConfig,
+    /// Which windows may be negatives (IoU rule plus post-column exclusion).
+    pub negatives: NegativeRule,
     /// The stage loop: MATLAB's NumCascadeStages 20, TruePositiveRate 0.995,
     /// FalseAlarmRate 0.5, NegativeSamplesFactor 2.
     pub stages: StageLoopConfig,
@@ -82,6 +84,7 @@ impl Default for CascadeTrainConfig {
             scales_per_octave: 4,
             max_scale_cap: 2.0,
             samples: SampleConfig::default(),
+            negatives: NegativeRule::default(),
             stages: StageLoopConfig::default(),
             nms: NmsConfig::default(),
             calibration_fraction: 0.2,
@@ -217,7 +220,7 @@ pub fn train_cascade(
         cfg.hog,
         pyramid,
         window,
-        cfg.samples.negative_max_iou,
+        cfg.negatives,
         cfg.cache_pyramids,
     );
     let (cascade, stages) =
