@@ -1,48 +1,88 @@
 //! The `railwatch` command: a thin clap front end over the `railwatch` library.
 //!
-//! Exit codes: 0 all good, 1 some inputs failed (the rest were processed and the
-//! failures are listed at the end), 2 usage error or a verb that is not built yet.
+//! Each verb parses its options, calls one library function and prints what it
+//! got. Exit codes: 0 all good; 1 some inputs failed (the others were processed
+//! and the failures are listed at the end); 2 usage error.
+
+mod args;
+mod cmd;
+mod progress;
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use clap::Parser;
 
-#[derive(Parser, Debug)]
-#[command(
-    name = "railwatch",
-    version,
-    about = "Guardrail inspection of high-rise construction sites from drone footage",
-    long_about = "railwatch finds guardrail posts, missing posts and unprotected slab edges in drone \
-                  video or photos of a building under construction, floor by floor, after Li et al. \
-                  (HOG post detector, floor-edge lines, spacing analysis)."
-)]
-struct Cli {
-    #[command(subcommand)]
-    command: Command,
-}
+use args::{Cli, Command};
 
-#[derive(Subcommand, Debug)]
-enum Command {
-    /// Render synthetic, labelled drone views of buildings under construction.
-    Synth,
-    /// Train the post detectors, the floor tolerance and the spacing model.
-    Train,
-    /// Inspect images, folders, COCO files or videos.
-    Detect,
-    /// Evaluate detections against ground truth.
-    Eval,
-    /// Find vanishing points and floor lines in images.
-    Floors,
-    /// Extract keyframes from a flight video.
-    Keyframes,
-    /// Convert labels between COCO, VOC, YOLO and CVAT.
-    Convert,
-    /// Run the whole pipeline on a built-in synthetic site.
-    Demo,
+/// How a verb ended, mapped to the documented exit codes.
+pub enum Outcome {
+    /// Everything worked: exit 0.
+    Ok,
+    /// Some inputs failed; the rest were processed: exit 1.
+    PartialFailure,
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    eprintln!("railwatch {:?}: not built yet", cli.command);
-    ExitCode::from(2)
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    init_tracing(cli.verbose, cli.quiet);
+    if let Some(n) = cli.threads {
+        if n == 0 {
+            eprintln!("error: --threads must be at least 1 (omit it to use every core)");
+            return ExitCode::from(2);
+        }
+        if let Err(e) = rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+        {
+            eprintln!("error: cannot set up {n} threads: {e}");
+            return ExitCode::from(2);
+        }
+    }
+    let bars = progress::Bars::new(cli.quiet);
+    let result = match cli.command {
+        Command::Synth(a) => cmd::synth::run(a, &bars),
+        Command::Train(a) => cmd::train::run(a, &bars),
+        Command::Detect(a) => cmd::detect::run(a, &bars),
+        Command::Eval(a) => cmd::eval::run(a, &bars),
+        Command::Floors(a) => cmd::floors::run(a, &bars),
+        Command::Keyframes(a) => cmd::keyframes::run(a, &bars),
+        Command::Convert(a) => cmd::convert::run(a, &bars),
+        Command::Demo(a) => cmd::demo::run(a, &bars),
+        Command::Bench(a) => cmd::bench::run(a, &bars),
+    };
+    match result {
+        Ok(Outcome::Ok) => ExitCode::SUCCESS,
+        Ok(Outcome::PartialFailure) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            match e.downcast_ref::<cmd::UsageError>() {
+                Some(_) => ExitCode::from(2),
+                None => ExitCode::from(1),
+            }
+        }
+    }
+}
+
+fn init_tracing(verbose: u8, quiet: bool) {
+    let level = match (quiet, verbose) {
+        (true, _) => "error",
+        (false, 0) => "warn",
+        (false, 1) => "info",
+        (false, 2) => "debug",
+        _ => "trace",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_env("RAILWATCH_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(level));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
 }

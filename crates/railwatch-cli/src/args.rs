@@ -1,0 +1,347 @@
+//! Command-line options of every verb. The doc comments are the `--help` text.
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "railwatch",
+    version,
+    about = "Guardrail inspection of high-rise construction sites from drone footage",
+    long_about = "railwatch finds guardrail posts, missing posts and unprotected slab edges in drone \
+                  video or photos of a building under construction, floor by floor, after Li et al. \
+                  (HOG post detector, floor-edge lines, spacing analysis).\n\n\
+                  Exit codes: 0 all good; 1 some inputs failed (the rest were processed and the \
+                  failures are listed at the end); 2 usage error.",
+    after_help = "Start with `railwatch demo`: it renders a synthetic site, trains, inspects and writes a report."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+    /// Worker threads for parallel work (default: every core).
+    #[arg(long, global = true, value_name = "N")]
+    pub threads: Option<usize>,
+    /// More log output (-v info, -vv debug); RAILWATCH_LOG overrides.
+    #[arg(short, long, global = true, action = clap::ArgAction::Count)]
+    pub verbose: u8,
+    /// No progress bars and no messages, only errors and the results asked for.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Render synthetic, labelled drone views (or a flight video) of buildings under construction.
+    Synth(SynthArgs),
+    /// Train the post detectors, the floor tolerance and the spacing model from COCO labels.
+    Train(TrainArgs),
+    /// Inspect images, folders, COCO files or flight videos: posts, missing posts, open edges.
+    Detect(DetectArgs),
+    /// Evaluate detections against ground truth, or a model stage by stage (the paper's table 7).
+    Eval(EvalArgs),
+    /// Find vanishing points and floor lines (slab edges) in images.
+    Floors(FloorsArgs),
+    /// Extract keyframes from a flight video (every 100th frame, skipping take-off and landing).
+    Keyframes(KeyframesArgs),
+    /// Convert labels between COCO, Pascal VOC, YOLO and CVAT.
+    Convert(ConvertArgs),
+    /// Run the whole pipeline on a built-in synthetic site and write a report.
+    Demo(DemoArgs),
+    /// Time every stage of the pipeline on real frames and report peak memory.
+    Bench(BenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// The model file to time.
+    #[arg(
+        long,
+        value_name = "MODEL.json",
+        default_value = "railwatch-model.json"
+    )]
+    pub model: PathBuf,
+    /// Frames to time: a COCO file, image files or folders.
+    #[arg(value_name = "INPUT", required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Use at most this many frames.
+    #[arg(long, default_value_t = 10)]
+    pub images: usize,
+    /// Passes over each frame.
+    #[arg(long, default_value_t = 3)]
+    pub reps: usize,
+    /// Also inspect one frame upscaled to 3840x2160 and report the peak resident memory.
+    #[arg(long)]
+    pub memory_4k: bool,
+    /// Print the table as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Style of synthetic scenes.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StyleArg {
+    /// Clear weather, frontal views, few distractors.
+    Easy,
+    /// The mix a real site survey sees.
+    Default,
+    /// Haze, blur, noise, oblique views, many distractors.
+    Hard,
+}
+
+#[derive(Args, Debug)]
+pub struct SynthArgs {
+    /// Output folder: images/, train.json, test.json (or the video's folder with --video).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Number of training images.
+    #[arg(long, default_value_t = 40)]
+    pub train: usize,
+    /// Number of test images.
+    #[arg(long, default_value_t = 10)]
+    pub test: usize,
+    /// Random seed: the same seed gives byte-identical output.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Image width in pixels.
+    #[arg(long, default_value_t = 1920)]
+    pub width: u32,
+    /// Image height in pixels.
+    #[arg(long, default_value_t = 1080)]
+    pub height: u32,
+    /// Scene style.
+    #[arg(long, value_enum, default_value_t = StyleArg::Default)]
+    pub style: StyleArg,
+    /// Render a flight video around the building instead of still images (H.264 MP4), with a
+    /// sidecar COCO file FLIGHT.json for its frames. Width/height default to 1280x720 here.
+    #[arg(long, value_name = "FLIGHT.mp4")]
+    pub video: Option<PathBuf>,
+    /// Length of the flight video in seconds (take-off and landing included).
+    #[arg(long, default_value_t = 60.0, requires = "video")]
+    pub seconds: f64,
+    /// Also write a contact sheet (thumbnails with their boxes) of the test set to this JPEG.
+    #[arg(long, value_name = "FILE.jpg")]
+    pub contact_sheet: Option<PathBuf>,
+    /// Write into an existing non-empty output folder.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// Which detector to train or run.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DetectorArg {
+    /// The boosted HOG cascade (the paper's best detector).
+    Cascade,
+    /// The linear SVM on HOG windows.
+    Svm,
+    /// Both (training only: both go into one model file).
+    Both,
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Training labels (COCO JSON; VOC, YOLO and CVAT are converted on the fly).
+    #[arg(long, value_name = "TRAIN.json")]
+    pub data: PathBuf,
+    /// Folder the image file names are relative to (default: the label file's folder).
+    #[arg(long, value_name = "DIR")]
+    pub images: Option<PathBuf>,
+    /// Which detector(s) to train.
+    #[arg(long, value_enum, default_value_t = DetectorArg::Both)]
+    pub detector: DetectorArg,
+    /// Where to write the model file.
+    #[arg(
+        long,
+        value_name = "MODEL.json",
+        default_value = "railwatch-model.json"
+    )]
+    pub out: PathBuf,
+    /// Cross-validation folds (by image) for the SVM's C and the operating thresholds.
+    #[arg(long, default_value_t = 3)]
+    pub folds: usize,
+    /// Seed for sampling negatives and fold assignment.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Focal length in pixels of the camera, when known (helps the vanishing points).
+    #[arg(long, value_name = "F")]
+    pub focal_px: Option<f32>,
+    /// Replace an existing model file.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// The last pipeline stage to run.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StagesArg {
+    /// Sliding-window detector and non-maximum suppression only.
+    Detector,
+    /// Detector, then drop detections that do not stand on a floor line.
+    Floors,
+    /// Detector, floor filter, then spacing selection, missing posts and open edges.
+    Spacing,
+}
+
+#[derive(Args, Debug)]
+pub struct DetectArgs {
+    /// Images, folders of images, COCO label files (image ids are kept) or flight videos.
+    #[arg(value_name = "INPUT", required_unless_present = "data")]
+    pub inputs: Vec<PathBuf>,
+    /// A COCO file whose images to inspect (same as giving it as an INPUT).
+    #[arg(long, value_name = "COCO.json")]
+    pub data: Option<PathBuf>,
+    /// The model file written by `railwatch train`.
+    #[arg(
+        long,
+        value_name = "MODEL.json",
+        default_value = "railwatch-model.json"
+    )]
+    pub model: PathBuf,
+    /// Which detector of the model to run.
+    #[arg(long, value_enum, default_value_t = DetectorArg::Cascade)]
+    pub detector: DetectorArg,
+    /// The last stage to run.
+    #[arg(long, value_enum, default_value_t = StagesArg::Spacing)]
+    pub stages: StagesArg,
+    /// Output folder: detections.json, inspection.json, annotated/, report.html.
+    #[arg(long, value_name = "OUT", default_value = "railwatch-out")]
+    pub out: PathBuf,
+    /// Report detections scoring at least this (default: the model's operating threshold).
+    #[arg(long, value_name = "S")]
+    pub score_threshold: Option<f32>,
+    /// Focal length in pixels of the camera, when known.
+    #[arg(long, value_name = "F")]
+    pub focal_px: Option<f32>,
+    /// Videos: keep every Nth frame.
+    #[arg(long, default_value_t = 100, value_name = "N")]
+    pub every: u64,
+    /// Videos: keep one frame every S seconds instead of every Nth frame.
+    #[arg(long, value_name = "S")]
+    pub every_seconds: Option<f64>,
+    /// Videos: skip the first S seconds (take-off).
+    #[arg(long, default_value_t = 20.0, value_name = "S")]
+    pub skip_start: f64,
+    /// Videos: skip the last S seconds (landing).
+    #[arg(long, default_value_t = 20.0, value_name = "S")]
+    pub skip_end: f64,
+    /// Do not write annotated images or the HTML report (faster).
+    #[arg(long)]
+    pub no_report: bool,
+    /// Write into an existing output folder (files of a previous run are replaced).
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Ground truth (COCO JSON).
+    #[arg(long, value_name = "GT.json")]
+    pub data: PathBuf,
+    /// Detections to score: a COCO results list (image_id, category_id, bbox, score).
+    #[arg(long, value_name = "DETS.json", conflicts_with = "model")]
+    pub detections: Option<PathBuf>,
+    /// Instead of a detections file, run this model on the ground truth's images, stage by
+    /// stage, for both detectors (the paper's table 7) and score missing posts.
+    #[arg(long, value_name = "MODEL.json")]
+    pub model: Option<PathBuf>,
+    /// IoU a detection needs to match a ground-truth box (strict matching).
+    #[arg(long, default_value_t = 0.5)]
+    pub iou: f32,
+    /// Folder the image file names are relative to (default: the label file's folder).
+    #[arg(long, value_name = "DIR")]
+    pub images: Option<PathBuf>,
+    /// Print one JSON object (or a list of rows with --model) instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct FloorsArgs {
+    /// Images to analyse.
+    #[arg(value_name = "IMAGE", required = true)]
+    pub images: Vec<PathBuf>,
+    /// Focal length in pixels, when known (otherwise a typical drone camera is assumed).
+    #[arg(long, value_name = "F")]
+    pub focal_px: Option<f32>,
+    /// Print one JSON list, an entry per image.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write annotated images (segments coloured by vanishing point, floors) here.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct KeyframesArgs {
+    /// The flight video (H.264/H.265 in MP4 or MOV).
+    #[arg(value_name = "VIDEO")]
+    pub video: PathBuf,
+    /// Output folder for the JPEG frames and keyframes.json.
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Keep every Nth frame.
+    #[arg(long, default_value_t = 100, value_name = "N")]
+    pub every: u64,
+    /// Keep one frame every S seconds instead of every Nth frame.
+    #[arg(long, value_name = "S")]
+    pub every_seconds: Option<f64>,
+    /// Skip the first S seconds (take-off).
+    #[arg(long, default_value_t = 20.0, value_name = "S")]
+    pub skip_start: f64,
+    /// Skip the last S seconds (landing).
+    #[arg(long, default_value_t = 20.0, value_name = "S")]
+    pub skip_end: f64,
+    /// Write into an existing non-empty output folder.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+/// A label format.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FormatArg {
+    /// COCO detection JSON (the reference format).
+    Coco,
+    /// A folder of Pascal VOC XML files.
+    Voc,
+    /// A folder of YOLO .txt files with classes.txt.
+    Yolo,
+    /// CVAT "for images 1.1" XML.
+    Cvat,
+}
+
+#[derive(Args, Debug)]
+pub struct ConvertArgs {
+    /// The labels to convert (a file or a folder; the format is detected).
+    #[arg(value_name = "INPUT")]
+    pub input: PathBuf,
+    /// Output format.
+    #[arg(long, value_enum)]
+    pub to: FormatArg,
+    /// Output file (COCO, CVAT) or folder (VOC, YOLO).
+    #[arg(long, value_name = "PATH")]
+    pub out: PathBuf,
+    /// Force the input format instead of detecting it.
+    #[arg(long, value_enum)]
+    pub from: Option<FormatArg>,
+    /// Folder the image file names are relative to (default: the input's folder).
+    #[arg(long, value_name = "DIR")]
+    pub images: Option<PathBuf>,
+    /// Replace an existing output.
+    #[arg(long)]
+    pub overwrite: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Where to put everything the demo makes.
+    #[arg(long, value_name = "DIR", default_value = "railwatch-demo")]
+    pub out: PathBuf,
+    /// Seed of the synthetic site.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Number of synthetic training images.
+    #[arg(long, default_value_t = 40)]
+    pub train: usize,
+    /// Length of the synthetic flight video in seconds.
+    #[arg(long, default_value_t = 80.0)]
+    pub seconds: f64,
+}

@@ -1,0 +1,104 @@
+//! `railwatch eval`: score a detections file, or a model stage by stage (table 7).
+
+use anyhow::Context;
+use railwatch::data::eval::EvalMetrics;
+use railwatch::evaluation::{self, TableRow};
+
+use crate::args::EvalArgs;
+use crate::progress::Bars;
+use crate::{usage, Outcome};
+
+pub fn run(a: EvalArgs, bars: &Bars) -> anyhow::Result<Outcome> {
+    if !(a.iou > 0.0 && a.iou <= 1.0) {
+        usage!("--iou must be in (0, 1], got {}", a.iou);
+    }
+    let gt = railwatch::data::coco::load(
+        &a.data,
+        &railwatch::data::coco::LoadOptions {
+            images_dir: a.images.clone(),
+            check_files: a.model.is_some(),
+        },
+    )?;
+    for w in &gt.warnings {
+        tracing::warn!("{w}");
+    }
+    let gt = gt.dataset;
+    if let Some(dets_path) = &a.detections {
+        let dets = railwatch::data::results::load_results(dets_path)?;
+        let m = railwatch::data::eval::evaluate_dataset(&gt, &dets, a.iou).with_context(|| {
+            format!(
+                "{}: cannot be scored against {}",
+                dets_path.display(),
+                a.data.display()
+            )
+        })?;
+        if a.json {
+            println!("{}", serde_json::to_string_pretty(&flat_json(&m))?);
+        } else {
+            print_table(&[TableRow::from_metrics("detections", &m, None)]);
+        }
+        return Ok(Outcome::Ok);
+    }
+    let Some(model_path) = &a.model else {
+        usage!("give --detections DETS.json or --model MODEL.json");
+    };
+    let model = railwatch::model::Model::load(model_path)?;
+    let table = evaluation::table7(&model, model_path, &gt, a.iou, bars)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&table.rows)?);
+    } else {
+        print_table(&table.rows);
+    }
+    Ok(if table.failures.is_empty() {
+        Outcome::Ok
+    } else {
+        for f in &table.failures {
+            eprintln!("failed: {}: {}", f.input, f.error);
+        }
+        Outcome::PartialFailure
+    })
+}
+
+/// The flat JSON object of one evaluation: the headline keys first, then everything.
+fn flat_json(m: &EvalMetrics) -> serde_json::Value {
+    serde_json::json!({
+        "precision": m.strict.precision,
+        "recall": m.strict.recall,
+        "f1": m.strict.f1,
+        "ap": m.strict.ap,
+        "loose_precision": m.loose.precision,
+        "loose_recall": m.loose.recall,
+        "loose_f1": m.loose.f1,
+        "iou": m.iou,
+        "images": m.n_images,
+        "tp": m.strict.tp,
+        "fp": m.strict.fp,
+        "fn": m.strict.fn_,
+        "n_gt": m.strict.n_gt,
+        "n_det": m.strict.n_det,
+        "strict": m.strict,
+        "loose": m.loose,
+    })
+}
+
+fn print_table(rows: &[TableRow]) {
+    println!(
+        "{:<34} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8} {:>9} {:>9}",
+        "pipeline", "P", "R", "F1", "AP", "loose P", "loose R", "missing P", "missing R"
+    );
+    for r in rows {
+        let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+        println!(
+            "{:<34} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>8.3} {:>8.3} {:>9} {:>9}",
+            r.name,
+            r.precision,
+            r.recall,
+            r.f1,
+            r.ap,
+            r.loose_precision,
+            r.loose_recall,
+            opt(r.missing_precision),
+            opt(r.missing_recall)
+        );
+    }
+}

@@ -1,0 +1,234 @@
+//! The paper's table 7 for railwatch: every detector, stage by stage, strict and loose.
+//!
+//! [`table7`] runs the full pipeline once per image and detector and reads the
+//! three stages' outputs off the one [`Inspection`]: the detector stage's
+//! posts are the kept ones plus everything a later stage removed, the floor
+//! stage's are the kept ones plus what spacing removed. Missing posts are
+//! scored against the ground truth's `missing_posts` (a hit is a centre within
+//! one post height).
+//!
+//! The matching itself is `railwatch_data::eval`; this module only feeds it.
+
+use std::path::Path;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use railwatch_core::image_io::{self, DecodeLimits};
+use railwatch_core::{BBox, Dataset, DetectorKind, Inspection, Progress, Stage};
+use railwatch_data::eval::{self, EvalMetrics, ImageEval, PointMatch};
+
+use crate::inputs::Failure;
+use crate::model::{Model, ModelError};
+use crate::pipeline::{Pipeline, PipelineOptions};
+
+/// One row of the table.
+#[derive(Debug, Clone, Serialize)]
+pub struct TableRow {
+    /// For example "cascade + floors + spacing".
+    pub name: String,
+    pub detector: Option<DetectorKind>,
+    pub stage: Option<Stage>,
+    pub precision: f64,
+    pub recall: f64,
+    pub f1: f64,
+    pub ap: f64,
+    pub loose_precision: f64,
+    pub loose_recall: f64,
+    pub loose_f1: f64,
+    pub tp: usize,
+    pub fp: usize,
+    #[serde(rename = "fn")]
+    pub fn_: usize,
+    /// Missing-post precision and recall (rows of the spacing stage only).
+    pub missing_precision: Option<f64>,
+    pub missing_recall: Option<f64>,
+    /// Strict precision-recall curve as (recall, precision) points, for plotting.
+    #[serde(skip)]
+    pub curve: Vec<(f32, f32)>,
+}
+
+impl TableRow {
+    /// A row from one evaluation.
+    pub fn from_metrics(name: &str, m: &EvalMetrics, missing: Option<PointMatch>) -> Self {
+        Self {
+            name: name.to_string(),
+            detector: None,
+            stage: None,
+            precision: m.strict.precision,
+            recall: m.strict.recall,
+            f1: m.strict.f1,
+            ap: m.strict.ap,
+            loose_precision: m.loose.precision,
+            loose_recall: m.loose.recall,
+            loose_f1: m.loose.f1,
+            tp: m.strict.tp,
+            fp: m.strict.fp,
+            fn_: m.strict.fn_,
+            missing_precision: missing.map(|p| p.precision),
+            missing_recall: missing.map(|p| p.recall),
+            curve: m
+                .strict
+                .curve
+                .iter()
+                .map(|p| (p.recall as f32, p.precision as f32))
+                .collect(),
+        }
+    }
+}
+
+/// The table and the images that could not be read.
+#[derive(Debug, Clone, Serialize)]
+pub struct Table {
+    pub rows: Vec<TableRow>,
+    pub failures: Vec<Failure>,
+}
+
+/// The name of a stage row, as the paper words it.
+pub fn row_name(kind: DetectorKind, stage: Stage) -> String {
+    let d = match kind {
+        DetectorKind::Cascade => "cascade",
+        DetectorKind::Svm => "linear SVM",
+    };
+    match stage {
+        Stage::Detector => d.to_string(),
+        Stage::Floors => format!("{d} + floors"),
+        Stage::Spacing => format!("{d} + floors + spacing"),
+    }
+}
+
+/// The detections each stage had kept, read off a full inspection.
+pub fn stage_outputs(insp: &Inspection) -> [Vec<(BBox, f32)>; 3] {
+    let kept: Vec<(BBox, f32)> = insp.detections.iter().map(|d| (d.bbox, d.score)).collect();
+    let by = |s: Stage| {
+        insp.removed
+            .iter()
+            .filter(move |r| r.removed_by == s)
+            .map(|r| (r.detection.bbox, r.detection.score))
+    };
+    let mut floors = kept.clone();
+    floors.extend(by(Stage::Spacing));
+    let mut detector = floors.clone();
+    detector.extend(by(Stage::Floors));
+    [detector, floors, kept]
+}
+
+/// Runs every detector of `model` over the images of `gt` and scores each stage.
+///
+/// # Errors
+/// [`ModelError`] only for a model that cannot run; unreadable images are
+/// listed in [`Table::failures`] and left out of every row.
+pub fn table7(
+    model: &Model,
+    model_path: &Path,
+    gt: &Dataset,
+    iou: f32,
+    progress: &dyn Progress,
+) -> Result<Table, ModelError> {
+    let kinds: Vec<DetectorKind> = [DetectorKind::Cascade, DetectorKind::Svm]
+        .into_iter()
+        .filter(|k| model.detector(*k, model_path).is_ok())
+        .collect();
+    let gt_evals = eval::images_for_eval(gt, &[]).unwrap_or_default();
+    let limits = DecodeLimits::default();
+    progress.start("evaluating", (gt.images.len() * kinds.len()) as u64);
+    // Per image: Some((per-kind inspections)) or a failure.
+    let per_image: Vec<Result<Vec<Inspection>, Failure>> = gt
+        .images
+        .par_iter()
+        .map(|rec| {
+            let path = gt.image_path(rec);
+            let img = image_io::load_rgb(&path, &limits).map_err(|e| Failure::new(&path, e))?;
+            let mut out = Vec::new();
+            for k in &kinds {
+                let opts = PipelineOptions {
+                    detector: *k,
+                    last_stage: Stage::Spacing,
+                    ..Default::default()
+                };
+                let p =
+                    Pipeline::new(model, opts, model_path).map_err(|e| Failure::new(&path, e))?;
+                out.push(p.inspect(&img));
+                progress.inc(1);
+            }
+            Ok(out)
+        })
+        .collect();
+    progress.finish();
+
+    let mut failures = Vec::new();
+    let mut ok: Vec<(usize, Vec<Inspection>)> = Vec::new();
+    for (i, r) in per_image.into_iter().enumerate() {
+        match r {
+            Ok(v) => ok.push((i, v)),
+            Err(f) => failures.push(f),
+        }
+    }
+    let mut rows = Vec::new();
+    for (ki, kind) in kinds.iter().enumerate() {
+        let per_kind: Vec<(usize, &Inspection)> = ok.iter().map(|(i, v)| (*i, &v[ki])).collect();
+        rows.extend(score_stages(gt, &gt_evals, &per_kind, *kind, iou));
+    }
+    Ok(Table { rows, failures })
+}
+
+/// The three stage rows of one detector, from full inspections of ground-truth images.
+///
+/// `inspected` pairs each inspection with the index of its image in `gt.images`;
+/// `gt_evals` is `images_for_eval(gt, &[])` (the ground truth per image).
+pub fn score_stages(
+    gt: &Dataset,
+    gt_evals: &[ImageEval],
+    inspected: &[(usize, &Inspection)],
+    kind: DetectorKind,
+    iou: f32,
+) -> Vec<TableRow> {
+    let mut rows = Vec::new();
+    for (si, stage) in [Stage::Detector, Stage::Floors, Stage::Spacing]
+        .into_iter()
+        .enumerate()
+    {
+        let images: Vec<ImageEval> = inspected
+            .iter()
+            .map(|(i, insp)| ImageEval {
+                gt: gt_evals.get(*i).map(|e| e.gt.clone()).unwrap_or_default(),
+                ignored: gt_evals
+                    .get(*i)
+                    .map(|e| e.ignored.clone())
+                    .unwrap_or_default(),
+                dets: stage_outputs(insp)[si].clone(),
+            })
+            .collect();
+        let m = eval::evaluate(&images, iou);
+        let missing = (stage == Stage::Spacing).then(|| {
+            let mut total = PointMatch::default();
+            for (i, insp) in inspected {
+                let truth: Vec<BBox> = gt
+                    .images
+                    .get(*i)
+                    .and_then(|r| r.missing_posts())
+                    .unwrap_or_default();
+                let pm = eval::match_points(&insp.missing_posts, &truth);
+                total.tp += pm.tp;
+                total.fp += pm.fp;
+                total.fn_ += pm.fn_;
+            }
+            total.precision = ratio(total.tp, total.tp + total.fp);
+            total.recall = ratio(total.tp, total.tp + total.fn_);
+            total
+        });
+        let mut row = TableRow::from_metrics(&row_name(kind, stage), &m, missing);
+        row.detector = Some(kind);
+        row.stage = Some(stage);
+        rows.push(row);
+    }
+    rows
+}
+
+fn ratio(a: usize, b: usize) -> f64 {
+    if b == 0 {
+        0.0
+    } else {
+        a as f64 / b as f64
+    }
+}

@@ -1,0 +1,224 @@
+//! The model file: everything `railwatch train` produces, in one versioned JSON file.
+//!
+//! A model bundles the detectors (each with the HOG settings it was trained
+//! with), the floor-line parameters and fitted floor tolerance, the spacing
+//! model, and a record of how it was trained. The envelope (`format`,
+//! `format_version`, `railwatch_version`) is checked before anything else is
+//! parsed, so a file from another format version is refused with a message
+//! naming both versions, and a truncated file is reported as truncated.
+//!
+//! This module does not train anything ([`crate::training`] does) and does not
+//! run anything ([`crate::pipeline`] does).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use railwatch_cascade::CascadeDetector;
+use railwatch_core::DetectorKind;
+use railwatch_detect::{Detector, SvmDetector};
+use railwatch_floors::FloorParams;
+use railwatch_spacing::SpacingModel;
+
+/// The `format` field of every railwatch model file.
+pub const FORMAT_NAME: &str = "railwatch-model";
+/// The format version this build reads and writes.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// How a model was trained: recorded in the file for reproducibility.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+pub struct TrainingRecord {
+    /// The training label file.
+    pub data: String,
+    /// Number of training images and counted posts.
+    pub images: usize,
+    pub posts: usize,
+    /// Seed of negative sampling and folds.
+    pub seed: u64,
+    /// Cross-validation folds.
+    pub folds: usize,
+    /// Seconds since the Unix epoch when training finished.
+    pub created_unix: u64,
+    /// Wall-clock seconds each part of training took.
+    #[serde(default)]
+    pub seconds: serde_json::Map<String, serde_json::Value>,
+    /// Free-form training reports of each part (chosen C, CV scores, cascade stages, ...).
+    #[serde(default)]
+    pub reports: serde_json::Map<String, serde_json::Value>,
+}
+
+/// Everything training produced.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Model {
+    pub format: String,
+    pub format_version: u32,
+    /// The railwatch version that wrote the file.
+    pub railwatch_version: String,
+    pub training: TrainingRecord,
+    #[serde(default)]
+    pub cascade: Option<CascadeDetector>,
+    #[serde(default)]
+    pub svm: Option<SvmDetector>,
+    /// Floor-line parameters, with the fitted floor-filter tolerance.
+    pub floors: FloorParams,
+    #[serde(default)]
+    pub spacing: Option<SpacingModel>,
+}
+
+/// Why a model file could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    #[error("{path}: cannot read model file: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: model file is truncated (it ends at line {line}, column {column}); was it copied completely?")]
+    Truncated {
+        path: PathBuf,
+        line: usize,
+        column: usize,
+    },
+    #[error("{path}: not a railwatch model file: {reason}")]
+    NotAModel { path: PathBuf, reason: String },
+    #[error("{path}: model format version {found} (written by railwatch {writer}), but this railwatch {ours} reads format version {expected}; retrain with `railwatch train`")]
+    Version {
+        path: PathBuf,
+        found: u64,
+        expected: u32,
+        writer: String,
+        ours: String,
+    },
+    #[error("{path}: model file is corrupt: {reason}")]
+    Corrupt { path: PathBuf, reason: String },
+    #[error("{path}: model has no {kind} detector; train it with `railwatch train --detector {kind}` or `--detector both`")]
+    MissingDetector { path: PathBuf, kind: DetectorKind },
+    #[error("{0}")]
+    Write(#[from] railwatch_core::fsutil::WriteError),
+}
+
+impl Model {
+    /// A model with the envelope filled in and nothing trained yet.
+    pub fn new(floors: FloorParams) -> Self {
+        Model {
+            format: FORMAT_NAME.to_string(),
+            format_version: FORMAT_VERSION,
+            railwatch_version: crate::VERSION.to_string(),
+            training: TrainingRecord::default(),
+            cascade: None,
+            svm: None,
+            floors,
+            spacing: None,
+        }
+    }
+
+    /// Reads and checks a model file.
+    ///
+    /// # Errors
+    /// [`ModelError`] naming the file: unreadable, truncated, not a model, another format
+    /// version, or contents that contradict themselves (for example weights whose length
+    /// does not fit the HOG settings the file claims).
+    pub fn load(path: &Path) -> Result<Model, ModelError> {
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_slice(&bytes, path)
+    }
+
+    /// Parses and checks model bytes; `path` is only used in messages.
+    pub fn from_slice(bytes: &[u8], path: &Path) -> Result<Model, ModelError> {
+        let p = || path.to_path_buf();
+        let value: serde_json::Value = serde_json::from_slice(bytes).map_err(|e| {
+            if e.is_eof() {
+                ModelError::Truncated {
+                    path: p(),
+                    line: e.line(),
+                    column: e.column(),
+                }
+            } else {
+                ModelError::NotAModel {
+                    path: p(),
+                    reason: format!("not JSON: {e}"),
+                }
+            }
+        })?;
+        let obj = value.as_object().ok_or_else(|| ModelError::NotAModel {
+            path: p(),
+            reason: "top level is not a JSON object".into(),
+        })?;
+        match obj.get("format").and_then(|f| f.as_str()) {
+            Some(FORMAT_NAME) => {}
+            Some(other) => {
+                return Err(ModelError::NotAModel {
+                    path: p(),
+                    reason: format!("format is {other:?}, expected {FORMAT_NAME:?}"),
+                })
+            }
+            None => {
+                return Err(ModelError::NotAModel {
+                    path: p(),
+                    reason: format!("no \"format\": {FORMAT_NAME:?} field"),
+                })
+            }
+        }
+        let found = obj
+            .get("format_version")
+            .and_then(|v| v.as_u64())
+            .ok_or_else(|| ModelError::NotAModel {
+                path: p(),
+                reason: "no numeric \"format_version\" field".into(),
+            })?;
+        if found != u64::from(FORMAT_VERSION) {
+            return Err(ModelError::Version {
+                path: p(),
+                found,
+                expected: FORMAT_VERSION,
+                writer: obj
+                    .get("railwatch_version")
+                    .and_then(|v| v.as_str())
+                    .unwrap_or("unknown")
+                    .to_string(),
+                ours: crate::VERSION.to_string(),
+            });
+        }
+        let model: Model = serde_json::from_value(value).map_err(|e| ModelError::Corrupt {
+            path: p(),
+            reason: e.to_string(),
+        })?;
+        model
+            .check()
+            .map_err(|reason| ModelError::Corrupt { path: p(), reason })?;
+        Ok(model)
+    }
+
+    /// Checks that the parts agree with the settings the file claims.
+    fn check(&self) -> Result<(), String> {
+        if let Some(svm) = &self.svm {
+            svm.validate().map_err(|e| format!("svm detector: {e}"))?;
+        }
+        if let Some(c) = &self.cascade {
+            c.validate().map_err(|e| format!("cascade detector: {e}"))?;
+        }
+        Ok(())
+    }
+
+    /// Writes the model atomically as JSON.
+    pub fn save(&self, path: &Path) -> Result<(), ModelError> {
+        railwatch_core::fsutil::write_json_atomic(path, self)?;
+        Ok(())
+    }
+
+    /// The detector of the given kind, or an error naming the file when the model lacks it.
+    pub fn detector(&self, kind: DetectorKind, path: &Path) -> Result<&dyn Detector, ModelError> {
+        let d: Option<&dyn Detector> = match kind {
+            DetectorKind::Cascade => self.cascade.as_ref().map(|d| d as &dyn Detector),
+            DetectorKind::Svm => self.svm.as_ref().map(|d| d as &dyn Detector),
+        };
+        d.ok_or(ModelError::MissingDetector {
+            path: path.to_path_buf(),
+            kind,
+        })
+    }
+}

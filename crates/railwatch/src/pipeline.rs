@@ -1,0 +1,183 @@
+//! The per-image pipeline: detector, floor filter, spacing selection, hazards.
+//!
+//! [`Pipeline::inspect`] takes one decoded image and returns its
+//! [`Inspection`]: kept posts, posts each stage removed, floor lines,
+//! vanishing points, missing posts and unprotected edges. Each stage is a plain
+//! call into its crate on owned data; no stage reaches back into an earlier one.
+//!
+//! This module reads no files and writes none: [`crate::batch`] does the I/O.
+
+use std::path::Path;
+use std::time::Instant;
+
+use image::RgbImage;
+
+use railwatch_core::{Detection, DetectorKind, Inspection, Removed, Stage};
+use railwatch_detect::Detector;
+
+use crate::model::{Model, ModelError};
+
+/// What to run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PipelineOptions {
+    /// Which of the model's detectors proposes posts.
+    pub detector: DetectorKind,
+    /// The last stage to run.
+    pub last_stage: Stage,
+    /// Keep only detections scoring at least this (default: the detector's operating threshold).
+    pub score_threshold: Option<f32>,
+    /// Focal length in pixels, when known.
+    pub focal_px: Option<f32>,
+}
+
+impl Default for PipelineOptions {
+    fn default() -> Self {
+        Self {
+            detector: DetectorKind::Cascade,
+            last_stage: Stage::Spacing,
+            score_threshold: None,
+            focal_px: None,
+        }
+    }
+}
+
+/// Wall-clock milliseconds of each stage of one [`Pipeline::inspect_timed`] call.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    /// Pyramid, window scoring and NMS.
+    pub detector_ms: f64,
+    /// Segments, vanishing points, floor lines and the floor filter.
+    pub floors_ms: f64,
+    /// Grouping by floor, selection, missing posts and open edges.
+    pub spacing_ms: f64,
+}
+
+impl StageTimes {
+    pub fn total_ms(&self) -> f64 {
+        self.detector_ms + self.floors_ms + self.spacing_ms
+    }
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1000.0
+}
+
+/// A model ready to inspect images.
+pub struct Pipeline<'m> {
+    model: &'m Model,
+    detector: &'m dyn Detector,
+    opts: PipelineOptions,
+}
+
+impl<'m> Pipeline<'m> {
+    /// Prepares `model` for inspection; `model_path` is only used in messages.
+    ///
+    /// # Errors
+    /// [`ModelError::MissingDetector`] when the model lacks the detector asked for.
+    pub fn new(
+        model: &'m Model,
+        opts: PipelineOptions,
+        model_path: &Path,
+    ) -> Result<Self, ModelError> {
+        let detector = model.detector(opts.detector, model_path)?;
+        Ok(Self {
+            model,
+            detector,
+            opts,
+        })
+    }
+
+    /// The options this pipeline runs with.
+    pub fn options(&self) -> &PipelineOptions {
+        &self.opts
+    }
+
+    /// Runs every stage up to the last one asked for on one image.
+    ///
+    /// The returned inspection has `file`, `image_id`, `frame` and `time_s` empty;
+    /// the caller fills them in.
+    pub fn inspect(&self, img: &RgbImage) -> Inspection {
+        self.inspect_timed(img).0
+    }
+
+    /// [`Pipeline::inspect`], also returning how long each stage took.
+    pub fn inspect_timed(&self, img: &RgbImage) -> (Inspection, StageTimes) {
+        let mut times = StageTimes::default();
+        let t = Instant::now();
+        let mut insp = Inspection {
+            width: img.width(),
+            height: img.height(),
+            ..Default::default()
+        };
+        let mut dets = self.detector.detect(img);
+        if let Some(t) = self.opts.score_threshold {
+            dets.retain(|d| d.score >= t);
+        }
+        times.detector_ms = ms(t);
+        let t = Instant::now();
+        let analysis = match railwatch_floors::analyze(img, &self.model.floors, self.opts.focal_px)
+        {
+            Ok(a) => Some(a),
+            Err(e) => {
+                tracing::warn!("floor analysis failed, no floors for this image: {e}");
+                None
+            }
+        };
+        let horizontal_vp = analysis
+            .as_ref()
+            .and_then(crate::spacing_stage::horizontal_vp);
+        if let Some(a) = analysis {
+            insp.vanishing_points = a.vanishing_points.iter().map(|v| v.vp).collect();
+            insp.floors = a.floors;
+        }
+        let tol = self.model.floors.tolerance;
+
+        if self.opts.last_stage >= Stage::Floors {
+            let (kept, removed) = railwatch_floors::floor_filter(dets, &insp.floors, &tol);
+            insp.removed.extend(removed.into_iter().map(|d| Removed {
+                detection: d,
+                removed_by: Stage::Floors,
+            }));
+            dets = kept;
+        }
+
+        times.floors_ms = ms(t);
+        let t = Instant::now();
+        if self.opts.last_stage >= Stage::Spacing {
+            if let Some(spacing) = &self.model.spacing {
+                let out = crate::spacing_stage::run(
+                    spacing,
+                    img,
+                    &insp.floors,
+                    horizontal_vp.as_ref(),
+                    &dets,
+                    &tol,
+                );
+                let mut keep = vec![false; dets.len()];
+                for &i in &out.kept {
+                    keep[i] = true;
+                }
+                let mut kept = Vec::with_capacity(out.kept.len());
+                for (d, k) in dets.into_iter().zip(keep) {
+                    if k {
+                        kept.push(Detection {
+                            stage: Stage::Spacing,
+                            ..d
+                        });
+                    } else {
+                        insp.removed.push(Removed {
+                            detection: d,
+                            removed_by: Stage::Spacing,
+                        });
+                    }
+                }
+                dets = kept;
+                insp.missing_posts = out.missing_posts;
+                insp.unprotected_edges = out.unprotected_edges;
+            }
+        }
+        insp.detections = dets;
+        times.spacing_ms = ms(t);
+        (insp, times)
+    }
+}

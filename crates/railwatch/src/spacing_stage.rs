@@ -1,0 +1,293 @@
+//! Glue of the spacing stage: posts to floors, selection per floor, hazards;
+//! and fitting the spacing model from training labels.
+//!
+//! [`run`] assigns the detections that passed the floor filter to their floor
+//! lines, lets the dynamic programme of `railwatch_spacing::select` keep the
+//! most plausible posts on each floor, and then asks `railwatch_spacing` where
+//! posts are missing and which open spans have an open floor behind them.
+//! Detections on no floor line are kept (the floor stage judged them).
+//!
+//! [`fit_spacing`] builds the training floors (labelled `floor_lines` when the
+//! data set has them, detected floors otherwise), fits the mixture, fits the
+//! open/enclosed classifier on labelled edge states, and tunes the threshold
+//! and score weight on what the trained detector finds on the training images.
+
+use image::RgbImage;
+use rayon::prelude::*;
+
+use railwatch_core::dataset::EdgeState;
+use railwatch_core::{
+    BBox, Dataset, Detection, FloorLine, LabelledImage, Point, Progress, VanishingPoint,
+};
+use railwatch_floors::{FloorAnalysis, FloorTolerance, VpKind};
+use railwatch_spacing::{FloorPosts, SpacingConfig, SpacingModel, TuneCase};
+
+use crate::model::Model;
+
+/// Probability of "open floor behind the edge" above which an open span is reported.
+/// Below the classifier's balanced 0.5: on synthetic test floors 0.4 flags 71 % of
+/// open floors and 24 % of enclosed ones (0.5: 57 % and 5 %).
+const OPEN_EDGE_THRESHOLD: f32 = 0.4;
+/// Module as a multiple of the post height (2.0-2.4 m modules, 1.07 m posts).
+const MODULE_PER_POST_HEIGHT: f32 = 2.1;
+
+/// What the spacing stage decided for one image.
+#[derive(Debug, Clone, Default)]
+pub struct SpacingOutput {
+    /// Indices (into the detections given) of the posts kept.
+    pub kept: Vec<usize>,
+    pub missing_posts: Vec<BBox>,
+    pub unprotected_edges: Vec<[Point; 2]>,
+}
+
+/// The dominant horizontal vanishing point of an analysis: the one its floors converge to.
+pub fn horizontal_vp(a: &FloorAnalysis) -> Option<VanishingPoint> {
+    a.vanishing_points
+        .iter()
+        .find(|v| v.kind == VpKind::Horizontal)
+        .map(|v| v.vp)
+}
+
+fn median(mut v: Vec<f32>) -> Option<f32> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_by(f32::total_cmp);
+    Some(v[v.len() / 2])
+}
+
+/// Runs selection and hazard finding on one image; see the module documentation.
+pub fn run(
+    model: &SpacingModel,
+    img: &RgbImage,
+    floors: &[FloorLine],
+    vp: Option<&VanishingPoint>,
+    dets: &[Detection],
+    tol: &FloorTolerance,
+) -> SpacingOutput {
+    let groups = railwatch_spacing::group_by_floor(dets, floors, |d| tol.tol_px(d.bbox.h));
+    let mut on_floor = vec![false; dets.len()];
+    let mut out = SpacingOutput::default();
+    let image_post_h = median(dets.iter().map(|d| d.bbox.h).collect());
+    for (fi, members) in groups.iter().enumerate() {
+        let line = &floors[fi];
+        for &i in members {
+            on_floor[i] = true;
+        }
+        let floor_dets: Vec<Detection> = members.iter().map(|&i| dets[i]).collect();
+        let (kept_local, module_px) = if floor_dets.len() >= 2 {
+            let sel = railwatch_spacing::select(model, line, vp, &floor_dets);
+            (sel.kept, Some(sel.module_px))
+        } else {
+            ((0..floor_dets.len()).collect(), None)
+        };
+        let kept_boxes: Vec<BBox> = kept_local.iter().map(|&k| floor_dets[k].bbox).collect();
+        out.kept.extend(kept_local.iter().map(|&k| members[k]));
+        let post_h = median(kept_boxes.iter().map(|b| b.h).collect())
+            .or(image_post_h)
+            .or_else(|| railwatch_spacing::openness::storey_post_height(floors, fi))
+            .unwrap_or(img.height() as f32 * 0.03);
+        let module_px = module_px
+            .filter(|m| m.is_finite() && *m > 0.0)
+            .unwrap_or(post_h * MODULE_PER_POST_HEIGHT);
+        if kept_boxes.len() >= 2 {
+            out.missing_posts.extend(
+                railwatch_spacing::missing_posts(model, line, vp, &kept_boxes, module_px)
+                    .into_iter()
+                    .map(|m| m.bbox),
+            );
+        }
+        out.unprotected_edges.extend(
+            railwatch_spacing::unprotected_edges(
+                model,
+                img,
+                line,
+                vp,
+                &kept_boxes,
+                module_px,
+                post_h,
+            )
+            .into_iter()
+            .map(|e| e.span.segment),
+        );
+    }
+    // Posts on no floor line: the floor stage kept them, spacing has no say.
+    out.kept.extend((0..dets.len()).filter(|i| !on_floor[*i]));
+    out.kept.sort_unstable();
+    out
+}
+
+/// The training floors of one image: labelled slab edges when the record has them,
+/// else the detected floors; each with the posts standing on it.
+fn training_floors(
+    rec: Option<&railwatch_core::ImageRecord>,
+    li: &LabelledImage,
+    analysis: &FloorAnalysis,
+    tol: &FloorTolerance,
+) -> Vec<FloorPosts> {
+    let labelled: Option<(Vec<FloorLine>, Option<VanishingPoint>)> = rec.and_then(|r| {
+        let lines = r.floor_lines()?;
+        let vp = r
+            .vanishing_point()
+            .map(|h| VanishingPoint { h, support: 1.0 });
+        Some((
+            lines
+                .iter()
+                .filter(|l| l.state != EdgeState::Enclosed)
+                .map(|l| FloorLine::new(l.p1, l.p2, 1.0))
+                .collect(),
+            vp,
+        ))
+    });
+    let (lines, vp) =
+        labelled.unwrap_or_else(|| (analysis.floors.clone(), horizontal_vp(analysis)));
+    // Don't-care posts (half hidden, cut by the border) still stand in the sequence.
+    let all: Vec<BBox> = li.posts.iter().chain(&li.ignored).copied().collect();
+    let dets: Vec<Detection> = all
+        .iter()
+        .map(|b| Detection::new(*b, 1.0, railwatch_core::DetectorKind::Svm))
+        .collect();
+    let groups = railwatch_spacing::group_by_floor(&dets, &lines, |d| tol.tol_px(d.bbox.h));
+    groups
+        .into_iter()
+        .enumerate()
+        .filter(|(_, g)| g.len() >= 2)
+        .map(|(fi, g)| FloorPosts {
+            line: lines[fi],
+            vp,
+            posts: g.iter().map(|&i| all[i]).collect(),
+        })
+        .collect()
+}
+
+/// Marks which detections match a labelled post (greedy by score, IoU >= 0.5).
+fn match_flags(dets: &[Detection], posts: &[BBox]) -> Vec<bool> {
+    let mut order: Vec<usize> = (0..dets.len()).collect();
+    order.sort_by(|a, b| dets[*b].score.total_cmp(&dets[*a].score));
+    let mut used = vec![false; posts.len()];
+    let mut flags = vec![false; dets.len()];
+    for i in order {
+        let best = posts
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| !used[*j])
+            .map(|(j, p)| (j, dets[i].bbox.iou(p)))
+            .filter(|(_, iou)| *iou >= 0.5)
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((j, _)) = best {
+            used[j] = true;
+            flags[i] = true;
+        }
+    }
+    flags
+}
+
+/// Fits the spacing model of `model`'s training run; see the module documentation.
+///
+/// # Errors
+/// A message when the training labels have too few neighbouring posts for a mixture.
+pub fn fit_spacing(
+    ds: &Dataset,
+    images: &[LabelledImage],
+    analyses: &[FloorAnalysis],
+    model: &Model,
+    progress: &dyn Progress,
+) -> Result<SpacingModel, String> {
+    let tol = model.floors.tolerance;
+    let rec_of = |id: u64| ds.images.iter().find(|r| r.id == id);
+    let floors: Vec<FloorPosts> = images
+        .iter()
+        .zip(analyses)
+        .flat_map(|(li, a)| training_floors(rec_of(li.image_id), li, a, &tol))
+        .collect();
+    let mut spacing =
+        SpacingModel::fit(&floors, &SpacingConfig::default()).map_err(|e| e.to_string())?;
+    progress.message(&format!(
+        "spacing mixture: {} components (BIC over 1-6), module at {:.2} of the median gap, {} gaps from {} floors",
+        spacing.gmm.components.len(),
+        spacing.module,
+        spacing.training_gaps.len(),
+        floors.len()
+    ));
+
+    // Open or enclosed: labelled edge states, where the data set has them.
+    let mut samples = Vec::new();
+    for li in images {
+        let Some(rec) = rec_of(li.image_id) else {
+            continue;
+        };
+        let Some(lines) = rec.floor_lines() else {
+            continue;
+        };
+        let post_h =
+            median(li.posts.iter().map(|b| b.h).collect()).unwrap_or(rec.height as f32 * 0.03);
+        for l in lines {
+            let line = FloorLine::new(l.p1, l.p2, 1.0);
+            let (features, inside) = spacing.openness.features(&li.image, &line, post_h);
+            if inside >= spacing.openness.min_inside {
+                samples.push((features, l.state != EdgeState::Enclosed));
+            }
+        }
+    }
+    if !samples.is_empty() {
+        spacing.openness = railwatch_spacing::fit_openness(&spacing.openness, &samples, 1.0);
+        // A missed open edge costs more than a second look at a facade: lean to "open".
+        spacing.openness.threshold = OPEN_EDGE_THRESHOLD;
+        progress.message(&format!(
+            "open/enclosed edge classifier fitted on {} labelled edges",
+            samples.len()
+        ));
+    }
+
+    // Tune on what the detector really proposes on the training images.
+    let detector: Option<&dyn railwatch_detect::Detector> = model
+        .cascade
+        .as_ref()
+        .map(|d| d as &dyn railwatch_detect::Detector)
+        .or(model
+            .svm
+            .as_ref()
+            .map(|d| d as &dyn railwatch_detect::Detector));
+    if let Some(det) = detector {
+        progress.start("tuning spacing", images.len() as u64);
+        let cases: Vec<TuneCase> = images
+            .par_iter()
+            .zip(analyses)
+            .flat_map_iter(|(li, a)| {
+                let dets = det.detect(&li.image);
+                let (kept, _) = railwatch_floors::floor_filter(dets, &a.floors, &tol);
+                let vp = horizontal_vp(a);
+                let groups =
+                    railwatch_spacing::group_by_floor(&kept, &a.floors, |d| tol.tol_px(d.bbox.h));
+                progress.inc(1);
+                let cases: Vec<TuneCase> = groups
+                    .into_iter()
+                    .enumerate()
+                    .filter(|(_, g)| g.len() >= 2)
+                    .map(|(fi, g)| {
+                        let dets: Vec<Detection> = g.iter().map(|&i| kept[i]).collect();
+                        let is_post = match_flags(&dets, &li.posts);
+                        TuneCase {
+                            line: a.floors[fi],
+                            vp,
+                            dets,
+                            is_post,
+                        }
+                    })
+                    .collect();
+                cases
+            })
+            .collect();
+        progress.finish();
+        if !cases.is_empty() {
+            spacing = railwatch_spacing::tune(&spacing, &cases);
+            progress.message(&format!(
+                "spacing tuned on {} floors: threshold {:.3}, score weight {:.3}",
+                cases.len(),
+                spacing.threshold,
+                spacing.score_weight
+            ));
+        }
+    }
+    Ok(spacing)
+}

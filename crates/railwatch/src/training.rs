@@ -1,0 +1,232 @@
+//! Training everything a [`Model`] holds from one labelled data set.
+//!
+//! [`train`] decodes the training images once, then
+//! 1. trains the detectors asked for (linear SVM with cross-validated C and
+//!    threshold; boosted cascade with per-stage negative mining);
+//! 2. finds the floor lines of every training image and fits the floor
+//!    filter's tolerance to the labelled posts' feet;
+//! 3. fits the spacing mixture to the gaps between neighbouring labelled posts
+//!    on each floor, then tunes its threshold and score weight on the
+//!    detections the trained detector makes on the training images.
+//!
+//! The algorithms live in their crates; this module only sequences them and
+//! records what each reported in [`TrainingRecord`](crate::model::TrainingRecord).
+
+use std::path::Path;
+use std::time::Instant;
+
+use rayon::prelude::*;
+
+use railwatch_core::image_io::{self, DecodeLimits};
+use railwatch_core::{BBox, Dataset, DetectorKind, FloorLine, LabelledImage, Progress};
+use railwatch_floors::{FloorAnalysis, FloorParams};
+
+use crate::inputs::Failure;
+use crate::model::Model;
+
+/// What to train.
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    /// Detectors to train.
+    pub detectors: Vec<DetectorKind>,
+    /// Cross-validation folds (by image).
+    pub folds: usize,
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// Camera focal length in pixels, when known.
+    pub focal_px: Option<f32>,
+    /// Image decoding limits.
+    pub limits: DecodeLimits,
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        Self {
+            detectors: vec![DetectorKind::Cascade, DetectorKind::Svm],
+            folds: 3,
+            seed: 1,
+            focal_px: None,
+            limits: DecodeLimits::default(),
+        }
+    }
+}
+
+/// Why training could not produce a model.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error("{data}: no usable training images ({failed} failed to load)")]
+    NoImages { data: String, failed: usize },
+    #[error("{data}: no labelled posts to train on")]
+    NoPosts { data: String },
+    #[error("svm training failed: {0}")]
+    Svm(String),
+    #[error("cascade training failed: {0}")]
+    Cascade(String),
+    #[error("spacing model: {0}")]
+    Spacing(String),
+}
+
+/// A trained model and the training images that could not be used.
+#[derive(Debug)]
+pub struct TrainOutput {
+    pub model: Model,
+    pub failures: Vec<Failure>,
+}
+
+/// Decodes every image of `ds` with its boxes; images that fail are listed, not fatal.
+pub fn load_labelled(
+    ds: &Dataset,
+    limits: &DecodeLimits,
+    progress: &dyn Progress,
+) -> (Vec<LabelledImage>, Vec<Failure>) {
+    progress.start("loading images", ds.images.len() as u64);
+    let loaded: Vec<Result<LabelledImage, Failure>> = ds
+        .images
+        .par_iter()
+        .map(|rec| {
+            let path = ds.image_path(rec);
+            let r = image_io::load_rgb(&path, limits)
+                .map_err(|e| Failure::new(&path, e))
+                .map(|image| {
+                    let (posts, ignored) = ds.boxes_of(rec.id);
+                    LabelledImage {
+                        image_id: rec.id,
+                        image,
+                        posts,
+                        ignored,
+                    }
+                });
+            progress.inc(1);
+            r
+        })
+        .collect();
+    progress.finish();
+    let mut images = Vec::new();
+    let mut failures = Vec::new();
+    for r in loaded {
+        match r {
+            Ok(i) => images.push(i),
+            Err(f) => failures.push(f),
+        }
+    }
+    (images, failures)
+}
+
+/// Trains a model; see the module documentation.
+///
+/// # Errors
+/// [`TrainError`] when nothing can be trained (no images, no posts) or a part fails.
+pub fn train(
+    ds: &Dataset,
+    data_path: &Path,
+    opts: &TrainOptions,
+    progress: &dyn Progress,
+) -> Result<TrainOutput, TrainError> {
+    let data = data_path.display().to_string();
+    let (images, failures) = load_labelled(ds, &opts.limits, progress);
+    if images.is_empty() {
+        return Err(TrainError::NoImages {
+            data,
+            failed: failures.len(),
+        });
+    }
+    let n_posts: usize = images.iter().map(|i| i.posts.len()).sum();
+    if n_posts == 0 {
+        return Err(TrainError::NoPosts { data });
+    }
+    let mut floor_params = FloorParams::default();
+
+    // Floors first: they are cheap and the spacing stage needs them.
+    let t = Instant::now();
+    progress.start("finding floors", images.len() as u64);
+    let analyses: Vec<FloorAnalysis> = images
+        .par_iter()
+        .map(|li| {
+            let a = railwatch_floors::analyze(&li.image, &floor_params, opts.focal_px)
+                .unwrap_or_else(|e| {
+                    tracing::warn!("image {}: floor analysis failed: {e}", li.image_id);
+                    FloorAnalysis {
+                        segments: Vec::new(),
+                        vanishing_points: Vec::new(),
+                        floors: Vec::new(),
+                    }
+                });
+            progress.inc(1);
+            a
+        })
+        .collect();
+    progress.finish();
+    let samples: Vec<(Vec<FloorLine>, Vec<BBox>)> = analyses
+        .iter()
+        .zip(&images)
+        .map(|(a, li)| (a.floors.clone(), li.posts.clone()))
+        .collect();
+    let tolerance = railwatch_floors::fit_tolerance(&samples);
+    progress.message(&format!(
+        "floor filter tolerance: {:.3} x box height + {:.1} px (drops {:.1} % of training posts)",
+        tolerance.k,
+        tolerance.c,
+        100.0 * tolerance.loss(&samples)
+    ));
+    floor_params.tolerance = tolerance;
+    let floors_s = t.elapsed().as_secs_f64();
+
+    let mut model = Model::new(floor_params);
+    let rec = &mut model.training;
+    rec.data = data;
+    rec.images = images.len();
+    rec.posts = n_posts;
+    rec.seed = opts.seed;
+    rec.folds = opts.folds;
+    rec.seconds.insert("floors".into(), floors_s.into());
+
+    if opts.detectors.contains(&DetectorKind::Svm) {
+        let t = Instant::now();
+        let mut cfg = railwatch_detect::SvmTrainConfig {
+            folds: opts.folds,
+            ..Default::default()
+        };
+        cfg.samples.seed = opts.seed;
+        let (svm, report) = railwatch_detect::train_svm(&images, &cfg, progress)
+            .map_err(|e| TrainError::Svm(e.to_string()))?;
+        model
+            .training
+            .seconds
+            .insert("svm".into(), t.elapsed().as_secs_f64().into());
+        model.training.reports.insert(
+            "svm".into(),
+            serde_json::to_value(&report).unwrap_or_default(),
+        );
+        model.svm = Some(svm);
+    }
+    if opts.detectors.contains(&DetectorKind::Cascade) {
+        let t = Instant::now();
+        let mut cfg = railwatch_cascade::CascadeTrainConfig::default();
+        cfg.samples.seed = opts.seed;
+        let (cascade, report) = railwatch_cascade::train_cascade(&images, &cfg, progress)
+            .map_err(|e| TrainError::Cascade(e.to_string()))?;
+        model
+            .training
+            .seconds
+            .insert("cascade".into(), t.elapsed().as_secs_f64().into());
+        model.training.reports.insert(
+            "cascade".into(),
+            serde_json::to_value(&report).unwrap_or_default(),
+        );
+        model.cascade = Some(cascade);
+    }
+
+    let t = Instant::now();
+    let spacing = crate::spacing_stage::fit_spacing(ds, &images, &analyses, &model, progress)
+        .map_err(TrainError::Spacing)?;
+    model
+        .training
+        .seconds
+        .insert("spacing".into(), t.elapsed().as_secs_f64().into());
+    model.spacing = Some(spacing);
+    model.training.created_unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    Ok(TrainOutput { model, failures })
+}
