@@ -76,8 +76,16 @@ pub struct CascadeTrainConfig {
 impl Default for CascadeTrainConfig {
     fn default() -> Self {
         Self {
-            hog: HogParams::default(),
-            window_cells_h: 8,
+            // 4-px cells and a 12-cell window (10 cells of post): the window
+            // grid steps a tenth of the post height, about one post width, so
+            // thin posts are placed well enough for IoU 0.5. On synthetic
+            // scenes (train_eval --train 16 --test 8, 1080p) held-out strict
+            // F1 rose from 0.25 (8-px cells, 8-cell window) to 0.34.
+            hog: HogParams {
+                cell: 4,
+                ..HogParams::default()
+            },
+            window_cells_h: 12,
             window_context: 1.0,
             window: None,
             pyramid: None,
@@ -368,6 +376,7 @@ mod tests {
                 cell: 4,
                 ..HogParams::default()
             },
+            window_cells_h: 8,
             stages: StageLoopConfig {
                 num_cascade_stages: 6,
                 ..StageLoopConfig::default()
