@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 use crate::detector::CascadeDetector;
 use crate::error::CascadeError;
 use crate::mining::{NegativeRule, PyramidNegatives};
+use crate::stage::StageConfig;
 use crate::train::{train_stages, StageLoopConfig, StagesReport};
 
 /// Everything `train_cascade` needs besides the images. Stored with the model.
@@ -56,8 +57,8 @@ pub struct CascadeTrainConfig {
     pub samples: SampleConfig,
     /// Which windows may be negatives (IoU rule plus post-column exclusion).
     pub negatives: NegativeRule,
-    /// The stage loop: MATLAB's NumCascadeStages 20, TruePositiveRate 0.995,
-    /// FalseAlarmRate 0.5, NegativeSamplesFactor 2.
+    /// The stage loop: MATLAB's NumCascadeStages 20, FalseAlarmRate 0.5,
+    /// NegativeSamplesFactor 2, but TruePositiveRate 0.99 (MATLAB: 0.995).
     pub stages: StageLoopConfig,
     /// Non-maximum suppression of the trained detector.
     pub nms: NmsConfig,
@@ -93,7 +94,17 @@ impl Default for CascadeTrainConfig {
             max_scale_cap: 2.0,
             samples: SampleConfig::default(),
             negatives: NegativeRule::default(),
-            stages: StageLoopConfig::default(),
+            // Per-stage hit rate 0.99 instead of MATLAB's 0.995: stages need
+            // fewer learners (training 216 -> 116 s, detection faster) and the
+            // calibration-fold F1 rose 0.34 -> 0.36 (held-out test F1 0.34 ->
+            // 0.33, within the noise of 8 images) on train_eval --train 16 --test 8.
+            stages: StageLoopConfig {
+                stage: StageConfig {
+                    true_positive_rate: 0.99,
+                    ..StageConfig::default()
+                },
+                ..StageLoopConfig::default()
+            },
             nms: NmsConfig::default(),
             calibration_fraction: 0.2,
             calibration_iou: 0.5,
