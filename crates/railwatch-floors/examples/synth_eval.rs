@@ -36,6 +36,12 @@ fn mean_distance(
     Some(sum / (n + 1) as f32)
 }
 
+/// Signed vertical offset (detected minus labelled) at the middle of the GT line.
+fn mid_offset(gt: (railwatch_core::Point, railwatch_core::Point), det: &FloorLine) -> Option<f32> {
+    let x = 0.5 * (gt.0.x + gt.1.x);
+    Some(det.y_at(x)? - 0.5 * (gt.0.y + gt.1.y))
+}
+
 fn run(
     split: Split,
     n: u64,
@@ -65,10 +71,13 @@ fn run(
                 let best = a
                     .floors
                     .iter()
-                    .filter_map(|d| mean_distance((g.p1, g.p2), d))
-                    .fold(f32::INFINITY, f32::min);
+                    .filter_map(|d| Some((mean_distance((g.p1, g.p2), d)?, d)))
+                    .min_by(|x, y| x.0.total_cmp(&y.0));
+                let (dist, off) = best.map_or((f32::INFINITY, f32::NAN), |(m, d)| {
+                    (m, mid_offset((g.p1, g.p2), d).unwrap_or(f32::NAN))
+                });
                 println!(
-                    "    GT ({:.0},{:.0})-({:.0},{:.0}) best mean dist {best:.1}",
+                    "    GT ({:.0},{:.0})-({:.0},{:.0}) best mean dist {dist:.1} (offset at middle {off:+.1})",
                     g.p1.x, g.p1.y, g.p2.x, g.p2.y
                 );
             }

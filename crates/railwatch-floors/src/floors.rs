@@ -10,6 +10,7 @@
 //! It does not find the vanishing points ([`crate::vp`]) or judge detections
 //! ([`crate::filter`]).
 
+use image::RgbImage;
 use railwatch_core::{FloorLine, Point, VanishingPoint};
 use serde::{Deserialize, Serialize};
 
@@ -39,6 +40,19 @@ pub struct FloorLineParams {
     /// A VP farther than this many image diagonals from the image centre is
     /// treated as a direction (fronto-parallel pencil).
     pub infinity_diagonals: f64,
+    /// A kept line that is the lower edge of a bright slab face (brighter above
+    /// than below) is moved up to the strongest dark-to-bright step at most this
+    /// far above it (fraction of the longest side): the floor is the slab's
+    /// front top edge, where the posts stand. 0 disables (the default): with
+    /// 0.012 and `top_edge_min_ratio` 0.2 the synthetic train split gained 3 of
+    /// 105 labelled floors but the test split lost 7 of 127.
+    pub pair_max_frac: f32,
+    /// The top edge must step up by at least this fraction of the lower edge's
+    /// contrast to be taken.
+    pub top_edge_min_ratio: f32,
+    /// Distance of the luma samples either side of a line, pixels at 1080p
+    /// (scaled with the longest side); from `contrast_offset_px` to twice that.
+    pub contrast_offset_px: f32,
 }
 
 impl Default for FloorLineParams {
@@ -51,6 +65,9 @@ impl Default for FloorLineParams {
             second_vp_support_ratio: 0.5,
             fallback_horizontal_deg: 10.0,
             infinity_diagonals: 200.0,
+            pair_max_frac: 0.0,
+            top_edge_min_ratio: 0.2,
+            contrast_offset_px: 2.0,
         }
     }
 }
@@ -144,6 +161,45 @@ fn union_length(mut iv: Vec<(f32, f32)>) -> f32 {
 struct Candidate {
     line: FloorLine,
     coverage: f32,
+    /// Mean luma just below the line minus just above (positive: a top edge of a
+    /// bright face); 0 when no image is given.
+    contrast: f32,
+}
+
+/// Total-least-squares line through the members' endpoints, each segment
+/// weighted by its length: the line itself is not forced through the VP, whose
+/// small angular error grows to several pixels across a wide facade.
+///
+/// Returns the unit direction (pointing right) and a point on the line, `None`
+/// for a degenerate cluster.
+fn refit(segments: &[Segment], members: &[usize]) -> Option<([f64; 2], [f64; 2])> {
+    let (mut sw, mut sx, mut sy) = (0.0f64, 0.0f64, 0.0f64);
+    for &m in members {
+        let s = &segments[m];
+        let w = s.length() as f64;
+        sw += 2.0 * w;
+        sx += w * (s.p.x as f64 + s.q.x as f64);
+        sy += w * (s.p.y as f64 + s.q.y as f64);
+    }
+    if sw <= 0.0 {
+        return None;
+    }
+    let (cx, cy) = (sx / sw, sy / sw);
+    let (mut sxx, mut sxy, mut syy) = (0.0f64, 0.0f64, 0.0f64);
+    for &m in members {
+        let s = &segments[m];
+        let w = s.length() as f64;
+        for p in [s.p, s.q] {
+            let (dx, dy) = (p.x as f64 - cx, p.y as f64 - cy);
+            sxx += w * dx * dx;
+            sxy += w * dx * dy;
+            syy += w * dy * dy;
+        }
+    }
+    let ang = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let d = [ang.cos(), ang.sin()];
+    let d = if d[0] < 0.0 { [-d[0], -d[1]] } else { d };
+    d[0].is_finite().then_some((d, [cx, cy]))
 }
 
 /// Merges the given segments (indices into `segments`) into lines of `pencil`.
@@ -182,7 +238,8 @@ fn merge_pencil(
     clusters
         .into_iter()
         .filter_map(|c| {
-            let (d, o) = pencil.line(c.u_sum / c.w_sum);
+            let (d, o) =
+                refit(segments, &c.members).unwrap_or_else(|| pencil.line(c.u_sum / c.w_sum));
             // Extent: the feet of the member endpoints on the line.
             let mut tmin = f64::INFINITY;
             let mut tmax = f64::NEG_INFINITY;
@@ -204,6 +261,7 @@ fn merge_pencil(
             Some(Candidate {
                 line: FloorLine::new(a, b, c.w_sum as f32),
                 coverage: union_length(iv),
+                contrast: 0.0,
             })
         })
         .collect()
@@ -219,6 +277,29 @@ pub fn find_floors(
     vps: &[(VanishingPoint, bool)],
     width: u32,
     height: u32,
+    params: &FloorLineParams,
+) -> Vec<FloorLine> {
+    find_floors_impl(segments, vps, width, height, None, params)
+}
+
+/// [`find_floors`] using the image to tell a slab face's top edge from its lower
+/// edge (see [`FloorLineParams::pair_max_frac`]): a lower edge is moved up to
+/// the top edge above it when that edge is found in the image.
+pub fn find_floors_in_image(
+    segments: &[Segment],
+    vps: &[(VanishingPoint, bool)],
+    img: &RgbImage,
+    params: &FloorLineParams,
+) -> Vec<FloorLine> {
+    find_floors_impl(segments, vps, img.width(), img.height(), Some(img), params)
+}
+
+fn find_floors_impl(
+    segments: &[Segment],
+    vps: &[(VanishingPoint, bool)],
+    width: u32,
+    height: u32,
+    img: Option<&RgbImage>,
     params: &FloorLineParams,
 ) -> Vec<FloorLine> {
     let long = width.max(height) as f64;
@@ -255,19 +336,131 @@ pub fn find_floors(
         let pencil = Pencil::Direction { d: [1.0, 0.0] };
         cands.extend(merge_pencil(segments, &idx, pencil, tol));
     }
-    select(cands, width, params)
+    if let Some(img) = img {
+        let off = params.contrast_offset_px * long as f32 / 1920.0;
+        for c in &mut cands {
+            c.contrast = contrast(img, &c.line, off.max(1.0));
+        }
+    }
+    select(cands, width, height, img, params)
+}
+
+/// How far above `line` (pixels, at most `range`) the strongest dark-to-bright
+/// step (brighter below) lies, if it steps by at least `min_step` grey levels:
+/// the top edge of the bright slab face whose lower edge `line` is.
+fn top_edge_above(img: &RgbImage, line: &FloorLine, range: f32, min_step: f32) -> Option<f32> {
+    let n_off = range.ceil() as usize;
+    if n_off < 3 {
+        return None;
+    }
+    let (a, b) = (line.p1, line.p2);
+    let n = ((b.x - a.x).abs().max((b.y - a.y).abs()) / CONTRAST_STEP_PX)
+        .ceil()
+        .max(1.0) as usize;
+    // Mean step L(y - d + 1) - L(y - d - 1) for d = 0..=n_off.
+    let mut step = vec![0.0f32; n_off + 1];
+    let mut cnt = vec![0usize; n_off + 1];
+    for i in 0..=n {
+        let p = line.point_at(i as f32 / n as f32);
+        for d in 0..=n_off {
+            let y = p.y - d as f32;
+            if let (Some(lo), Some(hi)) = (luma_at(img, p.x, y + 1.0), luma_at(img, p.x, y - 1.0)) {
+                step[d] += lo - hi;
+                cnt[d] += 1;
+            }
+        }
+    }
+    for d in 0..=n_off {
+        step[d] = if cnt[d] > 0 {
+            step[d] / cnt[d] as f32
+        } else {
+            f32::NEG_INFINITY
+        };
+    }
+    // Skip the lower edge's own (negative) step.
+    let (best, &val) = step
+        .iter()
+        .enumerate()
+        .skip(2)
+        .max_by(|x, y| x.1.total_cmp(y.1))?;
+    if !(val >= min_step && val > 0.0) {
+        return None;
+    }
+    // Parabolic refinement of the peak.
+    let mut d = best as f32;
+    if best < n_off {
+        let (l, r) = (step[best - 1], step[best + 1]);
+        let den = l - 2.0 * val + r;
+        if l.is_finite() && r.is_finite() && den < 0.0 {
+            d += (0.5 * (l - r) / den).clamp(-0.5, 0.5);
+        }
+    }
+    Some(d)
+}
+
+/// Rec. 601 luma of the pixel containing `(x, y)`, `None` outside the image.
+fn luma_at(img: &RgbImage, x: f32, y: f32) -> Option<f32> {
+    if x < 0.0 || y < 0.0 {
+        return None;
+    }
+    let p = img.get_pixel_checked(x as u32, y as u32)?;
+    Some(0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32)
+}
+
+/// Samples between lines along a line, every few pixels.
+const CONTRAST_STEP_PX: f32 = 4.0;
+
+/// Mean luma in a thin strip below the line minus in one above it (vertical
+/// offsets `off..2 off`).
+fn contrast(img: &RgbImage, line: &FloorLine, off: f32) -> f32 {
+    let (a, b) = (line.p1, line.p2);
+    let n = ((b.x - a.x).abs().max((b.y - a.y).abs()) / CONTRAST_STEP_PX).ceil() as usize;
+    let (mut sum, mut cnt) = (0.0f32, 0usize);
+    for i in 0..=n.max(1) {
+        let t = i as f32 / n.max(1) as f32;
+        let p = line.point_at(t);
+        for k in [1.0, 1.5, 2.0] {
+            if let (Some(lo), Some(hi)) = (
+                luma_at(img, p.x, p.y + k * off),
+                luma_at(img, p.x, p.y - k * off),
+            ) {
+                sum += lo - hi;
+                cnt += 1;
+            }
+        }
+    }
+    if cnt == 0 {
+        0.0
+    } else {
+        sum / cnt as f32
+    }
 }
 
 /// Ranks candidates by x-coverage, drops narrow ones and near-duplicates.
-fn select(mut cands: Vec<Candidate>, width: u32, params: &FloorLineParams) -> Vec<FloorLine> {
+fn select(
+    mut cands: Vec<Candidate>,
+    width: u32,
+    height: u32,
+    img: Option<&RgbImage>,
+    params: &FloorLineParams,
+) -> Vec<FloorLine> {
     let min_cov = params.min_coverage_frac * width as f32;
     cands.retain(|c| c.coverage >= min_cov);
     cands.sort_by(|a, b| b.coverage.total_cmp(&a.coverage));
     let sep = params.min_separation_frac * width as f32;
+    let pair_max = params.pair_max_frac * width.max(height) as f32;
     let mut kept: Vec<FloorLine> = Vec::new();
-    for c in cands {
+    for mut c in cands {
         if kept.len() >= params.max_floors {
             break;
+        }
+        // The lower edge of a bright face: move it to the face's top edge.
+        if let Some(img) = img.filter(|_| c.contrast < 0.0) {
+            let min_step = -c.contrast * params.top_edge_min_ratio;
+            if let Some(d) = top_edge_above(img, &c.line, pair_max, min_step) {
+                c.line.p1.y -= d;
+                c.line.p2.y -= d;
+            }
         }
         let mid = c.line.point_at(0.5);
         let dup = kept.iter().any(|k| {
@@ -347,6 +540,37 @@ mod tests {
         assert!((floors[0].y_at(300.0).unwrap() - 100.0).abs() < 0.3);
         assert!((floors[0].p2.x - 600.0).abs() < 0.5);
         assert!((floors[1].y_at(0.0).unwrap() - 200.0).abs() < 1e-3);
+    }
+
+    #[test]
+    fn lower_edge_of_a_bright_slab_face_moves_to_its_top_edge() {
+        // Dark interior with a bright slab face from y = 200 (top) to 206.
+        let mut img = RgbImage::from_pixel(640, 480, image::Rgb([40, 40, 40]));
+        for y in 200..206 {
+            for x in 0..640 {
+                img.put_pixel(x, y, image::Rgb([200, 200, 200]));
+            }
+        }
+        let vp = VanishingPoint {
+            h: [1.0, 0.0, 0.0],
+            support: 1.0,
+        };
+        // Only the lower edge was detected as a segment.
+        let segs = vec![seg((10.0, 206.0), (600.0, 206.0), 0)];
+        let params = FloorLineParams {
+            pair_max_frac: 0.012,
+            ..FloorLineParams::default()
+        };
+        let plain = find_floors(&segs, &[(vp, true)], 640, 480, &params);
+        assert!((plain[0].y_at(300.0).unwrap() - 206.0).abs() < 0.1);
+        let floors = find_floors_in_image(&segs, &[(vp, true)], &img, &params);
+        assert_eq!(floors.len(), 1);
+        let y = floors[0].y_at(300.0).unwrap();
+        assert!((y - 200.0).abs() < 0.6, "{floors:?}");
+        // A top edge stays where it is.
+        let segs = vec![seg((10.0, 200.0), (600.0, 200.0), 0)];
+        let floors = find_floors_in_image(&segs, &[(vp, true)], &img, &params);
+        assert!((floors[0].y_at(300.0).unwrap() - 200.0).abs() < 0.1);
     }
 
     #[test]

@@ -32,7 +32,7 @@ use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
 pub use filter::{fit_tolerance, fit_tolerance_with, floor_filter, nearest_floor, FloorTolerance};
-pub use floors::{find_floors, FloorLineParams};
+pub use floors::{find_floors, find_floors_in_image, FloorLineParams};
 pub use railwatch_core::{FloorLine, VanishingPoint};
 pub use segments::{detect_segments, Segment, SegmentParams};
 pub use vp::{estimate_vps, Camera, VpEstimate, VpKind, VpParams};
@@ -105,7 +105,7 @@ pub fn analyze_with_camera(
         .iter()
         .map(|v| (v.vp, v.kind == VpKind::Horizontal))
         .collect();
-    let floors = find_floors(&segments, &pts, img.width(), img.height(), &params.floors);
+    let floors = find_floors_in_image(&segments, &pts, img, &params.floors);
     Ok(FloorAnalysis {
         segments,
         vanishing_points,
