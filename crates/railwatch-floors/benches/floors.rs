@@ -69,3 +69,22 @@ fn analyze_3840x2160(b: divan::Bencher) {
     let params = FloorParams::default();
     b.bench(|| analyze(divan::black_box(&img), &params, None));
 }
+
+/// Baseline in the same run: the grey conversion alone (the machine is shared and
+/// noisy; ratios to this are more stable than absolute times).
+#[divan::bench(sample_count = 30)]
+fn baseline_gray_640x480(b: divan::Bencher) {
+    let img = load(&["yud", "images", "P1020171.jpg"], 640, 480);
+    b.bench(|| railwatch_floors::segments::to_gray(divan::black_box(&img)));
+}
+
+/// Baseline for the 4K frame (see [`baseline_gray_640x480`]).
+#[divan::bench(sample_count = 10)]
+fn baseline_gray_3840x2160(b: divan::Bencher) {
+    let img = load(
+        &["drone-facade", "images", "001_new_bakul3_001_000100.jpg"],
+        3840,
+        2160,
+    );
+    b.bench(|| railwatch_floors::segments::to_gray(divan::black_box(&img)));
+}
