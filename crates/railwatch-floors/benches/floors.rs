@@ -75,7 +75,7 @@ fn analyze_3840x2160(b: divan::Bencher) {
 #[divan::bench(sample_count = 30)]
 fn baseline_gray_640x480(b: divan::Bencher) {
     let img = load(&["yud", "images", "P1020171.jpg"], 640, 480);
-    b.bench(|| railwatch_floors::segments::to_gray(divan::black_box(&img)));
+    b.bench(|| image::imageops::grayscale(divan::black_box(&img)));
 }
 
 /// Baseline for the 4K frame (see [`baseline_gray_640x480`]).
@@ -86,5 +86,5 @@ fn baseline_gray_3840x2160(b: divan::Bencher) {
         3840,
         2160,
     );
-    b.bench(|| railwatch_floors::segments::to_gray(divan::black_box(&img)));
+    b.bench(|| image::imageops::grayscale(divan::black_box(&img)));
 }
