@@ -78,18 +78,7 @@ pub fn load_dynamic(path: &Path, limits: &DecodeLimits) -> Result<DynamicImage, 
     if meta.len() == 0 {
         return Err(ImageLoadError::Empty { path: p() });
     }
-    let file =
-        std::fs::File::open(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
-    let reader = ImageReader::new(BufReader::new(file))
-        .with_guessed_format()
-        .map_err(|source| ImageLoadError::Io { path: p(), source })?;
-    if reader.format().is_none() {
-        return Err(ImageLoadError::Format {
-            path: p(),
-            reason: "unrecognised file signature".into(),
-        });
-    }
-    let mut decoder = reader.into_decoder().map_err(|e| classify(path, e))?;
+    let mut decoder = open_decoder(path)?;
     let (width, height) = decoder.dimensions();
     if width == 0
         || height == 0
@@ -120,6 +109,20 @@ pub fn load_dynamic(path: &Path, limits: &DecodeLimits) -> Result<DynamicImage, 
 
 /// Reads only the header: `(width, height)` as displayed (EXIF rotation swaps them).
 pub fn dimensions(path: &Path) -> Result<(u32, u32), ImageLoadError> {
+    let mut decoder = open_decoder(path)?;
+    let (w, h) = decoder.dimensions();
+    let swap = matches!(
+        decoder.orientation(),
+        Ok(image::metadata::Orientation::Rotate90
+            | image::metadata::Orientation::Rotate270
+            | image::metadata::Orientation::Rotate90FlipH
+            | image::metadata::Orientation::Rotate270FlipH)
+    );
+    Ok(if swap { (h, w) } else { (w, h) })
+}
+
+/// Opens `path` and reads its header: a decoder for a recognised JPEG or PNG.
+fn open_decoder(path: &Path) -> Result<impl ImageDecoder, ImageLoadError> {
     let p = || path.to_path_buf();
     let file =
         std::fs::File::open(path).map_err(|source| ImageLoadError::Io { path: p(), source })?;
@@ -132,16 +135,7 @@ pub fn dimensions(path: &Path) -> Result<(u32, u32), ImageLoadError> {
             reason: "unrecognised file signature".into(),
         });
     }
-    let mut decoder = reader.into_decoder().map_err(|e| classify(path, e))?;
-    let (w, h) = decoder.dimensions();
-    let swap = matches!(
-        decoder.orientation(),
-        Ok(image::metadata::Orientation::Rotate90
-            | image::metadata::Orientation::Rotate270
-            | image::metadata::Orientation::Rotate90FlipH
-            | image::metadata::Orientation::Rotate270FlipH)
-    );
-    Ok(if swap { (h, w) } else { (w, h) })
+    reader.into_decoder().map_err(|e| classify(path, e))
 }
 
 fn classify(path: &Path, e: image::ImageError) -> ImageLoadError {
