@@ -338,10 +338,10 @@ pub struct DemoArgs {
     /// Seed of the synthetic site.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
-    /// Number of synthetic training images.
-    #[arg(long, default_value_t = 40)]
+    /// Number of synthetic training images (1280x720).
+    #[arg(long, default_value_t = 16)]
     pub train: usize,
-    /// Length of the synthetic flight video in seconds.
-    #[arg(long, default_value_t = 80.0)]
+    /// Length of the synthetic flight video in seconds (8 s take-off and 8 s landing included).
+    #[arg(long, default_value_t = 40.0)]
     pub seconds: f64,
 }

@@ -40,19 +40,24 @@ pub struct DemoConfig {
     pub flight_seconds: f64,
     pub flight_width: u32,
     pub flight_height: u32,
+    /// Take-off and landing, seconds each: rendered, then skipped by the keyframe sampler.
+    pub flight_climb_s: f64,
 }
 
 impl Default for DemoConfig {
     fn default() -> Self {
+        // Sized to finish in about five minutes on two cores: 720p stills, a short
+        // 960x540 flight with 8 s take-off and landing (the paper's flights skip 20 s).
         Self {
             seed: 7,
-            train: 40,
-            test: 10,
-            width: 1920,
-            height: 1080,
-            flight_seconds: 80.0,
-            flight_width: 1280,
-            flight_height: 720,
+            train: 16,
+            test: 6,
+            width: 1280,
+            height: 720,
+            flight_seconds: 40.0,
+            flight_width: 960,
+            flight_height: 540,
+            flight_climb_s: 8.0,
         }
     }
 }
@@ -85,6 +90,8 @@ pub enum DemoError {
 
 /// Runs the demo into `out`; see the module documentation.
 pub fn run(out: &Path, cfg: &DemoConfig, progress: &dyn Progress) -> Result<DemoOutput, DemoError> {
+    let started = std::time::Instant::now();
+    let elapsed = || format!("[{:.0} s]", started.elapsed().as_secs_f64());
     let data_dir = out.join("data");
     let scene = SynthConfig {
         width: cfg.width,
@@ -94,7 +101,8 @@ pub fn run(out: &Path, cfg: &DemoConfig, progress: &dyn Progress) -> Result<Demo
         ..SynthConfig::default()
     };
     progress.message(&format!(
-        "1/5 rendering {} training and {} test images of synthetic sites into {}",
+        "{} 1/5 rendering {} training and {} test images of synthetic sites into {}",
+        elapsed(),
         cfg.train,
         cfg.test,
         data_dir.display()
@@ -103,7 +111,8 @@ pub fn run(out: &Path, cfg: &DemoConfig, progress: &dyn Progress) -> Result<Demo
 
     let flight_path = out.join("flight.mp4");
     progress.message(&format!(
-        "2/5 rendering a {:.0} s flight video around a building: {}",
+        "{} 2/5 rendering a {:.0} s flight video around a building: {}",
+        elapsed(),
         cfg.flight_seconds,
         flight_path.display()
     ));
@@ -111,6 +120,7 @@ pub fn run(out: &Path, cfg: &DemoConfig, progress: &dyn Progress) -> Result<Demo
         width: cfg.flight_width,
         height: cfg.flight_height,
         duration_s: cfg.flight_seconds as f32,
+        climb_s: cfg.flight_climb_s as f32,
         seed: cfg.seed ^ 0x5eed,
         style: Style::Default,
         ..Default::default()
@@ -118,9 +128,10 @@ pub fn run(out: &Path, cfg: &DemoConfig, progress: &dyn Progress) -> Result<Demo
     let flight_labels = railwatch_synth::render_flight(&flight_path, &flight_cfg, progress)?;
     fsutil::write_json_atomic(&flight_path.with_extension("json"), &flight_labels)?;
 
-    progress.message(
-        "3/5 training the cascade, the linear SVM, the floor filter and the spacing model",
-    );
+    progress.message(&format!(
+        "{} 3/5 training the cascade, the linear SVM, the floor filter and the spacing model",
+        elapsed()
+    ));
     let train_ds = railwatch_data::coco::load(&summary.train_json, &Default::default())?.dataset;
     let trained = training::train(
         &train_ds,
@@ -135,12 +146,18 @@ pub fn run(out: &Path, cfg: &DemoConfig, progress: &dyn Progress) -> Result<Demo
     trained.model.save(&model_path)?;
     let model = Model::load(&model_path)?;
 
-    progress.message("4/5 evaluating every detector and stage on the test images");
+    progress.message(&format!(
+        "{} 4/5 evaluating every detector and stage on the test images",
+        elapsed()
+    ));
     let test_ds = railwatch_data::coco::load(&summary.test_json, &Default::default())?.dataset;
     let table = evaluation::table7(&model, &model_path, &test_ds, 0.5, progress)?;
     fsutil::write_json_atomic(&out.join("evaluation.json"), &table)?;
 
-    progress.message("5/5 inspecting the flight video's keyframes and writing the report");
+    progress.message(&format!(
+        "{} 5/5 inspecting the flight video's keyframes and writing the report",
+        elapsed()
+    ));
     let report_dir = out.join("report");
     std::fs::create_dir_all(&report_dir).map_err(|source| fsutil::WriteError {
         path: report_dir.clone(),
@@ -155,7 +172,9 @@ pub fn run(out: &Path, cfg: &DemoConfig, progress: &dyn Progress) -> Result<Demo
     let inputs = [Input::Video {
         path: flight_path.clone(),
     }];
-    let bopts = BatchOptions::new(report_dir.clone());
+    let mut bopts = BatchOptions::new(report_dir.clone());
+    bopts.keyframes.skip_start_s = cfg.flight_climb_s;
+    bopts.keyframes.skip_end_s = cfg.flight_climb_s;
     let (flight, builder) = batch::run(
         &pipeline,
         &inputs,

@@ -28,6 +28,11 @@ use crate::model::Model;
 /// Below the classifier's balanced 0.5: on synthetic test floors 0.4 flags 71 % of
 /// open floors and 24 % of enclosed ones (0.5: 57 % and 5 %).
 const OPEN_EDGE_THRESHOLD: f32 = 0.4;
+/// A floor line is searched for open edges when its support is at least this share of
+/// the image's strongest line (or when posts stand on it).
+const HAZARD_MIN_SUPPORT_SHARE: f32 = 0.3;
+/// Lines closer than this many post heights to an already searched line are the same slab.
+const TWIN_LINE_POST_HEIGHTS: f32 = 0.75;
 /// Module as a multiple of the post height (2.0-2.4 m modules, 1.07 m posts).
 const MODULE_PER_POST_HEIGHT: f32 = 2.1;
 
@@ -69,6 +74,9 @@ pub fn run(
     let mut on_floor = vec![false; dets.len()];
     let mut out = SpacingOutput::default();
     let image_post_h = median(dets.iter().map(|d| d.bbox.h).collect());
+    let max_support = floors.iter().map(|f| f.support).fold(0.0f32, f32::max);
+    // Floor lines already searched for open edges, to skip the other edge of the same slab.
+    let mut edge_lines: Vec<(FloorLine, f32)> = Vec::new();
     for (fi, members) in groups.iter().enumerate() {
         let line = &floors[fi];
         for &i in members {

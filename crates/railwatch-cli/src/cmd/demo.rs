@@ -13,9 +13,9 @@ pub fn run(a: DemoArgs, bars: &Bars) -> anyhow::Result<Outcome> {
     if a.train < 4 {
         usage!("--train must be at least 4 images, got {}", a.train);
     }
-    if !(a.seconds >= 45.0 && a.seconds <= 1800.0) {
+    if !(a.seconds >= 25.0 && a.seconds <= 1800.0) {
         usage!(
-            "--seconds must be in [45, 1800] (20 s take-off and 20 s landing are skipped), got {}",
+            "--seconds must be in [25, 1800] (8 s take-off and 8 s landing are skipped), got {}",
             a.seconds
         );
     }
