@@ -105,19 +105,31 @@ pub fn run(
                     .map(|m| m.bbox),
             );
         }
-        out.unprotected_edges.extend(
-            railwatch_spacing::unprotected_edges(
-                model,
-                img,
-                line,
-                vp,
-                &kept_boxes,
-                module_px,
-                post_h,
-            )
-            .into_iter()
-            .map(|e| e.span.segment),
-        );
+        // Open edges only on lines that look like slab edges: well supported (rails and
+        // sills make weak lines) and not a twin of a stronger line a few pixels away.
+        let strong =
+            line.support >= HAZARD_MIN_SUPPORT_SHARE * max_support || kept_boxes.len() >= 2;
+        let mid = line.point_at(0.5);
+        let twin = edge_lines.iter().any(|(l, h)| {
+            l.y_at(mid.x)
+                .is_some_and(|y| (y - mid.y).abs() < TWIN_LINE_POST_HEIGHTS * h.max(post_h))
+        });
+        if strong && !twin {
+            edge_lines.push((*line, post_h));
+            out.unprotected_edges.extend(
+                railwatch_spacing::unprotected_edges(
+                    model,
+                    img,
+                    line,
+                    vp,
+                    &kept_boxes,
+                    module_px,
+                    post_h,
+                )
+                .into_iter()
+                .map(|e| e.span.segment),
+            );
+        }
     }
     // Posts on no floor line: the floor stage kept them, spacing has no say.
     out.kept.extend((0..dets.len()).filter(|i| !on_floor[*i]));
