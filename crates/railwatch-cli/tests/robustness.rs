@@ -151,6 +151,19 @@ fn eval_json_has_the_headline_keys() {
     }
 }
 
+/// `railwatch detect --model MODEL IMAGE --out OUT`.
+fn detect_with(model: &Path, img: &Path, out: &Path) -> Output {
+    railwatch()
+        .arg("detect")
+        .arg("--model")
+        .arg(model)
+        .arg(img)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("railwatch runs")
+}
+
 #[test]
 fn truncated_and_foreign_model_files_are_named() {
     let dir = tempfile::tempdir().unwrap();
@@ -161,14 +174,7 @@ fn truncated_and_foreign_model_files_are_named() {
         "cut.json",
         b"{\"format\": \"railwatch-model\", \"format_version\": 1, \"svm\": {",
     );
-    let o = run(&[
-        "detect",
-        "--model",
-        truncated.to_str().unwrap(),
-        img.to_str().unwrap(),
-        "--out",
-        dir.path().join("o1").to_str().unwrap(),
-    ]);
+    let o = detect_with(&truncated, &img, &dir.path().join("o1"));
     assert_no_panic(&o);
     assert_eq!(o.status.code(), Some(1));
     assert!(
@@ -182,14 +188,7 @@ fn truncated_and_foreign_model_files_are_named() {
         "future.json",
         b"{\"format\": \"railwatch-model\", \"format_version\": 99, \"railwatch_version\": \"9.0.0\"}",
     );
-    let o = run(&[
-        "detect",
-        "--model",
-        future.to_str().unwrap(),
-        img.to_str().unwrap(),
-        "--out",
-        dir.path().join("o2").to_str().unwrap(),
-    ]);
+    let o = detect_with(&future, &img, &dir.path().join("o2"));
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
     assert!(
@@ -198,14 +197,7 @@ fn truncated_and_foreign_model_files_are_named() {
     );
 
     let other = write(dir.path(), "other.json", b"{\"weights\": [1, 2, 3]}");
-    let o = run(&[
-        "detect",
-        "--model",
-        other.to_str().unwrap(),
-        img.to_str().unwrap(),
-        "--out",
-        dir.path().join("o3").to_str().unwrap(),
-    ]);
+    let o = detect_with(&other, &img, &dir.path().join("o3"));
     assert_eq!(o.status.code(), Some(1));
     assert!(
         stderr(&o).contains("not a railwatch model"),
