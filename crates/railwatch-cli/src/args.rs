@@ -319,7 +319,7 @@ pub struct ConvertArgs {
     /// Output file (COCO, CVAT) or folder (VOC, YOLO).
     #[arg(long, value_name = "PATH")]
     pub out: PathBuf,
-    /// Force the input format instead of detecting it.
+    /// The input format (default: detected); an input in another format is an error.
     #[arg(long, value_enum)]
     pub from: Option<FormatArg>,
     /// Folder the image file names are relative to (default: the input's folder).
