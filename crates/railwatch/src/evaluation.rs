@@ -232,3 +232,41 @@ fn ratio(a: usize, b: usize) -> f64 {
         a as f64 / b as f64
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use railwatch_core::{Detection, Removed};
+
+    fn det(x: f32, score: f32) -> Detection {
+        Detection::new(BBox::new(x, 0.0, 4.0, 20.0), score, DetectorKind::Cascade)
+    }
+
+    #[test]
+    fn each_stage_sees_what_it_kept() {
+        let insp = Inspection {
+            detections: vec![det(0.0, 0.9)],
+            removed: vec![
+                Removed {
+                    detection: det(10.0, 0.8),
+                    removed_by: Stage::Floors,
+                },
+                Removed {
+                    detection: det(20.0, 0.7),
+                    removed_by: Stage::Spacing,
+                },
+            ],
+            ..Default::default()
+        };
+        let [d, f, s] = stage_outputs(&insp);
+        assert_eq!((d.len(), f.len(), s.len()), (3, 2, 1));
+        assert!(
+            f.iter().all(|(b, _)| b.x != 10.0),
+            "the floor stage dropped x=10"
+        );
+        assert_eq!(
+            row_name(DetectorKind::Svm, Stage::Spacing),
+            "linear SVM + floors + spacing"
+        );
+    }
+}

@@ -222,3 +222,52 @@ impl Model {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn path() -> &'static Path {
+        Path::new("m.json")
+    }
+
+    #[test]
+    fn an_untrained_model_round_trips() {
+        let m = Model::new(FloorParams::default());
+        let bytes = serde_json::to_vec(&m).unwrap();
+        let back = Model::from_slice(&bytes, path()).unwrap();
+        assert_eq!(back.format_version, FORMAT_VERSION);
+        assert!(back.cascade.is_none() && back.svm.is_none());
+        assert!(matches!(
+            back.detector(DetectorKind::Svm, path()),
+            Err(ModelError::MissingDetector { .. })
+        ));
+    }
+
+    #[test]
+    fn the_envelope_is_checked_before_the_contents() {
+        let m = Model::new(FloorParams::default());
+        let text = serde_json::to_string(&m).unwrap();
+        let cut = &text.as_bytes()[..text.len() / 2];
+        assert!(matches!(
+            Model::from_slice(cut, path()),
+            Err(ModelError::Truncated { .. })
+        ));
+
+        let other = text.replace("\"format_version\":1", "\"format_version\":7");
+        let e = Model::from_slice(other.as_bytes(), path()).unwrap_err();
+        assert!(matches!(e, ModelError::Version { found: 7, .. }), "{e}");
+        assert!(e.to_string().contains("version 7") && e.to_string().contains("version 1"));
+
+        let foreign = br#"{"format": "something-else", "format_version": 1}"#;
+        assert!(matches!(
+            Model::from_slice(foreign, path()),
+            Err(ModelError::NotAModel { .. })
+        ));
+        // A well-formed envelope around contents of the wrong shape: named as corrupt.
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v["floors"] = serde_json::json!("not a parameter object");
+        let e = Model::from_slice(v.to_string().as_bytes(), path()).unwrap_err();
+        assert!(matches!(e, ModelError::Corrupt { .. }), "{e}");
+    }
+}
