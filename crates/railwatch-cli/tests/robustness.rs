@@ -87,13 +87,7 @@ fn malformed_label_file_names_file_line_and_column() {
         b"{\"images\": [\n  {\"id\": 1,, }\n]}",
     );
     let dets = write(dir.path(), "dets.json", b"[]");
-    let o = run(&[
-        "eval",
-        "--data",
-        gt.to_str().unwrap(),
-        "--detections",
-        dets.to_str().unwrap(),
-    ]);
+    let o = eval_with(&gt, &dets, &[]);
     assert_no_panic(&o);
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
@@ -112,13 +106,7 @@ fn detections_for_unknown_images_are_refused() {
         "dets.json",
         br#"[{"image_id": 99, "category_id": 1, "bbox": [1,1,2,8], "score": 0.5}]"#,
     );
-    let o = run(&[
-        "eval",
-        "--data",
-        gt.to_str().unwrap(),
-        "--detections",
-        dets.to_str().unwrap(),
-    ]);
+    let o = eval_with(&gt, &dets, &[]);
     assert_no_panic(&o);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("99"), "{}", stderr(&o));
@@ -134,14 +122,7 @@ fn eval_json_has_the_headline_keys() {
         br#"[{"image_id": 1, "category_id": 1, "bbox": [10,10,4,20], "score": 0.9},
              {"image_id": 1, "category_id": 1, "bbox": [40,10,4,20], "score": 0.4}]"#,
     );
-    let o = run(&[
-        "eval",
-        "--data",
-        gt.to_str().unwrap(),
-        "--detections",
-        dets.to_str().unwrap(),
-        "--json",
-    ]);
+    let o = eval_with(&gt, &dets, &["--json"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["precision"], 0.5);
@@ -149,6 +130,19 @@ fn eval_json_has_the_headline_keys() {
     for k in ["f1", "ap", "loose_precision", "loose_recall"] {
         assert!(v[k].is_number(), "missing {k}");
     }
+}
+
+/// `railwatch eval --data GT --detections DETS [extra...]`.
+fn eval_with(gt: &Path, dets: &Path, extra: &[&str]) -> Output {
+    railwatch()
+        .arg("eval")
+        .arg("--data")
+        .arg(gt)
+        .arg("--detections")
+        .arg(dets)
+        .args(extra)
+        .output()
+        .expect("railwatch runs")
 }
 
 /// `railwatch detect --model MODEL IMAGE --out OUT`.
