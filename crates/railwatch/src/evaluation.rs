@@ -140,6 +140,8 @@ pub fn table7(
             let path = gt.image_path(rec);
             let img = image_io::load_rgb(&path, &limits).map_err(|e| Failure::new(&path, e))?;
             let mut out = Vec::new();
+            // The floor analysis does not depend on the detector: compute it once per image.
+            let mut floors = None;
             for k in &kinds {
                 let opts = PipelineOptions {
                     detector: *k,
@@ -148,7 +150,8 @@ pub fn table7(
                 };
                 let p =
                     Pipeline::new(model, opts, model_path).map_err(|e| Failure::new(&path, e))?;
-                out.push(p.inspect(&img));
+                let analysis = floors.get_or_insert_with(|| p.analyze_floors(&img));
+                out.push(p.inspect_with_floors(&img, analysis.as_ref()).0);
                 progress.inc(1);
             }
             Ok(out)

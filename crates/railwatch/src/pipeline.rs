@@ -7,6 +7,7 @@
 //!
 //! This module reads no files and writes none: [`crate::batch`] does the I/O.
 
+use std::borrow::Cow;
 use std::path::Path;
 use std::time::Instant;
 
@@ -14,6 +15,7 @@ use image::RgbImage;
 
 use railwatch_core::{Detection, DetectorKind, Inspection, Removed, Stage};
 use railwatch_detect::Detector;
+use railwatch_floors::FloorAnalysis;
 
 use crate::model::{Model, ModelError};
 
@@ -102,6 +104,32 @@ impl<'m> Pipeline<'m> {
 
     /// [`Pipeline::inspect`], also returning how long each stage took.
     pub fn inspect_timed(&self, img: &RgbImage) -> (Inspection, StageTimes) {
+        self.inspect_with_floors(img, None)
+    }
+
+    /// Segments, vanishing points and floor lines of `img` with this model's floor
+    /// parameters, or `None` (with a warning) when the analysis fails.
+    ///
+    /// The analysis depends on the image and the model only, not on the detector:
+    /// callers running several detectors on one image compute it once and pass it
+    /// to [`Pipeline::inspect_with_floors`].
+    pub fn analyze_floors(&self, img: &RgbImage) -> Option<FloorAnalysis> {
+        match railwatch_floors::analyze(img, &self.model.floors, self.opts.focal_px) {
+            Ok(a) => Some(a),
+            Err(e) => {
+                tracing::warn!("floor analysis failed, no floors for this image: {e}");
+                None
+            }
+        }
+    }
+
+    /// [`Pipeline::inspect_timed`] reusing a floor analysis of the same image
+    /// (from [`Pipeline::analyze_floors`]); `None` computes it here.
+    pub fn inspect_with_floors(
+        &self,
+        img: &RgbImage,
+        floors: Option<&FloorAnalysis>,
+    ) -> (Inspection, StageTimes) {
         let mut times = StageTimes::default();
         let t = Instant::now();
         let mut insp = Inspection {
@@ -115,20 +143,16 @@ impl<'m> Pipeline<'m> {
         }
         times.detector_ms = ms(t);
         let t = Instant::now();
-        let analysis = match railwatch_floors::analyze(img, &self.model.floors, self.opts.focal_px)
-        {
-            Ok(a) => Some(a),
-            Err(e) => {
-                tracing::warn!("floor analysis failed, no floors for this image: {e}");
-                None
-            }
+        let analysis = match floors {
+            Some(a) => Some(Cow::Borrowed(a)),
+            None => self.analyze_floors(img).map(Cow::Owned),
         };
         let horizontal_vp = analysis
-            .as_ref()
+            .as_deref()
             .and_then(crate::spacing_stage::horizontal_vp);
         if let Some(a) = analysis {
             insp.vanishing_points = a.vanishing_points.iter().map(|v| v.vp).collect();
-            insp.floors = a.floors;
+            insp.floors = a.into_owned().floors;
         }
         let tol = self.model.floors.tolerance;
 
