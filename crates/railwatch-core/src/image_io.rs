@@ -4,7 +4,9 @@
 //! files whose header claims more pixels than [`DecodeLimits`] allow *before*
 //! allocating the pixel buffer (decompression bombs), honours the EXIF
 //! orientation tag so that the returned pixels are the image as displayed
-//! (labels follow the displayed image), and converts to 8-bit RGB.
+//! (labels follow the displayed image), and converts to 8-bit RGB. A JPEG cut
+//! before its end-of-image marker (a half-copied file) is refused, although the
+//! decoder itself would fill the missing part with grey.
 //!
 //! Errors name the file and the problem. This module does not resize or
 //! build pyramids; the feature code does that.
@@ -99,6 +101,7 @@ pub fn load_dynamic(path: &Path, limits: &DecodeLimits) -> Result<DynamicImage, 
     lim.max_image_height = Some(limits.max_side);
     lim.max_alloc = Some(limits.max_alloc);
     decoder.set_limits(lim).map_err(|e| classify(path, e))?;
+    check_jpeg_complete(path)?;
     let orientation = decoder.orientation().ok();
     let mut img = DynamicImage::from_decoder(decoder).map_err(|e| classify(path, e))?;
     if let Some(o) = orientation {
@@ -136,6 +139,83 @@ fn open_decoder(path: &Path) -> Result<impl ImageDecoder, ImageLoadError> {
         });
     }
     reader.into_decoder().map_err(|e| classify(path, e))
+}
+
+/// Refuses a JPEG that ends before its end-of-image marker.
+///
+/// The JPEG decoder fills a file cut inside its compressed data with grey and
+/// reports no error, so a half-copied file would be inspected as if its lower
+/// part were empty. Walks the marker segments (skipping each by its length, so
+/// an embedded EXIF thumbnail's marker is not mistaken for the image's) and the
+/// entropy-coded data of each scan up to the first EOI; data after it (camera
+/// trailers, embedded previews) is allowed. Files that are not JPEG pass.
+fn check_jpeg_complete(path: &Path) -> Result<(), ImageLoadError> {
+    let bytes = std::fs::read(path).map_err(|source| ImageLoadError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    if jpeg_ends_before_eoi(&bytes) {
+        return Err(ImageLoadError::Decode {
+            path: path.to_path_buf(),
+            reason: format!(
+                "truncated JPEG: the data ends after {} bytes without an end-of-image marker \
+                 (was the file copied completely?)",
+                bytes.len()
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// True when `b` starts like a JPEG and ends before its first EOI marker.
+fn jpeg_ends_before_eoi(b: &[u8]) -> bool {
+    const MARKER: u8 = 0xFF;
+    const EOI: u8 = 0xD9;
+    const SOS: u8 = 0xDA;
+    let is_rst = |m: u8| (0xD0..=0xD7).contains(&m);
+    if !b.starts_with(&[MARKER, 0xD8]) {
+        return false;
+    }
+    let n = b.len();
+    let mut i = 2;
+    loop {
+        if i >= n {
+            return true;
+        }
+        if b[i] != MARKER {
+            // Not where a marker should be: the decoder accepted it, so let it be.
+            return false;
+        }
+        while i < n && b[i] == MARKER {
+            i += 1; // fill bytes
+        }
+        let Some(&m) = b.get(i) else {
+            return true;
+        };
+        i += 1;
+        if m == EOI {
+            return false;
+        }
+        if is_rst(m) || m == 0x01 {
+            continue; // markers without a length
+        }
+        let (Some(&hi), Some(&lo)) = (b.get(i), b.get(i + 1)) else {
+            return true;
+        };
+        i += usize::from(u16::from_be_bytes([hi, lo]));
+        if m == SOS {
+            // Entropy-coded data up to the next marker other than stuffing or RST.
+            loop {
+                if i + 1 >= n {
+                    return true;
+                }
+                if b[i] == MARKER && b[i + 1] != 0x00 && !is_rst(b[i + 1]) && b[i + 1] != MARKER {
+                    break;
+                }
+                i += 1;
+            }
+        }
+    }
 }
 
 fn classify(path: &Path, e: image::ImageError) -> ImageLoadError {
@@ -190,6 +270,23 @@ mod tests {
         let rgb = load_rgb(&path, &DecodeLimits::default()).unwrap();
         assert_eq!(rgb.dimensions(), (3, 2));
         assert_eq!(rgb.get_pixel(1, 1).0, [77, 77, 77]);
+    }
+
+    #[test]
+    fn jpeg_completeness_scan() {
+        let mut buf = Vec::new();
+        let img = RgbImage::from_fn(32, 24, |x, y| image::Rgb([(x * 7) as u8, (y * 9) as u8, 3]));
+        image::codecs::jpeg::JpegEncoder::new(&mut buf)
+            .encode_image(&img)
+            .unwrap();
+        assert!(!jpeg_ends_before_eoi(&buf));
+        let mut trailer = buf.clone();
+        trailer.extend_from_slice(b"camera trailer");
+        assert!(!jpeg_ends_before_eoi(&trailer), "data after EOI is allowed");
+        for cut in [3, 10, buf.len() / 2, buf.len() - 1] {
+            assert!(jpeg_ends_before_eoi(&buf[..cut]), "cut at {cut}");
+        }
+        assert!(!jpeg_ends_before_eoi(b"\x89PNG"), "not a JPEG");
     }
 
     #[test]
