@@ -206,7 +206,9 @@ pub struct DetectArgs {
     #[arg(long, value_name = "OUT", default_value = "railwatch-out")]
     pub out: PathBuf,
     /// Report detections scoring at least this (default: the model's operating threshold).
-    #[arg(long, value_name = "S")]
+    /// Cascade scores are stages passed plus a margin term, from 0 to the number of stages;
+    /// SVM scores are signed margins (any finite number).
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub score_threshold: Option<f32>,
     /// Focal length in pixels of the camera, when known.
     #[arg(long, value_name = "F")]

@@ -23,6 +23,7 @@ pub enum Outcome {
 }
 
 fn main() -> ExitCode {
+    restore_sigpipe();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
@@ -61,13 +62,42 @@ fn main() -> ExitCode {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,
         Ok(Outcome::PartialFailure) => ExitCode::from(1),
         Err(e) => {
-            eprintln!("error: {e:#}");
+            eprintln!("error: {}", error_text(&e));
             match e.downcast_ref::<cmd::UsageError>() {
                 Some(_) => ExitCode::from(2),
                 None => ExitCode::from(1),
             }
         }
     }
+}
+
+/// Lets a closed pipe end the program quietly, as for any Unix filter
+/// (`railwatch eval --json | head`), instead of a panic in `println!`: Rust
+/// ignores SIGPIPE by default, which turns the closed pipe into an error there.
+fn restore_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: called first thing in main, before any thread exists; SIG_DFL is a
+    // valid disposition for SIGPIPE.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
+/// The error and its causes on one line, `a: b: c`, leaving out a cause whose text
+/// the line already holds (library errors often print their source themselves).
+fn error_text(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let part = cause.to_string();
+        if text.contains(&part) {
+            continue;
+        }
+        if !text.is_empty() {
+            text.push_str(": ");
+        }
+        text.push_str(&part);
+    }
+    text
 }
 
 fn init_tracing(verbose: u8, quiet: bool) {

@@ -33,6 +33,25 @@ pub fn cancel_flag() -> Arc<AtomicBool> {
     flag
 }
 
+/// Refuses a `--score-threshold` outside the scores the chosen detector can give.
+///
+/// Cascade scores are the stages passed plus a logistic margin term, in
+/// `[0, stages]`: a threshold outside that keeps nothing, or every window of the
+/// image before suppression. SVM scores are signed margins: any finite value.
+fn check_threshold(model: &Model, detector: DetectorKind, t: f32) -> anyhow::Result<()> {
+    if let (DetectorKind::Cascade, Some(c)) = (detector, &model.cascade) {
+        let stages = c.cascade.stages.len() as f32;
+        if !(0.0..=stages).contains(&t) {
+            usage!(
+                "--score-threshold {t} is outside the cascade's score range 0 to {stages} \
+                 (stages passed plus a margin term); this model's operating threshold is {:.3}",
+                c.score_threshold
+            );
+        }
+    }
+    Ok(())
+}
+
 pub fn run(a: DetectArgs, bars: &Bars) -> anyhow::Result<Outcome> {
     let detector = match a.detector {
         DetectorArg::Cascade => DetectorKind::Cascade,
@@ -57,6 +76,9 @@ pub fn run(a: DetectArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         inputs.push(d.clone());
     }
     let model = Model::load(&a.model)?;
+    if let Some(t) = a.score_threshold {
+        check_threshold(&model, detector, t)?;
+    }
     let opts = PipelineOptions {
         detector,
         last_stage: stage(a.stages),

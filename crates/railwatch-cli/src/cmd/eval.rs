@@ -25,6 +25,7 @@ pub fn run(a: EvalArgs, bars: &Bars) -> anyhow::Result<Outcome> {
     let gt = gt.dataset;
     if let Some(dets_path) = &a.detections {
         let dets = railwatch::data::results::load_results(dets_path)?;
+        check_detections(&dets, dets_path)?;
         let m = railwatch::data::eval::evaluate_dataset(&gt, &dets, a.iou).with_context(|| {
             format!(
                 "{}: cannot be scored against {}",
@@ -57,6 +58,41 @@ pub fn run(a: EvalArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         }
         Outcome::PartialFailure
     })
+}
+
+/// Refuses detections that cannot be scored: a non-finite score (`1e39` reads as
+/// infinity) or a box with a non-finite coordinate or a size that is not positive.
+/// Names the file, the entry and the problem.
+fn check_detections(
+    dets: &[railwatch::data::results::CocoResult],
+    path: &std::path::Path,
+) -> anyhow::Result<()> {
+    for (i, d) in dets.iter().enumerate() {
+        let b = d.bbox;
+        let problem = if !d.score.is_finite() {
+            Some(format!("score {} is not finite", d.score))
+        } else if ![b.x, b.y, b.w, b.h].iter().all(|v| v.is_finite()) {
+            Some(format!(
+                "box {:?} has a non-finite coordinate",
+                b.to_array()
+            ))
+        } else if !(b.w > 0.0 && b.h > 0.0) {
+            Some(format!(
+                "box {:?} has a size that is not positive",
+                b.to_array()
+            ))
+        } else {
+            None
+        };
+        if let Some(p) = problem {
+            anyhow::bail!(
+                "{}: detection {i} (image_id {}): {p}",
+                path.display(),
+                d.image_id
+            );
+        }
+    }
+    Ok(())
 }
 
 /// The flat JSON object of one evaluation: the headline keys first, then everything.

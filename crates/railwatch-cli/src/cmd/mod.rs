@@ -30,6 +30,7 @@ macro_rules! usage {
 /// output folder that is one of the inputs or contains one, so that inputs are
 /// never clobbered.
 pub fn check_out_dir(out: &Path, inputs: &[PathBuf], overwrite: bool) -> anyhow::Result<()> {
+    check_no_file_above(out)?;
     if out.exists() {
         if !out.is_dir() {
             usage!("--out {}: exists and is not a folder", out.display());
@@ -74,7 +75,37 @@ pub fn check_out_file(out: &Path, overwrite: bool) -> anyhow::Result<()> {
     if out.exists() && !overwrite {
         usage!("{}: exists; pass --overwrite to replace it", out.display());
     }
+    check_no_file_above(out)
+}
+
+/// Fails when a folder `out` would go in is an existing file (`--out notes.txt/result.json`),
+/// naming that file; otherwise creating the folders would fail later with a bare
+/// "File exists" or "Not a directory".
+pub fn check_no_file_above(out: &Path) -> anyhow::Result<()> {
+    for dir in out.ancestors().skip(1) {
+        if dir.as_os_str().is_empty() {
+            break;
+        }
+        if let Ok(meta) = std::fs::metadata(dir) {
+            if !meta.is_dir() {
+                anyhow::bail!(
+                    "--out {}: cannot write there: {} is a file, not a folder",
+                    out.display(),
+                    dir.display()
+                );
+            }
+            break;
+        }
+    }
     Ok(())
+}
+
+/// Checks, before a long computation, that an output file can be created: makes its
+/// folder and a temporary file next to it (removed again).
+pub fn check_writable(out: &Path) -> anyhow::Result<()> {
+    railwatch::core::fsutil::AtomicFile::create(out)
+        .map(drop)
+        .map_err(|e| anyhow::anyhow!("--out {}: cannot write there: {}", out.display(), e.source))
 }
 
 pub fn absolute(p: &Path) -> PathBuf {

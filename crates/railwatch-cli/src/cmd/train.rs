@@ -17,6 +17,7 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         }
     }
     super::check_out_file(&a.out, a.overwrite)?;
+    super::check_writable(&a.out)?;
     let opts = railwatch::data::coco::LoadOptions {
         images_dir: a.images.clone(),
         check_files: true,
