@@ -88,3 +88,24 @@ fn baseline_gray_3840x2160(b: divan::Bencher) {
     );
     b.bench(|| image::imageops::grayscale(divan::black_box(&img)));
 }
+
+/// The segment stage alone on the 640x480 image (LSD and its input preparation).
+#[divan::bench(sample_count = 30)]
+fn segments_640x480(b: divan::Bencher) {
+    let img = load(&["yud", "images", "P1020171.jpg"], 640, 480);
+    let params = FloorParams::default();
+    b.bench(|| railwatch_floors::detect_segments(divan::black_box(&img), &params.segments));
+}
+
+/// The vanishing-point stage alone on the 640x480 image's segments.
+#[divan::bench(sample_count = 30)]
+fn vps_640x480(b: divan::Bencher) {
+    let img = load(&["yud", "images", "P1020171.jpg"], 640, 480);
+    let params = FloorParams::default();
+    let segs = railwatch_floors::detect_segments(&img, &params.segments).unwrap_or_default();
+    let cam = railwatch_floors::Camera::for_image(640, 480, Some(674.9));
+    b.bench(|| {
+        let mut s = segs.clone();
+        railwatch_floors::estimate_vps(divan::black_box(&mut s), &cam, &params.vp)
+    });
+}

@@ -53,6 +53,14 @@ pub struct FloorLineParams {
     /// Distance of the luma samples either side of a line, pixels at 1080p
     /// (scaled with the longest side); from `contrast_offset_px` to twice that.
     pub contrast_offset_px: f32,
+    /// Step test against thin bars (rails, scaffold tubes): the luma contrast
+    /// across the line is measured again at this offset (pixels at 1080p, 0
+    /// disables) and a line whose far contrast is weaker than its near one
+    /// (a bar, not the edge of a wide face) is ranked lower.
+    pub step_offset_px: f32,
+    /// A candidate's rank score is its coverage times the ratio far / near
+    /// contrast, clamped to `[step_weight_min, 1]`.
+    pub step_weight_min: f32,
 }
 
 impl Default for FloorLineParams {
@@ -68,6 +76,8 @@ impl Default for FloorLineParams {
             pair_max_frac: 0.0,
             top_edge_min_ratio: 0.2,
             contrast_offset_px: 2.0,
+            step_offset_px: 0.0,
+            step_weight_min: 0.2,
         }
     }
 }
@@ -164,6 +174,8 @@ struct Candidate {
     /// Mean luma just below the line minus just above (positive: a top edge of a
     /// bright face); 0 when no image is given.
     contrast: f32,
+    /// Rank score (coverage, weighted by the step test when an image is given).
+    score: f32,
 }
 
 /// Total-least-squares line through the members' endpoints, each segment
@@ -250,18 +262,19 @@ fn merge_pencil(
                 let t2 = (s.q.x as f64 - o[0]) * d[0] + (s.q.y as f64 - o[1]) * d[1];
                 tmin = tmin.min(t1.min(t2));
                 tmax = tmax.max(t1.max(t2));
-                let (x1, x2) = (o[0] + t1 * d[0], o[0] + t2 * d[0]);
-                iv.push((x1.min(x2) as f32, x1.max(x2) as f32));
+                iv.push((t1.min(t2) as f32, t1.max(t2) as f32));
             }
             if !tmin.is_finite() || tmax <= tmin {
                 return None;
             }
             let a = Point::new((o[0] + tmin * d[0]) as f32, (o[1] + tmin * d[1]) as f32);
             let b = Point::new((o[0] + tmax * d[0]) as f32, (o[1] + tmax * d[1]) as f32);
+            let coverage = union_length(iv);
             Some(Candidate {
                 line: FloorLine::new(a, b, c.w_sum as f32),
-                coverage: union_length(iv),
+                coverage,
                 contrast: 0.0,
+                score: coverage,
             })
         })
         .collect()
@@ -340,6 +353,15 @@ fn find_floors_impl(
         let off = params.contrast_offset_px * long as f32 / 1920.0;
         for c in &mut cands {
             c.contrast = contrast(img, &c.line, off.max(1.0));
+            if params.step_offset_px > 0.0 {
+                let far = contrast(img, &c.line, params.step_offset_px * long as f32 / 1920.0);
+                let ratio = if c.contrast.abs() > 1e-3 {
+                    far / c.contrast
+                } else {
+                    0.0
+                };
+                c.score = c.coverage * ratio.clamp(params.step_weight_min, 1.0);
+            }
         }
     }
     select(cands, width, height, img, params)
@@ -446,7 +468,7 @@ fn select(
 ) -> Vec<FloorLine> {
     let min_cov = params.min_coverage_frac * width as f32;
     cands.retain(|c| c.coverage >= min_cov);
-    cands.sort_by(|a, b| b.coverage.total_cmp(&a.coverage));
+    cands.sort_by(|a, b| b.score.total_cmp(&a.score));
     let sep = params.min_separation_frac * width as f32;
     let pair_max = params.pair_max_frac * width.max(height) as f32;
     let mut kept: Vec<FloorLine> = Vec::new();

@@ -165,20 +165,29 @@ pub fn stretch_contrast(mut gray: GrayImage, clip_frac: f32) -> GrayImage {
 /// # Errors
 /// [`FloorError::Resize`] when the resizer rejects the buffer.
 pub fn downscale(gray: GrayImage, max_side: u32) -> Result<(GrayImage, f32), FloorError> {
-    let (w, h) = gray.dimensions();
-    let long = w.max(h);
+    let long = gray.width().max(gray.height());
     if max_side == 0 || long <= max_side {
         return Ok((gray, 1.0));
     }
-    let s = max_side as f64 / long as f64;
-    let nw = ((w as f64 * s).round() as u32).max(1);
-    let nh = ((h as f64 * s).round() as u32).max(1);
+    resize(&gray, max_side as f64 / long as f64, fr::FilterType::Box)
+}
+
+/// Resizes `gray` by `scale` (< 1) with the given anti-aliasing filter; returns
+/// the copy and the factor `full / working` (exact per-axis ratio of the widths).
+fn resize(
+    gray: &GrayImage,
+    scale: f64,
+    filter: fr::FilterType,
+) -> Result<(GrayImage, f32), FloorError> {
+    let (w, h) = gray.dimensions();
+    let nw = ((w as f64 * scale).round() as u32).max(1);
+    let nh = ((h as f64 * scale).round() as u32).max(1);
     let src = fr::images::TypedImageRef::<fr::pixels::U8>::from_buffer(w, h, gray.as_raw())
         .map_err(|e| FloorError::Resize(e.to_string()))?;
     let mut out = vec![0u8; nw as usize * nh as usize];
     let mut dst = fr::images::TypedImage::<fr::pixels::U8>::from_buffer(nw, nh, &mut out)
         .map_err(|e| FloorError::Resize(e.to_string()))?;
-    let opts = fr::ResizeOptions::new().resize_alg(fr::ResizeAlg::Convolution(fr::FilterType::Box));
+    let opts = fr::ResizeOptions::new().resize_alg(fr::ResizeAlg::Convolution(filter));
     fr::Resizer::new()
         .resize_typed(&src, &mut dst, &opts)
         .map_err(|e| FloorError::Resize(e.to_string()))?;
@@ -198,18 +207,34 @@ pub fn downscale(gray: GrayImage, max_side: u32) -> Result<(GrayImage, f32), Flo
 /// well-formed `GrayImage`).
 pub fn detect_gray(gray: &GrayImage, params: &SegmentParams) -> Result<Vec<Segment>, FloorError> {
     let (w, h) = gray.dimensions();
-    let raw = lsdetect::detect(gray.as_raw(), w as usize, h as usize, params.lsd_scale)
-        .map_err(|e| FloorError::Lsd(e.to_string()))?;
+    // The article's Gaussian sub-sampling, done here on 8-bit data by the SIMD
+    // resizer (the detector's own f64 filter at full size took most of its time).
+    let (work, back) = if params.lsd_scale > 0.0 && params.lsd_scale < 1.0 {
+        let (img, f) = resize(gray, params.lsd_scale, fr::FilterType::Gaussian)?;
+        (Some(img), f)
+    } else {
+        (None, 1.0)
+    };
+    let work = work.as_ref().unwrap_or(gray);
+    let raw = lsdetect::detect(
+        work.as_raw(),
+        work.width() as usize,
+        work.height() as usize,
+        1.0,
+    )
+    .map_err(|e| FloorError::Lsd(e.to_string()))?;
     let min_len = params.min_length_frac * w.max(h) as f32;
-    // lsdetect reports pixel centres at integer coordinates; ours are at +0.5.
+    // lsdetect reports pixel centres at integer coordinates; ours are at +0.5
+    // (then scaled from the working copy's pixels to the input's).
     const CENTRE: f32 = 0.5;
+    let map = |v: f64| (v as f32 + CENTRE) * back;
     Ok(raw
         .iter()
         .map(|s| {
             Segment::new(
-                Point::new(s.x1 as f32 + CENTRE, s.y1 as f32 + CENTRE),
-                Point::new(s.x2 as f32 + CENTRE, s.y2 as f32 + CENTRE),
-                s.width as f32,
+                Point::new(map(s.x1), map(s.y1)),
+                Point::new(map(s.x2), map(s.y2)),
+                s.width as f32 * back,
                 (-s.log_nfa / std::f64::consts::LN_10) as f32,
             )
         })
