@@ -81,7 +81,11 @@ pub struct SegmentParams {
     /// (results are mapped back). 0 disables the downscale. 960 (was 1280) on the
     /// synthetic 1080p split: test floor recall 31.5% -> 33.1%, analyze 101 -> 57 ms.
     pub max_side: u32,
-    /// LSD's own Gaussian sub-sampling factor (the article's `S = 0.8`).
+    /// LSD's Gaussian sub-sampling factor (the article's `S`, 0.8 there), applied
+    /// to the (possibly downscaled) grey copy; 1 disables it. 0.6 here: on the
+    /// York Urban test split the VP errors stay within noise of 0.8 (first
+    /// horizontal median 0.83 vs 0.89 deg, best of two 0.64 vs 0.64) while the
+    /// 640x480 analysis takes about 40 % less CPU time.
     pub lsd_scale: f64,
     /// Segments shorter than this fraction of the working image's longest side are
     /// dropped (they carry little direction information).
@@ -98,7 +102,7 @@ impl Default for SegmentParams {
     fn default() -> Self {
         Self {
             max_side: 960,
-            lsd_scale: lsdetect::SCALE,
+            lsd_scale: 0.6,
             min_length_frac: 0.02,
             stretch_clip_frac: 0.001,
         }
@@ -235,7 +239,9 @@ pub fn detect_gray(gray: &GrayImage, params: &SegmentParams) -> Result<Vec<Segme
                 Point::new(map(s.x1), map(s.y1)),
                 Point::new(map(s.x2), map(s.y2)),
                 s.width as f32 * back,
-                (-s.log_nfa / std::f64::consts::LN_10) as f32,
+                // lsdetect's `log_nfa` is already -log10(NFA) (its own
+                // `log_nfa` function; its field doc says "natural log").
+                s.log_nfa as f32,
             )
         })
         .filter(|s| s.length() >= min_len)
@@ -275,8 +281,9 @@ mod tests {
     /// A dark square on a light background: its four edges are known lines.
     ///
     /// The lines must lie within 0.5 px of the true edges and the endpoints within
-    /// 1.5 px: LSD stops about a pixel short of a 90-degree corner, where the
-    /// gradient direction turns (the endpoints are otherwise sub-pixel).
+    /// one working pixel (`1 / lsd_scale` input pixels) plus 0.5: LSD stops about
+    /// a pixel short of a 90-degree corner, where the gradient direction turns
+    /// (the endpoints are otherwise sub-pixel).
     #[test]
     fn square_edges_are_found_with_subpixel_lines_and_endpoints() {
         let mut img = GrayImage::from_pixel(200, 160, image::Luma([200]));
@@ -285,8 +292,11 @@ mod tests {
                 img.put_pixel(x, y, image::Luma([60]));
             }
         }
-        let segs = detect_gray(&img, &SegmentParams::default()).unwrap();
+        let params = SegmentParams::default();
+        let end_tol = (1.0 / params.lsd_scale as f32) + 0.5;
+        let segs = detect_gray(&img, &params).unwrap();
         assert_eq!(segs.len(), 4, "{segs:?}");
+        assert!(segs.iter().all(|s| s.significance > 0.0), "{segs:?}");
         // Expected edges (corner convention): x = 50, x = 150, y = 40, y = 120.
         let edges = [
             (Point::new(50.0, 40.0), Point::new(50.0, 120.0)),
@@ -298,7 +308,7 @@ mod tests {
             let found = segs.iter().any(|s| {
                 let d1 = s.p.distance(a).max(s.q.distance(b));
                 let d2 = s.p.distance(b).max(s.q.distance(a));
-                d1.min(d2) <= 1.5 && off_line(s, a) <= 0.5 && off_line(s, b) <= 0.5
+                d1.min(d2) <= end_tol && off_line(s, a) <= 0.5 && off_line(s, b) <= 0.5
             });
             assert!(found, "edge {a:?}-{b:?} not found in {segs:?}");
         }

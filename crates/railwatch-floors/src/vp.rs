@@ -161,6 +161,42 @@ impl SplitMix {
     }
 }
 
+/// `sqrt(a^2 + b^2)` without libm's overflow-safe (and slow) `hypot`; the
+/// arguments here are components of unit vectors.
+trait HypotFast {
+    fn hypot_fast(self, other: f64) -> f64;
+}
+
+impl HypotFast for f64 {
+    fn hypot_fast(self, other: f64) -> f64 {
+        (self * self + other * other).sqrt()
+    }
+}
+
+/// `atan2(y, x)` by a minimax polynomial on `[0, 1]` (max error 2e-4 rad, 0.011 deg),
+/// in `(-pi, pi]`; `0` at the origin.
+fn fast_atan2(y: f64, x: f64) -> f64 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let (lo, hi) = if ax < ay { (ax, ay) } else { (ay, ax) };
+    if hi == 0.0 {
+        return 0.0;
+    }
+    let a = lo / hi;
+    let s = a * a;
+    let mut r = ((-0.046_496_474_9 * s + 0.159_314_22) * s - 0.327_622_764) * s * a + a;
+    if ay > ax {
+        r = std::f64::consts::FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = std::f64::consts::PI - r;
+    }
+    if y < 0.0 {
+        -r
+    } else {
+        r
+    }
+}
+
 /// The polar grid over the hemisphere `z >= 0`: latitude from the optical axis
 /// in `[0, 90]`, longitude in `[0, 360)`.
 struct PolarGrid {
@@ -185,8 +221,10 @@ impl PolarGrid {
 
     fn index(&self, d: [f64; 3]) -> usize {
         let d = if d[2] < 0.0 { [-d[0], -d[1], -d[2]] } else { d };
-        let lat = d[2].clamp(-1.0, 1.0).acos().to_degrees();
-        let mut lon = d[1].atan2(d[0]).to_degrees();
+        // acos(z) of a unit vector, as atan2(|xy|, z): the polynomial atan2 is
+        // far cheaper than libm's and within 0.011 deg (the cells are 1 degree).
+        let lat = fast_atan2(d[0].hypot_fast(d[1]), d[2]).to_degrees();
+        let mut lon = fast_atan2(d[1], d[0]).to_degrees();
         if lon < 0.0 {
             lon += 360.0;
         }
@@ -447,6 +485,21 @@ fn nearest_rotation(d: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
 mod tests {
     use super::*;
     use railwatch_core::Point;
+
+    #[test]
+    fn fast_atan2_matches_libm_in_every_quadrant() {
+        let mut worst = 0.0f64;
+        for i in 0..720 {
+            let t = (i as f64 * 0.5 - 179.9).to_radians();
+            for r in [1e-3, 1.0, 7.5] {
+                let (y, x) = (r * t.sin(), r * t.cos());
+                worst = worst.max((fast_atan2(y, x) - y.atan2(x)).abs());
+            }
+        }
+        assert!(worst < 2.5e-4, "max error {worst} rad");
+        assert_eq!(fast_atan2(0.0, 0.0), 0.0);
+        assert!((fast_atan2(0.0, -1.0) - std::f64::consts::PI).abs() < 1e-12);
+    }
 
     /// Segments pointing at three known orthogonal directions (with no noise) give
     /// back those directions.
