@@ -10,6 +10,7 @@ use railwatch_core::{Detection, DetectorKind};
 use railwatch_detect::hog::HogParams;
 use railwatch_detect::nms::{nms, NmsConfig};
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
+use railwatch_detect::regress::BoxRegressor;
 use railwatch_detect::window::WindowShape;
 use railwatch_detect::Detector;
 use rayon::prelude::*;
@@ -44,6 +45,11 @@ pub struct CascadeDetector {
     /// a large fraction of a thin post's width).
     #[serde(default = "default_true")]
     pub subcell_refine: bool,
+    /// Box regression from the window descriptor
+    /// (`railwatch_detect::regress`); when present it replaces the sub-cell
+    /// refinement.
+    #[serde(default)]
+    pub regressor: Option<BoxRegressor>,
 }
 
 fn default_true() -> bool {
@@ -112,6 +118,15 @@ impl CascadeDetector {
                 self.score_threshold
             )));
         }
+        if let Some(r) = &self.regressor {
+            let want = self.window.descriptor_len(&self.hog);
+            if !r.is_valid_for(want) {
+                return Err(CascadeError::Config(format!(
+                    "box regressor for descriptors of {} values, the window descriptor has {want}",
+                    r.dim
+                )));
+            }
+        }
         Ok(())
     }
 
@@ -153,6 +168,11 @@ impl CascadeDetector {
                     let s = score(cx, cy);
                     if s < min_score {
                         return None;
+                    }
+                    if let Some(r) = &self.regressor {
+                        let desc = self.window.descriptor(grid, cx, cy);
+                        let b = self.window.object_box(level, cx as f32, cy as f32);
+                        return Some(Detection::new(r.apply(&desc, &b), s, DetectorKind::Cascade));
                     }
                     let (mut fx, mut fy) = (cx as f32, cy as f32);
                     if self.subcell_refine {

@@ -23,6 +23,7 @@ use railwatch_detect::hog::HogParams;
 use railwatch_detect::mining::{positive_samples, SampleConfig};
 use railwatch_detect::nms::NmsConfig;
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig};
+use railwatch_detect::regress::{fit_box_regressor, RegressConfig};
 use railwatch_detect::window::WindowShape;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -53,6 +54,9 @@ pub struct CascadeTrainConfig {
     /// need more upsampling are not searched (upsampled levels cost the square
     /// of the scale in time and memory).
     pub max_scale_cap: f32,
+    /// A derived pyramid covers the post heights between this quantile and
+    /// its complement (0: every post; the smallest need the largest levels).
+    pub height_quantile: f32,
     /// Positive sampling (mirrors, jitter, smallest post) and the negative-box rule.
     pub samples: SampleConfig,
     /// Which windows may be negatives (IoU rule plus post-column exclusion).
@@ -72,6 +76,9 @@ pub struct CascadeTrainConfig {
     pub calibration_depth: usize,
     /// Keep the training pyramids in memory between stages (faster, ~40 MB per 1080p image).
     pub cache_pyramids: bool,
+    /// Bounding-box regression, fitted on the training images (not the
+    /// calibration fold) before the threshold is chosen.
+    pub regress: RegressConfig,
 }
 
 impl Default for CascadeTrainConfig {
@@ -92,6 +99,7 @@ impl Default for CascadeTrainConfig {
             pyramid: None,
             scales_per_octave: 4,
             max_scale_cap: 2.0,
+            height_quantile: 0.01,
             samples: SampleConfig::default(),
             negatives: NegativeRule::default(),
             // Per-stage hit rate 0.99 instead of MATLAB's 0.995: stages need
@@ -110,6 +118,7 @@ impl Default for CascadeTrainConfig {
             calibration_iou: 0.5,
             calibration_depth: 2,
             cache_pyramids: true,
+            regress: RegressConfig::default(),
         }
     }
 }
@@ -192,9 +201,7 @@ pub fn train_cascade(
     let pyramid = match cfg.pyramid {
         Some(p) => p,
         None => {
-            let (lo, hi) = posts
-                .iter()
-                .fold((f32::MAX, 0.0f32), |(lo, hi), b| (lo.min(b.h), hi.max(b.h)));
+            let (lo, hi) = height_range(posts.iter().map(|b| b.h), cfg.height_quantile);
             let mut p = PyramidConfig::for_object_heights(
                 window.object_height_px(cfg.hog.cell),
                 lo,
@@ -252,6 +259,7 @@ pub fn train_cascade(
         score_threshold: cascade.accept_score(),
         cascade,
         subcell_refine: true,
+        regressor: fit_box_regressor(&train, &cfg.hog, &window, &cfg.regress),
     };
 
     // Operating point.
@@ -337,6 +345,18 @@ fn split_fold(
         }
     }
     (Cow::Owned(train), calib)
+}
+
+/// The `q` and `1 - q` quantiles of post heights (`q = 0`: smallest and largest).
+fn height_range(heights: impl Iterator<Item = f32>, q: f32) -> (f32, f32) {
+    let mut hs: Vec<f32> = heights.collect();
+    if hs.is_empty() {
+        return (f32::MAX, 0.0);
+    }
+    hs.sort_by(f32::total_cmp);
+    let q = q.clamp(0.0, 0.5);
+    let at = |f: f32| hs[((hs.len() - 1) as f32 * f).round() as usize];
+    (at(q), at(1.0 - q))
 }
 
 #[cfg(test)]

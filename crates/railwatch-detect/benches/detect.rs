@@ -60,6 +60,8 @@ fn model() -> SvmDetector {
         svm: SvmParams::default(),
         samples: SampleConfig::default(),
         cv: Vec::new(),
+        early: None,
+        regressor: None,
     }
 }
 

@@ -4,6 +4,7 @@
 //! - [`pyramid`]: HOG grids of an image at several scales;
 //! - [`window`]: sliding-window geometry (window <-> image box at a level);
 //! - [`nms`]: non-maximum suppression suited to thin vertical posts;
+//! - [`regress`]: bounding-box regression from the window descriptor;
 //! - [`detector`]: the [`Detector`] trait both detectors implement;
 //! - [`mining`]: positive, random negative and hard negative training windows.
 //!
@@ -15,6 +16,7 @@ pub mod hog;
 pub mod mining;
 pub mod nms;
 pub mod pyramid;
+pub mod regress;
 pub mod rng;
 pub mod simd;
 pub mod svm;
@@ -28,6 +30,7 @@ pub use hog::{HogGrid, HogParams};
 pub use mining::{SampleConfig, WindowSamples};
 pub use nms::{nms, NmsConfig};
 pub use pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
+pub use regress::{fit_box_regressor, BoxRegressor, RegressConfig};
 pub use svm_detector::{CvScore, SvmDetector};
 pub use train::{train_svm, SvmTrainConfig, TrainReport};
 pub use window::{WindowPos, WindowShape};

@@ -11,6 +11,15 @@
 //! wide, a cell step is not precise enough for IoU 0.5), then candidates of
 //! all levels go through [`nms`].
 //!
+//! At the operating threshold most windows are rejected long before their
+//! last block row: with an [`EarlyReject`] table (Felzenszwalb, Girshick and
+//! McAllester's cascade of partial scores, 2010) the rows are added in order
+//! of decreasing weight norm and a window stops as soon as its partial sum
+//! falls below the smallest partial sum any training positive above the
+//! threshold had at that step. Training positives are therefore never lost;
+//! a window that is rejected scores `-inf` in the score map. Detection at a
+//! threshold below the operating one scores every window in full.
+//!
 //! Training lives in [`crate::train`].
 
 use railwatch_core::{BBox, Detection, DetectorKind};
@@ -23,6 +32,7 @@ use crate::hog::{HogGrid, HogParams};
 use crate::mining::SampleConfig;
 use crate::nms::{nms, NmsConfig};
 use crate::pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
+use crate::regress::BoxRegressor;
 use crate::simd::dot;
 use crate::svm::SvmParams;
 use crate::window::WindowShape;
@@ -60,6 +70,27 @@ pub struct SvmDetector {
     pub samples: SampleConfig,
     /// Cross-validation results, one per C tried.
     pub cv: Vec<CvScore>,
+    /// Partial-score thresholds for early rejection (see the module
+    /// documentation); `None` scores every window in full.
+    #[serde(default)]
+    pub early: Option<EarlyReject>,
+    /// Box regression from the window descriptor (see [`crate::regress`]);
+    /// when present it replaces the sub-cell refinement.
+    #[serde(default)]
+    pub regressor: Option<BoxRegressor>,
+}
+
+/// Early-rejection table of an [`SvmDetector`]: the template's block rows in
+/// the order they are added, and the threshold the partial sum must reach
+/// after each of them but the last. Stored in model files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EarlyReject {
+    /// Block rows of the template, in evaluation order (a permutation).
+    pub order: Vec<usize>,
+    /// `thresholds[k]`: smallest allowed `bias + sum` over rows `order[..=k]`.
+    pub thresholds: Vec<f32>,
+    /// The operating threshold the table was fitted for.
+    pub for_threshold: f32,
 }
 
 fn yes() -> bool {
@@ -112,6 +143,30 @@ impl SvmDetector {
                 "{} weights, the window descriptor has {want}",
                 self.weights.len()
             )));
+        }
+        if let Some(r) = &self.regressor {
+            if !r.is_valid_for(want) {
+                return Err(DetectError::InvalidModel(format!(
+                    "box regressor for descriptors of {} values, the window descriptor has {want}",
+                    r.dim
+                )));
+            }
+        }
+        if let Some(e) = &self.early {
+            let bh = self.window.blocks_h(&self.hog);
+            let mut seen = vec![false; bh];
+            let perm = e.order.len() == bh
+                && e.order
+                    .iter()
+                    .all(|&r| r < bh && !std::mem::replace(&mut seen[r], true));
+            if !perm
+                || e.thresholds.len() + 1 != bh.max(1)
+                || e.thresholds.iter().any(|t| t.is_nan())
+            {
+                return Err(DetectError::InvalidModel(format!(
+                    "early-rejection table does not fit a window of {bh} block rows"
+                )));
+            }
         }
         if !self.weights.iter().all(|w| w.is_finite())
             || !self.bias.is_finite()
@@ -168,9 +223,126 @@ impl SvmDetector {
         ScoreMap { nx, ny, scores }
     }
 
+    /// The early-rejection table to use at `threshold`, if any applies.
+    fn early_for(&self, threshold: f32) -> Option<&EarlyReject> {
+        self.early.as_ref().filter(|e| {
+            threshold >= e.for_threshold && e.order.len() == self.window.blocks_h(&self.hog)
+        })
+    }
+
+    /// [`Self::score_map`] with early rejection: windows rejected by `early`
+    /// score `-inf`; the others get their full score.
+    pub fn score_map_early(&self, grid: &HogGrid, early: &EarlyReject) -> ScoreMap {
+        let (nx, ny) = self.window.positions(grid);
+        if nx == 0 || ny == 0 || grid.params() != &self.hog {
+            return ScoreMap {
+                nx: 0,
+                ny: 0,
+                scores: Vec::new(),
+            };
+        }
+        let p = grid.params();
+        let l = p.block_len();
+        let run = self.window.blocks_w(p) * l;
+        let mut scores = vec![f32::NEG_INFINITY; nx * ny];
+        scores.par_chunks_mut(nx).enumerate().for_each_init(
+            || (Vec::<f32>::new(), Vec::<u32>::new()),
+            |(acc, alive), (cy, row)| {
+                acc.clear();
+                acc.resize(nx, self.bias);
+                alive.clear();
+                alive.extend(0..nx as u32);
+                for (k, &r) in early.order.iter().enumerate() {
+                    let wr = &self.weights[r * run..(r + 1) * run];
+                    let g = grid.block_row(cy + r);
+                    for &cx in alive.iter() {
+                        let cx = cx as usize;
+                        acc[cx] += dot(wr, &g[cx * l..cx * l + run]);
+                    }
+                    if let Some(&t) = early.thresholds.get(k) {
+                        alive.retain(|&cx| acc[cx as usize] >= t);
+                        if alive.is_empty() {
+                            break;
+                        }
+                    }
+                }
+                for &cx in alive.iter() {
+                    row[cx as usize] = acc[cx as usize];
+                }
+            },
+        );
+        ScoreMap { nx, ny, scores }
+    }
+
+    /// Fits the early-rejection table for the current weights and operating
+    /// threshold from training positive descriptors (window descriptor
+    /// layout). Rows go by decreasing weight norm; each threshold is the
+    /// smallest partial sum of the positives scoring at least the operating
+    /// threshold. `None` when no positive reaches it.
+    pub fn fit_early_reject<'a>(
+        &self,
+        positives: impl Iterator<Item = &'a [f32]>,
+    ) -> Option<EarlyReject> {
+        let p = &self.hog;
+        let bh = self.window.blocks_h(p);
+        let run = self.window.blocks_w(p) * p.block_len();
+        if bh == 0 || self.weights.len() != bh * run {
+            return None;
+        }
+        let norm = |r: usize| {
+            dot(
+                &self.weights[r * run..(r + 1) * run],
+                &self.weights[r * run..(r + 1) * run],
+            )
+        };
+        let mut order: Vec<usize> = (0..bh).collect();
+        order.sort_by(|&a, &b| norm(b).total_cmp(&norm(a)));
+        let mut thresholds = vec![f32::INFINITY; bh - 1];
+        let mut any = false;
+        let mut partial = vec![0f32; bh];
+        for d in positives.filter(|d| d.len() == bh * run) {
+            let mut s = self.bias;
+            for (k, &r) in order.iter().enumerate() {
+                s += dot(
+                    &self.weights[r * run..(r + 1) * run],
+                    &d[r * run..(r + 1) * run],
+                );
+                partial[k] = s;
+            }
+            if s < self.threshold {
+                continue;
+            }
+            any = true;
+            for (t, &v) in thresholds.iter_mut().zip(&partial) {
+                *t = t.min(v);
+            }
+        }
+        any.then_some(EarlyReject {
+            order,
+            // Float sums in another order differ in the last bits: keep a hair of slack.
+            thresholds: thresholds
+                .into_iter()
+                .map(|t| t - 1e-4 * (1.0 + t.abs()))
+                .collect(),
+            for_threshold: self.threshold,
+        })
+    }
+
     /// Detections of one level scoring at least `threshold` (before NMS).
     pub fn level_candidates(&self, level: &PyramidLevel, threshold: f32) -> Vec<Detection> {
-        let map = self.score_map(&level.grid);
+        let map = match self.early_for(threshold) {
+            Some(e) => self.score_map_early(&level.grid, e),
+            None => self.score_map(&level.grid),
+        };
+        // A rejected neighbour (-inf) is scored in full for the sub-cell fit.
+        let full = |cx: usize, cy: usize| {
+            let v = map.at(cx, cy);
+            if v == f32::NEG_INFINITY {
+                self.score_window(&level.grid, cx, cy)
+            } else {
+                v
+            }
+        };
         let mut out = Vec::new();
         let (nx, ny) = (map.nx, map.ny);
         for cy in 0..ny {
@@ -179,13 +351,19 @@ impl SvmDetector {
                 if s.is_nan() || s < threshold || !is_local_max(&map, cx, cy) {
                     continue;
                 }
+                if let Some(r) = &self.regressor {
+                    let desc = self.window.descriptor(&level.grid, cx, cy);
+                    let b = r.apply(&desc, &self.window.object_box(level, cx as f32, cy as f32));
+                    out.push(Detection::new(b, s, DetectorKind::Svm));
+                    continue;
+                }
                 let (mut fx, mut fy) = (cx as f32, cy as f32);
                 if self.subcell {
                     if cx > 0 && cx + 1 < nx {
-                        fx += parabola_peak(map.at(cx - 1, cy), s, map.at(cx + 1, cy));
+                        fx += parabola_peak(full(cx - 1, cy), s, full(cx + 1, cy));
                     }
                     if cy > 0 && cy + 1 < ny {
-                        fy += parabola_peak(map.at(cx, cy - 1), s, map.at(cx, cy + 1));
+                        fy += parabola_peak(full(cx, cy - 1), s, full(cx, cy + 1));
                     }
                 }
                 let b: BBox = self.window.object_box(level, fx, fy);
@@ -282,6 +460,8 @@ mod tests {
             svm: SvmParams::default(),
             samples: SampleConfig::default(),
             cv: Vec::new(),
+            early: None,
+            regressor: None,
         }
     }
 
@@ -308,6 +488,76 @@ mod tests {
             assert!((map.at(cx, cy) - want).abs() < 1e-4);
             assert!((m.score_window(&g, cx, cy) - want).abs() < 1e-4);
         }
+    }
+
+    #[test]
+    fn early_rejection_keeps_every_training_positive_and_exact_scores() {
+        let img = RgbImage::from_fn(96, 80, |x, y| {
+            Rgb([
+                ((x * 13) ^ (y * 7)) as u8,
+                ((x * y) % 251) as u8,
+                (x * 3) as u8,
+            ])
+        });
+        let hog = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let w = WindowShape::default();
+        let n = w.descriptor_len(&hog);
+        let weights: Vec<f32> = (0..n)
+            .map(|i| ((i * 53 % 17) as f32 - 8.0) * 0.05)
+            .collect();
+        let mut m = model(hog, w, weights);
+        let pyr = FeaturePyramid::build(&img, &hog, &m.pyramid);
+        let g = &pyr.levels[0].grid;
+        let full = m.score_map(g);
+        let mut sorted = full.scores.clone();
+        sorted.sort_by(f32::total_cmp);
+        m.threshold = sorted[sorted.len() * 9 / 10];
+        let pos: Vec<Vec<f32>> = (0..full.ny)
+            .flat_map(|cy| (0..full.nx).map(move |cx| (cx, cy)))
+            .filter(|&(cx, cy)| full.at(cx, cy) >= m.threshold)
+            .map(|(cx, cy)| w.descriptor(g, cx, cy))
+            .collect();
+        m.early = m.fit_early_reject(pos.iter().map(|v| v.as_slice()));
+        m.validate().unwrap();
+        let e = m.score_map_early(g, m.early.as_ref().unwrap());
+        let mut rejected = 0;
+        for (a, b) in full.scores.iter().zip(&e.scores) {
+            if *a >= m.threshold {
+                assert!((a - b).abs() < 1e-4, "positive lost: {a} vs {b}");
+            }
+            if b.is_finite() {
+                assert!((a - b).abs() < 1e-4);
+            } else {
+                rejected += 1;
+            }
+        }
+        assert!(rejected > 0, "nothing was rejected early");
+        // Detection at the operating threshold finds the same windows either way.
+        let lvl = |m: &SvmDetector| m.level_candidates(&pyr.levels[0], m.threshold);
+        let with = lvl(&m);
+        m.early = None;
+        let without = lvl(&m);
+        // Same windows; scores differ only by the order of the float sums.
+        assert_eq!(with.len(), without.len());
+        for (a, b) in with.iter().zip(&without) {
+            assert!((a.score - b.score).abs() < 1e-4 && a.bbox.iou(&b.bbox) > 0.999);
+        }
+    }
+
+    #[test]
+    fn validate_rejects_a_foreign_early_rejection_table() {
+        let hog = HogParams::default();
+        let w = WindowShape::default();
+        let mut m = model(hog, w, vec![0.1; w.descriptor_len(&hog)]);
+        m.early = Some(EarlyReject {
+            order: vec![0, 0, 1, 2, 3],
+            thresholds: vec![0.0; 4],
+            for_threshold: 0.0,
+        });
+        assert!(matches!(m.validate(), Err(DetectError::InvalidModel(_))));
     }
 
     #[test]

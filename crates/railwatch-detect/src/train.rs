@@ -30,6 +30,7 @@ use crate::mining::{
 };
 use crate::nms::NmsConfig;
 use crate::pyramid::{FeaturePyramid, PyramidConfig};
+use crate::regress::{fit_box_regressor, BoxRegressor, RegressConfig};
 use crate::rng::SplitMix64;
 use crate::svm::{train, LinearModel, SvmParams};
 use crate::svm_detector::{CvScore, SvmDetector};
@@ -52,6 +53,10 @@ pub struct SvmTrainConfig {
     pub scales_per_octave: usize,
     /// Largest upsampling of a derived pyramid.
     pub max_upscale: f32,
+    /// A derived pyramid covers the post heights between this quantile and
+    /// its complement (0 covers every post, down to the smallest; the
+    /// smallest posts cost the most, as they need the largest levels).
+    pub height_quantile: f32,
     pub samples: SampleConfig,
     /// Solver parameters; `c` is replaced by the cross-validated choice.
     pub svm: SvmParams,
@@ -70,6 +75,10 @@ pub struct SvmTrainConfig {
     pub nms: NmsConfig,
     /// IoU of the strict match used to judge C and the threshold.
     pub iou: f32,
+    /// Bounding-box regression (fitted once on all training images and
+    /// used by the cross-validation models too, so that C and the
+    /// threshold are judged on the boxes the detector will report).
+    pub regress: RegressConfig,
 }
 
 impl Default for SvmTrainConfig {
@@ -88,9 +97,15 @@ impl Default for SvmTrainConfig {
             pyramid: None,
             scales_per_octave: 4,
             max_upscale: 2.0,
+            // 30 synthetic 1080p scenes: posts 21..95 px tall; the 1 % and 99 %
+            // quantiles (24.5..94.6 px) shrink the pyramid from 9.8 to 6.9
+            // image areas.
+            height_quantile: 0.01,
             samples: SampleConfig::default(),
             svm: SvmParams::default(),
-            c_grid: vec![0.003, 0.01, 0.03, 0.1],
+            // C = 0.003, the smallest value of the earlier grid 0.003..0.1, won every
+            // cross-validation on synthetic scenes: the grid now reaches lower.
+            c_grid: vec![0.0003, 0.001, 0.003, 0.01],
             folds: 3,
             mining_rounds: 3,
             mining_stop_fraction: 0.05,
@@ -98,6 +113,7 @@ impl Default for SvmTrainConfig {
             cv_floor: -1.0,
             nms: NmsConfig::default(),
             iou: 0.5,
+            regress: RegressConfig::default(),
         }
     }
 }
@@ -266,9 +282,27 @@ pub fn train_svm(
         }
     }
 
+    progress.start("box regression", 0);
+    let regressor = fit_box_regressor(images, &hog, &window, &cfg.regress);
+    progress.finish();
+    if let Some(r) = &regressor {
+        progress.message(&format!("box regressor fitted on {} windows", r.samples));
+    }
+
     // Cross-validation over C, folds by image.
     let cv = cross_validate(
-        images, &pos, &neg, &grid, cfg, &hog, &window, &pyramid, progress,
+        images,
+        &pos,
+        &neg,
+        &grid,
+        cfg,
+        &Geometry {
+            hog: &hog,
+            window: &window,
+            pyramid: &pyramid,
+            regressor: regressor.as_ref(),
+        },
+        progress,
     );
     let best = cv
         .iter()
@@ -288,6 +322,8 @@ pub fn train_svm(
     let m = fit(&pos, &neg, &params);
     let mut det = assemble(&hog, &window, &pyramid, cfg, &m, params, best.threshold);
     det.cv = cv.clone();
+    det.regressor = regressor;
+    det.early = det.fit_early_reject((0..pos.len()).map(|i| pos.row(i)));
     det.validate()?;
     let report = TrainReport {
         images: images.len(),
@@ -333,8 +369,11 @@ fn derived_pyramid(
     window: &WindowShape,
     posts: &[railwatch_core::BBox],
 ) -> PyramidConfig {
-    let min_h = posts.iter().map(|b| b.h).fold(f32::INFINITY, f32::min);
-    let max_h = posts.iter().map(|b| b.h).fold(0f32, f32::max);
+    let mut hs: Vec<f32> = posts.iter().map(|b| b.h).collect();
+    hs.sort_by(f32::total_cmp);
+    let q = cfg.height_quantile.clamp(0.0, 0.5);
+    let at = |f: f32| hs[((hs.len() - 1) as f32 * f).round() as usize];
+    let (min_h, max_h) = (at(q), at(1.0 - q));
     let mut p = PyramidConfig::for_object_heights(
         window.object_height_px(cfg.hog.cell),
         min_h,
@@ -377,22 +416,30 @@ fn assemble(
         svm,
         samples: cfg.samples,
         cv: Vec::new(),
+        early: None,
+        regressor: None,
     }
 }
 
+/// What every cross-validation model shares.
+struct Geometry<'a> {
+    hog: &'a HogParams,
+    window: &'a WindowShape,
+    pyramid: &'a PyramidConfig,
+    regressor: Option<&'a BoxRegressor>,
+}
+
 /// Strict-F1 cross-validation of every C in `grid`.
-#[allow(clippy::too_many_arguments)]
 fn cross_validate(
     images: &[LabelledImage],
     pos: &WindowSamples,
     neg: &WindowSamples,
     grid: &[f32],
     cfg: &SvmTrainConfig,
-    hog: &HogParams,
-    window: &WindowShape,
-    pyramid: &PyramidConfig,
+    geo: &Geometry,
     progress: &dyn Progress,
 ) -> Vec<CvScore> {
+    let (hog, window, pyramid) = (geo.hog, geo.window, geo.pyramid);
     let n = images.len();
     let k = cfg.folds.clamp(1, n.max(1));
     // Fold of every image: a seeded shuffle dealt round-robin.
@@ -419,7 +466,9 @@ fn cross_validate(
             };
             let m = fit(&p, &q, &params);
             progress.inc(1);
-            assemble(hog, window, pyramid, cfg, &m, params, cfg.cv_floor)
+            let mut d = assemble(hog, window, pyramid, cfg, &m, params, cfg.cv_floor);
+            d.regressor = geo.regressor.cloned();
+            d
         })
         .collect();
     progress.finish();

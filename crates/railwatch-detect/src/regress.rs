@@ -1,0 +1,296 @@
+//! Bounding-box regression: where, inside a detection window, the post really is.
+//!
+//! A window steps by one HOG cell and its object box has one fixed aspect
+//! (the training median), but posts differ in width (steel tubes, timber,
+//! perspective) by a factor of two and a thin post is only a few pixels wide:
+//! a box one cell off, or of the median width on a wide post, fails IoU 0.5
+//! although it sits on the post. As in Felzenszwalb et al.'s deformable part
+//! models (2010), a linear map from the window's HOG descriptor predicts the
+//! labelled box relative to the window's box:
+//!
+//! - `tx = (label centre x - box centre x) / box height`,
+//! - `ty = (label centre y - box centre y) / box height`,
+//! - `tw = ln(label width / box width)`, `th = ln(label height / box height)`.
+//!
+//! [`fit_box_regressor`] learns it by ridge regression from windows cut
+//! around the training labels with random shifts and scales as large as a
+//! sliding window's placement error (half a cell, half a pyramid step), and
+//! their mirror images. Predictions are clamped to the range seen in training.
+//!
+//! This module neither scores nor suppresses windows.
+
+use nalgebra::{DMatrix, DVector};
+use railwatch_core::{BBox, LabelledImage};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::hog::HogParams;
+use crate::mining::descriptor_for_box;
+use crate::rng::SplitMix64;
+use crate::window::WindowShape;
+
+/// How [`fit_box_regressor`] draws its samples. Stored in model files.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RegressConfig {
+    /// Fit a regressor at all.
+    pub enabled: bool,
+    /// Randomly placed windows per labelled post (each also mirrored).
+    pub samples_per_post: usize,
+    /// Largest horizontal shift, in window cells.
+    pub shift_x_cells: f32,
+    /// Largest vertical shift, in window cells.
+    pub shift_y_cells: f32,
+    /// Largest relative scale change of the window.
+    pub scale: f32,
+    /// Ridge penalty relative to the mean feature variance.
+    pub ridge: f64,
+    /// Posts shorter than this (pixels) are not used.
+    pub min_post_height: f32,
+    pub seed: u64,
+}
+
+impl Default for RegressConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            samples_per_post: 4,
+            shift_x_cells: 0.75,
+            shift_y_cells: 0.75,
+            scale: 0.12,
+            ridge: 0.05,
+            min_post_height: 6.0,
+            seed: 17,
+        }
+    }
+}
+
+/// A fitted box regressor. Stored in model files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BoxRegressor {
+    /// Descriptor length it applies to.
+    pub dim: usize,
+    /// Four rows of `dim` weights: `tx`, `ty`, `tw`, `th` (see the module documentation).
+    pub weights: Vec<f32>,
+    pub bias: [f32; 4],
+    /// Smallest and largest value of each target seen in training.
+    pub range: [[f32; 2]; 4],
+    /// Training samples used.
+    pub samples: usize,
+}
+
+impl BoxRegressor {
+    /// True when the weights fit descriptors of length `dim` and are finite.
+    pub fn is_valid_for(&self, dim: usize) -> bool {
+        self.dim == dim
+            && self.weights.len() == 4 * dim
+            && self.weights.iter().all(|w| w.is_finite())
+            && self.bias.iter().all(|b| b.is_finite())
+    }
+
+    /// The box the window with descriptor `desc` and object box `b` predicts.
+    /// Returns `b` unchanged for a descriptor of the wrong length.
+    pub fn apply(&self, desc: &[f32], b: &BBox) -> BBox {
+        if desc.len() != self.dim || self.weights.len() != 4 * self.dim {
+            return *b;
+        }
+        let mut t = [0f32; 4];
+        for (k, tk) in t.iter_mut().enumerate() {
+            let w = &self.weights[k * self.dim..(k + 1) * self.dim];
+            let v = self.bias[k] + crate::simd::dot(w, desc);
+            *tk = v.clamp(self.range[k][0], self.range[k][1]);
+        }
+        let cx = b.x + 0.5 * b.w + t[0] * b.h;
+        let cy = b.y + 0.5 * b.h + t[1] * b.h;
+        let w = b.w * t[2].exp();
+        let h = b.h * t[3].exp();
+        BBox::new(cx - 0.5 * w, cy - 0.5 * h, w, h)
+    }
+}
+
+/// Fits a [`BoxRegressor`] for `window` on the labelled posts of `images`
+/// (see the module documentation). `None` when regression is disabled or
+/// fewer samples than twice the descriptor length could be cut.
+pub fn fit_box_regressor(
+    images: &[LabelledImage],
+    hog: &HogParams,
+    window: &WindowShape,
+    cfg: &RegressConfig,
+) -> Option<BoxRegressor> {
+    if !cfg.enabled || !window.is_valid(hog) {
+        return None;
+    }
+    let dim = window.descriptor_len(hog);
+    let cell_frac_x = |b: &BBox| hog.cell as f32 / window.scale_for(hog.cell, b);
+    let parts: Vec<(Vec<f32>, Vec<[f32; 4]>)> = images
+        .par_iter()
+        .enumerate()
+        .map(|(i, li)| {
+            let mut rng = SplitMix64::stream(cfg.seed, i as u64);
+            let (mut x, mut t) = (Vec::new(), Vec::new());
+            for g in li
+                .posts
+                .iter()
+                .filter(|g| g.is_valid() && g.h >= cfg.min_post_height)
+            {
+                for _ in 0..cfg.samples_per_post {
+                    // A window box of the window's aspect, placed with a sliding window's error.
+                    let s = 1.0 + cfg.scale * rng.symmetric();
+                    let h = g.h * s;
+                    let w = window.aspect * h;
+                    let cell = cell_frac_x(&BBox::new(0.0, 0.0, w, h));
+                    let cx = g.x + 0.5 * g.w + cfg.shift_x_cells * cell * rng.symmetric();
+                    let cy = g.y + 0.5 * g.h + cfg.shift_y_cells * cell * rng.symmetric();
+                    let b = BBox::new(cx - 0.5 * w, cy - 0.5 * h, w, h);
+                    let target = |mirror: bool| {
+                        let dx = (g.x + 0.5 * g.w - cx) / h;
+                        [
+                            if mirror { -dx } else { dx },
+                            (g.y + 0.5 * g.h - cy) / h,
+                            (g.w / w).ln(),
+                            (g.h / h).ln(),
+                        ]
+                    };
+                    for m in [false, true] {
+                        if let Some(d) = descriptor_for_box(&li.image, &b, hog, window, m) {
+                            x.extend_from_slice(&d);
+                            t.push(target(m));
+                        }
+                    }
+                }
+            }
+            (x, t)
+        })
+        .collect();
+    let n: usize = parts.iter().map(|p| p.1.len()).sum();
+    if n < 2 * dim {
+        return None;
+    }
+    let mut xs = Vec::with_capacity(n * dim);
+    let mut ts = Vec::with_capacity(n);
+    for (x, t) in parts {
+        xs.extend(x);
+        ts.extend(t);
+    }
+    ridge(&xs, &ts, dim, cfg.ridge)
+}
+
+/// Ridge regression of the four targets on centred features, solved by
+/// Cholesky on the `dim x dim` normal equations.
+fn ridge(xs: &[f32], ts: &[[f32; 4]], dim: usize, ridge: f64) -> Option<BoxRegressor> {
+    let n = ts.len();
+    let mut mean = vec![0f64; dim];
+    for row in xs.chunks_exact(dim) {
+        for (m, &v) in mean.iter_mut().zip(row) {
+            *m += v as f64;
+        }
+    }
+    mean.iter_mut().for_each(|m| *m /= n as f64);
+    let mut tmean = [0f64; 4];
+    for t in ts {
+        for k in 0..4 {
+            tmean[k] += t[k] as f64 / n as f64;
+        }
+    }
+    // Centred design matrix, column-major n x dim (nalgebra's layout).
+    let x = DMatrix::<f32>::from_fn(n, dim, |r, c| xs[r * dim + c] - mean[c] as f32);
+    let y = DMatrix::<f32>::from_fn(n, 4, |r, k| ts[r][k] - tmean[k] as f32);
+    let g = x.tr_mul(&x).map(|v| v as f64);
+    let xty = x.tr_mul(&y).map(|v| v as f64);
+    let mean_var = (0..dim).map(|i| g[(i, i)]).sum::<f64>() / dim as f64;
+    let mut a = g;
+    for i in 0..dim {
+        a[(i, i)] += ridge * mean_var.max(1e-12);
+    }
+    let chol = a.cholesky()?;
+    let w = chol.solve(&xty);
+    let mut weights = vec![0f32; 4 * dim];
+    let mut bias = [0f32; 4];
+    let mut range = [[f32::INFINITY, f32::NEG_INFINITY]; 4];
+    for k in 0..4 {
+        let col: DVector<f64> = w.column(k).into_owned();
+        let mut b = tmean[k];
+        for i in 0..dim {
+            weights[k * dim + i] = col[i] as f32;
+            b -= col[i] * mean[i];
+        }
+        bias[k] = b as f32;
+    }
+    for t in ts {
+        for k in 0..4 {
+            range[k][0] = range[k][0].min(t[k]);
+            range[k][1] = range[k][1].max(t[k]);
+        }
+    }
+    let out = BoxRegressor {
+        dim,
+        weights,
+        bias,
+        range,
+        samples: n,
+    };
+    out.is_valid_for(dim).then_some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ridge_recovers_a_linear_map() {
+        // t_k = a_k . x + b_k exactly; a small ridge must recover it closely.
+        let dim = 6;
+        let n = 400;
+        let mut rng = SplitMix64::new(3);
+        let a: Vec<f32> = (0..4 * dim).map(|_| rng.symmetric()).collect();
+        let b = [0.1f32, -0.2, 0.3, 0.0];
+        let mut xs = Vec::new();
+        let mut ts = Vec::new();
+        for _ in 0..n {
+            let x: Vec<f32> = (0..dim).map(|_| rng.symmetric()).collect();
+            let mut t = [0f32; 4];
+            for k in 0..4 {
+                t[k] = b[k] + (0..dim).map(|i| a[k * dim + i] * x[i]).sum::<f32>();
+            }
+            xs.extend(x);
+            ts.push(t);
+        }
+        let r = ridge(&xs, &ts, dim, 1e-6).unwrap();
+        for (w, want) in r.weights.iter().zip(&a) {
+            assert!((w - want).abs() < 1e-2, "{w} vs {want}");
+        }
+        for (got, want) in r.bias.iter().zip(&b) {
+            assert!((got - want).abs() < 1e-2);
+        }
+    }
+
+    #[test]
+    fn apply_moves_and_resizes_by_the_targets() {
+        let r = BoxRegressor {
+            dim: 1,
+            weights: vec![0.0; 4],
+            bias: [0.1, 0.0, (2.0f32).ln(), 0.0],
+            range: [[-1.0, 1.0]; 4],
+            samples: 0,
+        };
+        let b = BBox::new(10.0, 20.0, 4.0, 40.0);
+        let out = r.apply(&[1.0], &b);
+        // Centre moves by 0.1 * 40 = 4 px, width doubles, height stays.
+        assert!((out.center().x - 16.0).abs() < 1e-4);
+        assert!((out.w - 8.0).abs() < 1e-4 && (out.h - 40.0).abs() < 1e-4);
+        assert_eq!(r.apply(&[1.0, 2.0], &b), b, "wrong descriptor length");
+    }
+
+    #[test]
+    fn predictions_are_clamped_to_the_training_range() {
+        let r = BoxRegressor {
+            dim: 1,
+            weights: vec![100.0, 0.0, 0.0, 0.0],
+            bias: [0.0; 4],
+            range: [[-0.2, 0.2], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0]],
+            samples: 0,
+        };
+        let out = r.apply(&[1.0], &BBox::new(0.0, 0.0, 4.0, 10.0));
+        assert!((out.center().x - (2.0 + 0.2 * 10.0)).abs() < 1e-4);
+    }
+}
