@@ -230,6 +230,17 @@ impl Detector for CascadeDetector {
     fn detect_pyramid(&self, pyr: &FeaturePyramid) -> Vec<Detection> {
         self.detect_at(pyr, self.score_threshold)
     }
+
+    fn level_detections(&self, level: &PyramidLevel) -> Vec<Detection> {
+        if !self.uses_level(level) || self.validate().is_err() {
+            return Vec::new();
+        }
+        self.level_windows(level, self.score_threshold)
+    }
+
+    fn nms_config(&self) -> &NmsConfig {
+        &self.nms
+    }
 }
 
 #[cfg(test)]

@@ -10,7 +10,8 @@ use image::RgbImage;
 use railwatch_core::{Detection, DetectorKind};
 
 use crate::hog::HogParams;
-use crate::pyramid::{FeaturePyramid, PyramidConfig};
+use crate::nms::{nms, NmsConfig};
+use crate::pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
 
 /// A trained sliding-window detector.
 pub trait Detector: Send + Sync {
@@ -28,9 +29,26 @@ pub trait Detector: Send + Sync {
     /// built with other HOG parameters gives no detections.
     fn detect_pyramid(&self, pyr: &FeaturePyramid) -> Vec<Detection>;
 
-    /// Builds the detector's own pyramid of `img` and runs [`Self::detect_pyramid`].
+    /// Windows of one level scoring at or above the operating threshold,
+    /// before non-maximum suppression (none for a level the detector does
+    /// not use or a grid of other HOG parameters).
+    fn level_detections(&self, level: &PyramidLevel) -> Vec<Detection>;
+
+    /// The non-maximum suppression [`Self::detect_pyramid`] applies.
+    fn nms_config(&self) -> &NmsConfig;
+
+    /// Detections of `img` with the detector's own pyramid, the same as
+    /// [`Self::detect_pyramid`] on [`FeaturePyramid::build`]'s pyramid, but
+    /// built one level at a time and each level dropped once scored: peak
+    /// memory is one level, not the whole pyramid.
     fn detect(&self, img: &RgbImage) -> Vec<Detection> {
-        let pyr = FeaturePyramid::build(img, self.hog(), self.pyramid_config());
-        self.detect_pyramid(&pyr)
+        let (w, h) = img.dimensions();
+        let mut cands = Vec::new();
+        for s in FeaturePyramid::scales_for(w, h, self.hog(), self.pyramid_config()) {
+            if let Some(level) = FeaturePyramid::level(img, self.hog(), s) {
+                cands.extend(self.level_detections(&level));
+            }
+        }
+        nms(cands, self.nms_config())
     }
 }

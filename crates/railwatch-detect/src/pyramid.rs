@@ -142,37 +142,9 @@ impl FeaturePyramid {
     /// Levels are built in parallel.
     pub fn build(img: &RgbImage, hog: &HogParams, cfg: &PyramidConfig) -> FeaturePyramid {
         let (w, h) = img.dimensions();
-        let min_side = (hog.cell * hog.block.max(1)) as f32;
-        let scales: Vec<f32> = cfg
-            .scales()
-            .into_iter()
-            .filter(|s| (w as f32 * s).round() >= min_side && (h as f32 * s).round() >= min_side)
-            .collect();
-        let levels: Vec<PyramidLevel> = scales
+        let levels: Vec<PyramidLevel> = Self::scales_for(w, h, hog, cfg)
             .par_iter()
-            .filter_map(|&s| {
-                let lw = ((w as f32 * s).round() as u32).max(1);
-                let lh = ((h as f32 * s).round() as u32).max(1);
-                let grid = if (lw, lh) == (w, h) {
-                    HogGrid::compute(img, hog)
-                } else {
-                    match resize_rgb(img, lw, lh) {
-                        Ok(r) => HogGrid::compute(&r, hog),
-                        Err(e) => {
-                            tracing::warn!("pyramid level {s} skipped: {e}");
-                            return None;
-                        }
-                    }
-                };
-                Some(PyramidLevel {
-                    scale: s,
-                    scale_x: lw as f32 / w as f32,
-                    scale_y: lh as f32 / h as f32,
-                    width: lw,
-                    height: lh,
-                    grid,
-                })
-            })
+            .filter_map(|&s| Self::level(img, hog, s))
             .collect();
         FeaturePyramid {
             image_width: w,
@@ -180,6 +152,45 @@ impl FeaturePyramid {
             hog: *hog,
             levels,
         }
+    }
+
+    /// The scales of `cfg` whose level of a `w x h` image holds at least one
+    /// HOG block, largest first: the levels [`Self::build`] makes.
+    pub fn scales_for(w: u32, h: u32, hog: &HogParams, cfg: &PyramidConfig) -> Vec<f32> {
+        let min_side = (hog.cell * hog.block.max(1)) as f32;
+        cfg.scales()
+            .into_iter()
+            .filter(|s| (w as f32 * s).round() >= min_side && (h as f32 * s).round() >= min_side)
+            .collect()
+    }
+
+    /// One level of the pyramid of `img`: the image resized by `scale` and its
+    /// [`HogGrid`]. `None` (with a warning) when the resize fails. Building
+    /// levels one at a time, and dropping each when done, keeps only one
+    /// level in memory (see [`crate::Detector::detect`]).
+    pub fn level(img: &RgbImage, hog: &HogParams, scale: f32) -> Option<PyramidLevel> {
+        let (w, h) = img.dimensions();
+        let lw = ((w as f32 * scale).round() as u32).max(1);
+        let lh = ((h as f32 * scale).round() as u32).max(1);
+        let grid = if (lw, lh) == (w, h) {
+            HogGrid::compute(img, hog)
+        } else {
+            match resize_rgb(img, lw, lh) {
+                Ok(r) => HogGrid::compute(&r, hog),
+                Err(e) => {
+                    tracing::warn!("pyramid level {scale} skipped: {e}");
+                    return None;
+                }
+            }
+        };
+        Some(PyramidLevel {
+            scale,
+            scale_x: lw as f32 / w as f32,
+            scale_y: lh as f32 / h as f32,
+            width: lw,
+            height: lh,
+            grid,
+        })
     }
 }
 

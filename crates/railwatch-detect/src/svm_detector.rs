@@ -436,6 +436,19 @@ impl Detector for SvmDetector {
     fn detect_pyramid(&self, pyr: &FeaturePyramid) -> Vec<Detection> {
         self.detect_with_threshold(pyr, self.threshold)
     }
+
+    fn level_detections(&self, level: &PyramidLevel) -> Vec<Detection> {
+        if level.grid.params() != &self.hog
+            || self.weights.len() != self.window.descriptor_len(&self.hog)
+        {
+            return Vec::new();
+        }
+        self.level_candidates(level, self.threshold)
+    }
+
+    fn nms_config(&self) -> &NmsConfig {
+        &self.nms
+    }
 }
 
 #[cfg(test)]
@@ -545,6 +558,38 @@ mod tests {
         for (a, b) in with.iter().zip(&without) {
             assert!((a.score - b.score).abs() < 1e-4 && a.bbox.iou(&b.bbox) > 0.999);
         }
+    }
+
+    #[test]
+    fn level_by_level_detection_equals_the_whole_pyramid() {
+        let img = RgbImage::from_fn(120, 90, |x, y| {
+            Rgb([
+                ((x * 11) ^ (y * 5)) as u8,
+                ((x + y) * 3) as u8,
+                (y * 2) as u8,
+            ])
+        });
+        let hog = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let w = WindowShape::default();
+        let n = w.descriptor_len(&hog);
+        let weights: Vec<f32> = (0..n)
+            .map(|i| ((i * 29 % 13) as f32 - 6.0) * 0.05)
+            .collect();
+        let mut m = model(hog, w, weights);
+        m.pyramid = PyramidConfig {
+            min_scale: 0.5,
+            max_scale: 1.5,
+            scales_per_octave: 3,
+        };
+        m.threshold = -0.3;
+        let pyr = FeaturePyramid::build(&img, &hog, &m.pyramid);
+        assert!(pyr.levels.len() >= 4);
+        let whole = m.detect_pyramid(&pyr);
+        assert!(!whole.is_empty());
+        assert_eq!(m.detect(&img), whole);
     }
 
     #[test]
