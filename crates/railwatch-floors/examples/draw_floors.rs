@@ -18,7 +18,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
     let out_dir = PathBuf::from(args.next().ok_or("usage: draw_floors OUT_DIR IMAGE...")?);
     std::fs::create_dir_all(&out_dir)?;
-    let params = FloorParams::default();
+    // Optional overrides, e.g. FLOOR_PARAMS='{"floors": {"max_floors": 16}}'.
+    let params: FloorParams = match std::env::var("FLOOR_PARAMS") {
+        Ok(j) => serde_json::from_str(&j)?,
+        Err(_) => FloorParams::default(),
+    };
     for path in args.map(PathBuf::from) {
         let img = load_rgb(&path, &DecodeLimits::default())?;
         let t0 = std::time::Instant::now();

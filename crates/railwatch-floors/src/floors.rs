@@ -24,15 +24,21 @@ pub struct FloorLineParams {
     /// segment, as a fraction of the image's longest side) belong to one floor line.
     pub merge_tol_frac: f32,
     /// At most this many floor lines are kept (the paper kept ten; slabs have two
-    /// edges and scaffold rails compete, so more are kept here).
+    /// or three edges, and guardrail and scaffold rails compete, so more are kept
+    /// here). 32 (was 16) on the synthetic train split with the two settings
+    /// below: floors found 40.0% -> 49.5% (test 33.1% -> 47.2%).
     pub max_floors: usize,
-    /// A floor line must cover at least this fraction of the image width.
+    /// A floor line must cover at least this fraction of the image width,
+    /// measured along the line (steep, converging floors count fully).
     pub min_coverage_frac: f32,
-    /// Two kept lines closer than this (fraction of the longest side, measured at
-    /// the middle of the weaker) are one: the weaker is dropped.
+    /// Two kept lines closer than this (fraction of the image width, measured at
+    /// the middle of the weaker) are one: the weaker is dropped. 0.003 (about
+    /// 6 px at 1080p; was 0.006): a slab's face is often only ~10 px tall, and
+    /// the wider gap dropped the top edge whenever the bottom edge ranked first.
     pub min_separation_frac: f32,
     /// Floors are also taken from the second horizontal VP when its support is at
-    /// least this fraction of the first's (a second facade at a corner).
+    /// least this fraction of the first's (a second facade at a corner; 0.2, was
+    /// 0.5: a corner's side facade is often much narrower in view).
     pub second_vp_support_ratio: f32,
     /// Without any horizontal VP, segments within this angle of the image
     /// horizontal are merged as a fronto-parallel pencil, degrees.
@@ -67,10 +73,10 @@ impl Default for FloorLineParams {
     fn default() -> Self {
         Self {
             merge_tol_frac: 0.0015,
-            max_floors: 16,
-            min_coverage_frac: 0.08,
-            min_separation_frac: 0.006,
-            second_vp_support_ratio: 0.5,
+            max_floors: 32,
+            min_coverage_frac: 0.03,
+            min_separation_frac: 0.003,
+            second_vp_support_ratio: 0.2,
             fallback_horizontal_deg: 10.0,
             infinity_diagonals: 200.0,
             pair_max_frac: 0.0,
