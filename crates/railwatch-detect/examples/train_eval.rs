@@ -5,7 +5,8 @@
 //! cargo run --release -p railwatch-detect --example train_eval -- \
 //!     [--train 30] [--test 10] [--train-style default] [--train-seed 1] \
 //!     [--test-style hard] [--test-seed 7] [--cache /work/tmp-detect] [--out model.json] \
-//!     [--cells-h 10] [--spo 4]
+//!     [--cells-h 10] [--context 1] [--spo 4] [--mining-rounds 3] [--hard-per-image 150] \
+//!     [--signed true] [--no-regress true]
 //! ```
 //! Data sets are rendered once with `railwatch_synth::write_dataset` (JPEG,
 //! as real data would be) into the cache folder and reused.
@@ -129,11 +130,20 @@ fn main() {
         q(&widths, 0.05), q(&widths, 0.5), q(&widths, 0.95)
     );
 
-    let cfg = SvmTrainConfig {
-        window_cells_h: arg("--cells-h", 10),
-        scales_per_octave: arg("--spo", 4),
-        ..SvmTrainConfig::default()
+    let d = SvmTrainConfig::default();
+    let mut cfg = SvmTrainConfig {
+        window_cells_h: arg("--cells-h", d.window_cells_h),
+        window_context: arg("--context", d.window_context),
+        scales_per_octave: arg("--spo", d.scales_per_octave),
+        mining_rounds: arg("--mining-rounds", d.mining_rounds),
+        ..d
     };
+    cfg.samples.hard_per_image = arg("--hard-per-image", cfg.samples.hard_per_image);
+    cfg.hog.signed = arg("--signed", cfg.hog.signed);
+    cfg.hog.bins = arg("--bins", cfg.hog.bins);
+    if arg("--no-regress", false) {
+        cfg.regress.enabled = false;
+    }
     let t = Instant::now();
     let (det, report) = train_svm(&train, &cfg, &Print).expect("training");
     let train_s = t.elapsed().as_secs_f64();

@@ -91,9 +91,12 @@ impl Default for SvmTrainConfig {
             window: None,
             // Measured on synthetic 1080p scenes (examples/train_eval.rs):
             // 10 cells (posts 32 px tall in the window) detect far better
-            // than 6 (strict F1 0.50 vs 0.31), at about 3x the cost.
-            window_cells_h: 10,
-            window_context: 1.0,
+            // than 6 (strict F1 0.50 vs 0.31), at about 3x the cost. Two
+            // cells of context (the rail above the post, the slab below)
+            // instead of one, same post size: held-out F1 0.569 -> 0.608
+            // (default style) and 0.486 -> 0.498 (hard style).
+            window_cells_h: 12,
+            window_context: 2.0,
             pyramid: None,
             scales_per_octave: 4,
             max_upscale: 2.0,
