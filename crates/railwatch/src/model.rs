@@ -201,6 +201,35 @@ impl Model {
         if let Some(c) = &self.cascade {
             c.validate().map_err(|e| format!("cascade detector: {e}"))?;
         }
+        // A number too large for f32 (say 1e39) parses as infinity and would be
+        // written back as `null`, a file that no longer loads: refuse it now.
+        non_finite(
+            &serde_json::to_value(&self.floors).unwrap_or_default(),
+            "floors",
+        )?;
+        if let Some(sp) = &self.spacing {
+            non_finite(&serde_json::to_value(sp).unwrap_or_default(), "spacing")?;
+        }
+        let f = &self.floors;
+        let checks = [
+            (
+                f.segments.max_side > 0,
+                "floors.segments.max_side must be positive",
+            ),
+            (
+                f.segments.lsd_scale > 0.0 && f.segments.lsd_scale <= 1.0,
+                "floors.segments.lsd_scale must be in (0, 1]",
+            ),
+            (
+                f.tolerance.k >= 0.0 && f.tolerance.c >= 0.0,
+                "floors.tolerance.k and .c must not be negative",
+            ),
+        ];
+        for (ok, why) in checks {
+            if !ok {
+                return Err(why.to_string());
+            }
+        }
         Ok(())
     }
 
@@ -223,12 +252,41 @@ impl Model {
     }
 }
 
+/// Fails on the first `null` inside `v` (the JSON form of a non-finite number
+/// in parameters that have no optional fields), naming its path.
+fn non_finite(v: &serde_json::Value, at: &str) -> Result<(), String> {
+    match v {
+        serde_json::Value::Null => Err(format!("{at} is not a finite number")),
+        serde_json::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .try_for_each(|(i, x)| non_finite(x, &format!("{at}[{i}]"))),
+        serde_json::Value::Object(o) => o
+            .iter()
+            .try_for_each(|(k, x)| non_finite(x, &format!("{at}.{k}"))),
+        _ => Ok(()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn path() -> &'static Path {
         Path::new("m.json")
+    }
+
+    #[test]
+    fn out_of_range_floor_parameters_are_refused_naming_the_field() {
+        let m = Model::new(FloorParams::default());
+        let mut v = serde_json::to_value(&m).unwrap();
+        v["floors"]["tolerance"]["k"] = serde_json::json!(1e39);
+        let e = Model::from_slice(&serde_json::to_vec(&v).unwrap(), path()).unwrap_err();
+        assert!(e.to_string().contains("floors.tolerance.k"), "{e}");
+        let mut v = serde_json::to_value(&m).unwrap();
+        v["floors"]["segments"]["lsd_scale"] = serde_json::json!(-0.5);
+        let e = Model::from_slice(&serde_json::to_vec(&v).unwrap(), path()).unwrap_err();
+        assert!(e.to_string().contains("lsd_scale"), "{e}");
     }
 
     #[test]
