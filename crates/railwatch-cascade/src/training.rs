@@ -94,7 +94,11 @@ impl Default for CascadeTrainConfig {
                 ..HogParams::default()
             },
             window_cells_h: 12,
-            window_context: 1.0,
+            // Two cells of context (an 8-cell post, as the SVM's window):
+            // train_eval --train 24 --test 10, strict F1 0.376 -> 0.378,
+            // detection 988 -> 827 ms per image, training 228 -> 188 s (the
+            // pyramid is smaller for the shorter post).
+            window_context: 2.0,
             window: None,
             pyramid: None,
             scales_per_octave: 4,
@@ -408,6 +412,7 @@ mod tests {
                 ..HogParams::default()
             },
             window_cells_h: 8,
+            window_context: 1.0,
             stages: StageLoopConfig {
                 num_cascade_stages: 6,
                 ..StageLoopConfig::default()

@@ -564,6 +564,7 @@ mod tests {
         let cfg = SvmTrainConfig {
             c_grid: vec![0.01, 0.1],
             window_cells_h: 6,
+            window_context: 1.0,
             mining_rounds: 2,
             scales_per_octave: 2,
             ..SvmTrainConfig::default()
