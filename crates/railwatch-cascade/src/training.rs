@@ -94,11 +94,12 @@ impl Default for CascadeTrainConfig {
                 ..HogParams::default()
             },
             window_cells_h: 12,
-            // Two cells of context (an 8-cell post, as the SVM's window):
-            // train_eval --train 24 --test 10, strict F1 0.376 -> 0.378,
-            // detection 988 -> 827 ms per image, training 228 -> 188 s (the
-            // pyramid is smaller for the shorter post).
-            window_context: 2.0,
+            // One cell of context (a 10-cell post). Two (an 8-cell post, as
+            // the SVM's window) tied on train_eval --train 24 --test 10
+            // (strict F1 0.376 vs 0.378, detection 988 vs 827 ms) but lost on
+            // `railwatch eval` with 30 training scenes (seed 11): 0.453 ->
+            // 0.439 on the default style, 0.312 -> 0.268 on the hard style.
+            window_context: 1.0,
             window: None,
             pyramid: None,
             scales_per_octave: 4,
