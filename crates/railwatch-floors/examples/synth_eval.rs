@@ -11,7 +11,11 @@
 //!   test posts it drops.
 
 use railwatch_core::{BBox, FloorLine};
-use railwatch_floors::{analyze, fit_tolerance, nearest_floor, FloorParams};
+use railwatch_floors::filter::FIT_CONSTANT_PX;
+use railwatch_floors::{
+    analyze, find_floors_in_image, fit_tolerance, fit_tolerance_asymmetric, fit_tolerance_with,
+    nearest_floor, FloorAnalysis, FloorLineParams, FloorParams, FloorTolerance, VpKind,
+};
 use railwatch_synth::{render_sample, Split, SynthConfig};
 
 const FOUND_MEAN_PX: f32 = 3.0;
@@ -86,6 +90,101 @@ fn decoys(
 }
 const SAMPLE_STEP_PX: f32 = 8.0;
 
+/// Why a labelled floor line was missed (`BREAKDOWN=1`), first cause that applies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+enum Miss {
+    /// No segment lies within 10 px of the line (any VP or none).
+    NotSegmented,
+    /// No segment lies on the line (both ends within 3 px), but some within 10 px:
+    /// another edge of the slab band, or a line misplaced at the working scale.
+    SegmentOff,
+    /// Segments lie on it, but none is assigned to a horizontal VP that floors use.
+    WrongVp,
+    /// Segments of a used VP lie on it, but no merged candidate is within 3 px
+    /// (merged with a neighbour, or the refit is off).
+    Merged,
+    /// A candidate is within 3 px but narrower than the coverage threshold.
+    Coverage,
+    /// A candidate passes the coverage threshold but was dropped as a
+    /// near-duplicate or by the count limit.
+    Selection,
+}
+
+/// Vertical distance from `p` to the infinite GT line.
+fn off_gt(gt: (railwatch_core::Point, railwatch_core::Point), p: railwatch_core::Point) -> f32 {
+    let l = FloorLine::new(gt.0, gt.1, 0.0);
+    l.y_at(p.x).map_or(f32::INFINITY, |y| (p.y - y).abs())
+}
+
+/// The first cause of a miss of `gt` (which `a.floors` does not find).
+fn miss_cause(
+    gt: (railwatch_core::Point, railwatch_core::Point),
+    a: &FloorAnalysis,
+    img: &image::RgbImage,
+    params: &FloorParams,
+) -> Miss {
+    let (x0, x1) = (gt.0.x.min(gt.1.x), gt.0.x.max(gt.1.x));
+    let within = |tol: f32| -> Vec<_> {
+        a.segments
+            .iter()
+            .filter(|s| {
+                off_gt(gt, s.p) <= tol
+                    && off_gt(gt, s.q) <= tol
+                    && s.p.x.max(s.q.x) >= x0
+                    && s.p.x.min(s.q.x) <= x1
+            })
+            .collect()
+    };
+    let on = within(FOUND_MEAN_PX);
+    if on.is_empty() {
+        return if within(10.0).is_empty() {
+            Miss::NotSegmented
+        } else {
+            Miss::SegmentOff
+        };
+    }
+    let pts: Vec<_> = a
+        .vanishing_points
+        .iter()
+        .map(|v| (v.vp, v.kind == VpKind::Horizontal))
+        .collect();
+    let horiz: Vec<usize> = (0..pts.len()).filter(|&k| pts[k].1).collect();
+    let mut used = horiz.first().copied().into_iter().collect::<Vec<_>>();
+    if let (Some(&f), Some(&s)) = (horiz.first(), horiz.get(1)) {
+        if pts[s].0.support >= params.floors.second_vp_support_ratio * pts[f].0.support {
+            used.push(s);
+        }
+    }
+    if horiz.is_empty() {
+        // Fallback pencil: every near-horizontal segment is used.
+    } else if !on.iter().any(|s| s.vp.is_some_and(|k| used.contains(&k))) {
+        return Miss::WrongVp;
+    }
+    let all = |min_cov: f32| FloorLineParams {
+        max_floors: usize::MAX,
+        min_coverage_frac: min_cov,
+        min_separation_frac: 0.0,
+        ..params.floors.clone()
+    };
+    let near = |fl: &[FloorLine]| {
+        fl.iter()
+            .filter_map(|d| mean_distance(gt, d))
+            .any(|m| m <= FOUND_MEAN_PX)
+    };
+    if !near(&find_floors_in_image(&a.segments, &pts, img, &all(0.0))) {
+        return Miss::Merged;
+    }
+    if !near(&find_floors_in_image(
+        &a.segments,
+        &pts,
+        img,
+        &all(params.floors.min_coverage_frac),
+    )) {
+        return Miss::Coverage;
+    }
+    Miss::Selection
+}
+
 fn mean_distance(
     gt: (railwatch_core::Point, railwatch_core::Point),
     det: &FloorLine,
@@ -118,6 +217,9 @@ fn run(
     let (mut found, mut total) = (0usize, 0usize);
     let mut samples = Vec::new();
     let mut ms = 0.0;
+    let mut causes: std::collections::BTreeMap<Miss, usize> = Default::default();
+    // Posts whose labelled floor line is found / all posts.
+    let mut post_floor = (0usize, 0usize);
     for i in 0..n {
         let s = render_sample(cfg, split, i);
         let t0 = std::time::Instant::now();
@@ -127,6 +229,7 @@ fn run(
         ms += t0.elapsed().as_secs_f64() * 1e3;
         let gts = s.record.floor_lines().unwrap_or_default();
         let mut f_here = 0;
+        let mut found_flags = Vec::with_capacity(gts.len());
         for g in &gts {
             total += 1;
             let ok = a
@@ -134,6 +237,7 @@ fn run(
                 .iter()
                 .filter_map(|d| mean_distance((g.p1, g.p2), d))
                 .any(|m| m <= FOUND_MEAN_PX);
+            found_flags.push(ok);
             if std::env::var_os("VERBOSE").is_some() {
                 let best = a
                     .floors
@@ -151,6 +255,21 @@ fn run(
             if ok {
                 found += 1;
                 f_here += 1;
+            } else if std::env::var_os("BREAKDOWN").is_some() {
+                let cause = miss_cause((g.p1, g.p2), &a, &s.image, params);
+                *causes.entry(cause).or_default() += 1;
+                if std::env::var_os("BREAKDOWN").is_some_and(|v| v == "2") {
+                    println!(
+                        "  miss {split} {i} {cause:?} ({:.0},{:.0})-({:.0},{:.0}) len {:.0} facade {} floor {}",
+                        g.p1.x,
+                        g.p1.y,
+                        g.p2.x,
+                        g.p2.y,
+                        g.p1.distance(g.p2),
+                        g.extra.get("facade").map_or("?".into(), |v| v.to_string()),
+                        g.extra.get("floor").map_or("?".into(), |v| v.to_string()),
+                    );
+                }
             }
         }
         if std::env::var_os("RANKS").is_some() {
@@ -181,6 +300,13 @@ fn run(
             .filter(|a| !a.ignore)
             .map(|a| a.bbox)
             .collect();
+        for an in s.annotations.iter().filter(|a| !a.ignore) {
+            let f = an.extra.get("floor").and_then(|v| v.as_u64());
+            post_floor.1 += 1;
+            if f.is_some_and(|f| found_flags.get(f as usize).copied().unwrap_or(false)) {
+                post_floor.0 += 1;
+            }
+        }
         if std::env::var_os("VERBOSE").is_some() {
             println!(
                 "{split} {i}: GT floors {} found {f_here}, detected {}, posts {}",
@@ -226,7 +352,7 @@ fn run(
                     c,
                 );
             }
-            let _ = img.save(std::path::Path::new(&dir).join(format!("{split}_{i}.jpg")));
+            let _ = img.save(std::path::Path::new(&dir).join(format!("{split}_{i}.png")));
             for v in &a.vanishing_points {
                 println!("  {:?} {:?} support {:.0}", v.kind, v.vp.h, v.vp.support);
             }
@@ -240,6 +366,15 @@ fn run(
             decoys(&posts, &all_posts, &gt_pairs, seed),
         ));
         samples.push((a.floors, posts));
+    }
+    println!(
+        "{split}: posts whose labelled floor line is found: {}/{} = {:.1}%",
+        post_floor.0,
+        post_floor.1,
+        100.0 * post_floor.0 as f64 / post_floor.1.max(1) as f64
+    );
+    if !causes.is_empty() {
+        println!("{split}: missed GT floor lines by first cause: {causes:?}");
     }
     (found, total, samples, decoy_samples, ms / n.max(1) as f64)
 }
@@ -264,12 +399,11 @@ fn main() {
         100.0 * f2 as f64 / t2.max(1) as f64,
         ms1, ms2
     );
-    let tol = fit_tolerance(&train);
-    let posts = |s: &[(Vec<FloorLine>, Vec<BBox>)]| s.iter().map(|x| x.1.len()).sum::<usize>();
+    let posts = |s: &[FitSample]| s.iter().map(|x| x.1.len()).sum::<usize>();
     println!(
-        "floor tolerance fitted on {} train posts: k = {:.4}, c = {:.1} px; posts dropped: train {:.1}%, test {:.1}% ({} posts); default tolerance drops {:.1}% of test posts",
-        posts(&train), tol.k, tol.c,
-        100.0 * tol.loss(&train), 100.0 * tol.loss(&test), posts(&test),
+        "{} train posts, {} test posts; the default tolerance drops {:.1}% of test posts",
+        posts(&train),
+        posts(&test),
         100.0 * params.tolerance.loss(&test)
     );
     if std::env::var_os("VERBOSE").is_some() {
@@ -291,34 +425,63 @@ fn main() {
             q(0.98)
         );
     }
+    report(
+        "fit_tolerance",
+        &fit_tolerance(&train),
+        &train,
+        &test,
+        &test_decoys,
+    );
+    if std::env::var_os("COMPARE").is_some() {
+        for keep in [0.98, 0.99] {
+            let sym = fit_tolerance_with(&train, keep, FIT_CONSTANT_PX);
+            report(
+                &format!("symmetric {keep}"),
+                &sym,
+                &train,
+                &test,
+                &test_decoys,
+            );
+            let asym = fit_tolerance_asymmetric(&train, keep, FIT_CONSTANT_PX);
+            report(
+                &format!("asymmetric {keep}"),
+                &asym,
+                &train,
+                &test,
+                &test_decoys,
+            );
+        }
+    }
+}
+
+/// Prints the tolerance and what it does on the test posts and decoys.
+fn report(
+    name: &str,
+    tol: &FloorTolerance,
+    train: &[FitSample],
+    test: &[FitSample],
+    test_decoys: &[FitSample],
+) {
+    let posts = |s: &[FitSample]| s.iter().map(|x| x.1.len()).sum::<usize>();
     // Decoys in images without floors are kept by the filter: count them as kept.
     let (mut removed, mut n_decoys) = (0usize, 0usize);
-    for (floors, boxes) in &test_decoys {
+    for (floors, boxes) in test_decoys {
         n_decoys += boxes.len();
-        if !floors.is_empty() {
-            removed += boxes
-                .iter()
-                .filter(|b| nearest_floor(b, floors).is_none_or(|(_, d)| d > tol.tol_px(b.h)))
-                .count();
-        }
+        removed += boxes.iter().filter(|b| !tol.stands_on(b, floors)).count();
     }
     let kept_posts: usize = test
         .iter()
-        .map(|(floors, boxes)| {
-            if floors.is_empty() {
-                boxes.len()
-            } else {
-                boxes
-                    .iter()
-                    .filter(|b| nearest_floor(b, floors).is_some_and(|(_, d)| d <= tol.tol_px(b.h)))
-                    .count()
-            }
-        })
+        .map(|(floors, boxes)| boxes.iter().filter(|b| tol.stands_on(b, floors)).count())
         .sum();
     println!(
-        "floor filter on test (fitted tolerance): labelled posts kept {kept_posts}/{} = {:.1}% (TP proxy); decoy boxes removed {removed}/{n_decoys} = {:.1}% (FP proxy)",
-        posts(&test),
-        100.0 * kept_posts as f64 / posts(&test).max(1) as f64,
+        "{name}: k = {:.4}, k_above = {:.4}{}, c = {:.1} px (train posts dropped {:.1}%); on test: labelled posts kept {kept_posts}/{} = {:.1}% (TP proxy), decoy boxes removed {removed}/{n_decoys} = {:.1}% (FP proxy)",
+        tol.k,
+        tol.k_above,
+        if tol.asymmetric { "" } else { " (symmetric)" },
+        tol.c,
+        100.0 * tol.loss(train),
+        posts(test),
+        100.0 * kept_posts as f64 / posts(test).max(1) as f64,
         100.0 * removed as f64 / n_decoys.max(1) as f64
     );
 }

@@ -1,35 +1,87 @@
 //! The floor filter: a detection is kept only when the bottom of its box is near
 //! a detected floor line, with a tolerance that grows with the box height
-//! (`tol_px = k * box_h + c`), fitted on labelled posts so that few true posts
-//! are lost.
+//! (`k * box_h + c` below the line, `k_above * box_h + c` above it when the
+//! tolerance is asymmetric), fitted on labelled posts so that few true posts are
+//! lost.
 //!
-//! Distances are vertical (posts are vertical): `|bottom.y - floor.y_at(bottom.x)|`,
+//! Distances are vertical (posts are vertical): `bottom.y - floor.y_at(bottom.x)`,
 //! each floor taken as its infinite line. It does not find the floors.
 
 use railwatch_core::{BBox, Detection, FloorLine, Stage};
 use serde::{Deserialize, Serialize};
 
-/// How far (pixels) a box bottom may be from the nearest floor: `k * box_h + c`.
+/// How far (pixels) a box bottom may be from a floor: `k * box_h + c`, or, when
+/// `asymmetric`, `k * box_h + c` below the line and `k_above * box_h + c` above.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct FloorTolerance {
-    /// Share of the box height.
+    /// Share of the box height (below the line when `asymmetric`).
     pub k: f32,
     /// Constant part, pixels (floor-line localisation).
     pub c: f32,
+    /// Share of the box height allowed above the line (box bottom higher in the
+    /// image than the line); used only when `asymmetric`.
+    pub k_above: f32,
+    /// Whether `k_above` applies above the line (model files written before it
+    /// existed load as symmetric).
+    pub asymmetric: bool,
 }
 
 impl Default for FloorTolerance {
     /// About the paper's 10 px for a 60 px post.
     fn default() -> Self {
-        Self { k: 0.13, c: 2.0 }
+        Self {
+            k: 0.13,
+            c: 2.0,
+            k_above: 0.13,
+            asymmetric: false,
+        }
     }
 }
 
 impl FloorTolerance {
-    /// The tolerance for a box of height `box_h`, pixels.
+    /// A symmetric tolerance `k * box_h + c`.
+    pub fn symmetric(k: f32, c: f32) -> Self {
+        Self {
+            k,
+            c,
+            k_above: k,
+            asymmetric: false,
+        }
+    }
+
+    /// The larger of the two one-sided tolerances for a box of height `box_h`,
+    /// pixels (for callers that only know unsigned distances).
     pub fn tol_px(&self, box_h: f32) -> f32 {
-        self.k * box_h.max(0.0) + self.c
+        let k = if self.asymmetric {
+            self.k.max(self.k_above)
+        } else {
+            self.k
+        };
+        k * box_h.max(0.0) + self.c
+    }
+
+    /// Whether a box bottom `signed` pixels below a floor line (negative:
+    /// above it) is within tolerance for a box of height `box_h`.
+    pub fn admits(&self, signed: f32, box_h: f32) -> bool {
+        let k = if self.asymmetric && signed < 0.0 {
+            self.k_above
+        } else {
+            self.k
+        };
+        signed.abs() <= k * box_h.max(0.0) + self.c
+    }
+
+    /// Whether `bbox` stands on one of `floors` within this tolerance (with no
+    /// floors at all, nothing can be judged: `true`).
+    pub fn stands_on(&self, bbox: &BBox, floors: &[FloorLine]) -> bool {
+        if floors.is_empty() {
+            return true;
+        }
+        let b = bbox.bottom_center();
+        floors
+            .iter()
+            .any(|f| f.y_at(b.x).is_some_and(|y| self.admits(b.y - y, bbox.h)))
     }
 
     /// Share of labelled posts (in `[0, 1]`) this tolerance would drop; posts in
@@ -38,9 +90,9 @@ impl FloorTolerance {
         let (mut lost, mut n) = (0usize, 0usize);
         for (floors, posts) in samples {
             for b in posts {
-                if let Some((_, d)) = nearest_floor(b, floors) {
+                if nearest_floor(b, floors).is_some() {
                     n += 1;
-                    if d > self.tol_px(b.h) {
+                    if !self.stands_on(b, floors) {
                         lost += 1;
                     }
                 }
@@ -89,12 +141,11 @@ pub fn floor_filter(
     }
     let (mut kept, mut removed) = (Vec::new(), Vec::new());
     for mut d in dets {
-        match nearest_floor(&d.bbox, floors) {
-            Some((_, dist)) if dist <= tol.tol_px(d.bbox.h) => {
-                d.stage = Stage::Floors;
-                kept.push(d);
-            }
-            _ => removed.push(d),
+        if nearest_floor(&d.bbox, floors).is_some() && tol.stands_on(&d.bbox, floors) {
+            d.stage = Stage::Floors;
+            kept.push(d);
+        } else {
+            removed.push(d);
         }
     }
     (kept, removed)
@@ -140,9 +191,99 @@ pub fn fit_tolerance_with(
     let q = keep.clamp(0.0, 1.0);
     let idx = ((q * ratios.len() as f32).ceil() as usize).clamp(1, ratios.len()) - 1;
     // A hair above the quantile so that the quantile post itself is kept despite rounding.
+    FloorTolerance::symmetric(ratios[idx] + TIE_MARGIN, c)
+}
+
+/// Candidate values of the upper share tried by [`fit_tolerance_asymmetric`].
+const ASYM_CANDIDATES: usize = 256;
+
+/// An asymmetric tolerance fitted on labelled posts: the pair (`k_above`, `k`)
+/// with the smallest sum `k_above + k` (the narrowest window around each floor,
+/// so the fewest stray boxes fall in it) that keeps at least `keep` of the posts,
+/// a post being kept when some floor below its bottom is within `k_above h + c`
+/// or some floor above it within `k h + c`. Images without floors are skipped;
+/// with no usable post the default is returned.
+///
+/// Posts stand on the slab, often a little behind its front edge, so their box
+/// bottoms tend to lie on or above the floor line; boxes on rails and windows
+/// lie well above or below it.
+pub fn fit_tolerance_asymmetric(
+    samples: &[(Vec<FloorLine>, Vec<BBox>)],
+    keep: f32,
+    c: f32,
+) -> FloorTolerance {
+    // Per post: the (distance - c) / h to the nearest floor below its bottom and
+    // to the nearest floor above it (infinite when there is none).
+    let mut ra_rb: Vec<(f32, f32)> = Vec::new();
+    for (floors, posts) in samples {
+        for b in posts.iter().filter(|b| b.h > 0.0) {
+            let bc = b.bottom_center();
+            let (mut below, mut above) = (f32::INFINITY, f32::INFINITY);
+            for f in floors {
+                if let Some(y) = f.y_at(bc.x).filter(|y| y.is_finite()) {
+                    let s = bc.y - y;
+                    let r = ((s.abs() - c) / b.h).max(0.0);
+                    if s < 0.0 {
+                        below = below.min(r);
+                    } else {
+                        above = above.min(r);
+                    }
+                }
+            }
+            if below.is_finite() || above.is_finite() {
+                ra_rb.push((below, above));
+            }
+        }
+    }
+    if ra_rb.is_empty() {
+        return FloorTolerance::default();
+    }
+    let n = ra_rb.len();
+    let q = keep.clamp(0.0, 1.0);
+    // Posts that may be lost.
+    let allowed = n - ((q * n as f32).ceil() as usize).clamp(1, n);
+    let mut cands: Vec<f32> = ra_rb
+        .iter()
+        .map(|p| p.0)
+        .filter(|v| v.is_finite())
+        .collect();
+    cands.sort_by(f32::total_cmp);
+    let mut tried: Vec<f32> = vec![0.0];
+    if !cands.is_empty() {
+        let m = ASYM_CANDIDATES.min(cands.len());
+        tried.extend((0..m).map(|i| cands[(i * (cands.len() - 1)) / (m - 1).max(1)]));
+    }
+    let mut best: Option<(f32, f32)> = None;
+    let mut rest: Vec<f32> = Vec::with_capacity(n);
+    for &ka in &tried {
+        rest.clear();
+        rest.extend(
+            ra_rb
+                .iter()
+                .filter(|p| p.0 > ka || p.0.is_nan())
+                .map(|p| p.1),
+        );
+        let kb = if rest.len() <= allowed {
+            0.0
+        } else {
+            rest.sort_by(f32::total_cmp);
+            rest[rest.len() - allowed - 1]
+        };
+        if !kb.is_finite() {
+            continue;
+        }
+        if best.is_none_or(|(a, b)| ka + kb < a + b) {
+            best = Some((ka, kb));
+        }
+    }
+    let Some((ka, kb)) = best else {
+        return FloorTolerance::default();
+    };
     FloorTolerance {
-        k: ratios[idx] + TIE_MARGIN,
+        k: kb + TIE_MARGIN,
         c,
+        k_above: ka + TIE_MARGIN,
+        asymmetric: true,
     }
 }
 
@@ -174,7 +315,7 @@ mod tests {
 
     #[test]
     fn filter_keeps_posts_within_tolerance_and_drops_the_rest() {
-        let tol = FloorTolerance { k: 0.1, c: 2.0 }; // 6 px for a 40 px box
+        let tol = FloorTolerance::symmetric(0.1, 2.0); // 6 px for a 40 px box
         let det = |y2: f32| {
             Detection::new(
                 BBox::new(310.0, y2 - 40.0, 20.0, 40.0),
@@ -211,5 +352,22 @@ mod tests {
         assert!(loss <= 0.02 + 1e-6, "loss {loss}");
         assert!(loss > 0.0, "the quantile is tight, not padded");
         assert_eq!(fit_tolerance(&[]), FloorTolerance::default());
+    }
+
+    #[test]
+    fn asymmetric_fit_opens_only_the_side_the_posts_use() {
+        // 100 posts of height 50 whose bottoms are 0..9.9 px above floor 1 (y = 300).
+        let posts: Vec<BBox> = (0..100)
+            .map(|i| BBox::new(300.0, 250.0 - i as f32 * 0.1, 20.0, 50.0))
+            .collect();
+        let samples = vec![(floors(), posts)];
+        let tol = fit_tolerance_asymmetric(&samples, 0.98, 2.0);
+        assert!(tol.asymmetric);
+        assert!(tol.k < 1e-3, "{tol:?}");
+        assert!((tol.k_above - (9.7 - 2.0) / 50.0).abs() < 2e-3, "{tol:?}");
+        assert!(tol.loss(&samples) <= 0.02 + 1e-6);
+        // A box 9 px below the floor is refused, 9 px above it is kept.
+        assert!(!tol.stands_on(&BBox::new(300.0, 259.0, 20.0, 50.0), &floors()));
+        assert!(tol.stands_on(&BBox::new(300.0, 241.0, 20.0, 50.0), &floors()));
     }
 }

@@ -14,6 +14,7 @@ use image::RgbImage;
 use railwatch_core::{FloorLine, Point, VanishingPoint};
 use serde::{Deserialize, Serialize};
 
+use crate::refine::{refine_line, RefineParams};
 use crate::segments::Segment;
 
 /// Parameters of floor-line merging and selection.
@@ -70,6 +71,8 @@ pub struct FloorLineParams {
     /// A candidate's rank score is its coverage times the ratio far / near
     /// contrast, clamped to `[step_weight_min, 1]`.
     pub step_weight_min: f32,
+    /// Full-resolution refinement of each kept line (see [`crate::refine`]).
+    pub refine: RefineParams,
 }
 
 impl Default for FloorLineParams {
@@ -87,6 +90,7 @@ impl Default for FloorLineParams {
             contrast_offset_px: 2.0,
             step_offset_px: 0.0,
             step_weight_min: 0.2,
+            refine: RefineParams::default(),
         }
     }
 }
@@ -493,14 +497,23 @@ fn select(
                 c.line.p2.y -= d;
             }
         }
-        let mid = c.line.point_at(0.5);
-        let dup = kept.iter().any(|k| {
-            k.y_at(mid.x).is_some_and(|y| (y - mid.y).abs() < sep)
-                && mid.x >= k.p1.x.min(c.line.p1.x)
-                && mid.x <= k.p2.x.max(c.line.p2.x)
-        });
-        if !dup {
-            kept.push(c.line);
+        let mut upper = None;
+        if let Some(img) = img {
+            if let Some(r) = refine_line(img, &c.line, &params.refine) {
+                c.line = r.line;
+                upper = r.upper;
+            }
+        }
+        for line in std::iter::once(c.line).chain(upper) {
+            let mid = line.point_at(0.5);
+            let dup = kept.iter().any(|k| {
+                k.y_at(mid.x).is_some_and(|y| (y - mid.y).abs() < sep)
+                    && mid.x >= k.p1.x.min(line.p1.x)
+                    && mid.x <= k.p2.x.max(line.p2.x)
+            });
+            if !dup && kept.len() < params.max_floors {
+                kept.push(line);
+            }
         }
     }
     kept

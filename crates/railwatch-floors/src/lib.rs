@@ -8,7 +8,9 @@
 //!    polar grid, refined by re-weighted least squares on the Gaussian sphere),
 //!    strongest first, each marked vertical or horizontal.
 //! 3. [`floors`]: segments of the dominant horizontal VP merged by their line
-//!    through the VP, ranked by x-coverage; the top ones are the floors.
+//!    through the VP, ranked by x-coverage; the top ones are the floors, each
+//!    re-fitted on the full-resolution image by [`refine`] (and the upper edge of
+//!    a slab-face band added as a floor of its own).
 //!
 //! Then [`floor_filter`] drops detections whose box bottom is farther than
 //! [`FloorTolerance`] from the nearest floor; [`fit_tolerance`] fits it on labelled
@@ -24,6 +26,7 @@
 
 pub mod filter;
 pub mod floors;
+pub mod refine;
 pub mod segments;
 pub mod vp;
 pub mod yud;
@@ -31,9 +34,13 @@ pub mod yud;
 use image::RgbImage;
 use serde::{Deserialize, Serialize};
 
-pub use filter::{fit_tolerance, fit_tolerance_with, floor_filter, nearest_floor, FloorTolerance};
+pub use filter::{
+    fit_tolerance, fit_tolerance_asymmetric, fit_tolerance_with, floor_filter, nearest_floor,
+    FloorTolerance,
+};
 pub use floors::{find_floors, find_floors_in_image, FloorLineParams};
 pub use railwatch_core::{FloorLine, VanishingPoint};
+pub use refine::{refine_line, RefineParams, Refined};
 pub use segments::{detect_segments, Segment, SegmentParams};
 pub use vp::{estimate_vps, Camera, VpEstimate, VpKind, VpParams};
 

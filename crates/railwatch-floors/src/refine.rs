@@ -1,0 +1,353 @@
+//! Full-resolution refinement of a floor line: segments come from a downscaled
+//! copy (up to ~3 full-resolution pixels per working pixel at 1080p), so a merged
+//! line can sit a few pixels off the edge it stands for, or on the wrong edge of a
+//! slab face (a band a few pixels tall bounded by two parallel edges).
+//!
+//! [`refine_line`] reads a thin strip of the full-resolution image around the
+//! line, builds the vertical luma-gradient profile across it (per chunk of
+//! columns and summed over the line), snaps to the strongest edge within the
+//! search half-height, optionally moves up to the upper edge of the face band
+//! (the slab's front top edge, where posts stand), and re-fits offset and slope
+//! to the per-chunk edge positions.
+//!
+//! It does not find lines (see [`crate::floors`]); steep lines (more than 45
+//! degrees from the image horizontal) are left alone, their vertical profile
+//! being meaningless.
+
+use image::RgbImage;
+use railwatch_core::{FloorLine, Point};
+use serde::{Deserialize, Serialize};
+
+/// Parameters of [`refine_line`]; pixel sizes are at 1080p (scaled with the
+/// image's longest side over 1920).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RefineParams {
+    /// The edge is searched within this vertical distance of the merged line,
+    /// pixels at 1080p; 0 disables the refinement.
+    pub search_px: f32,
+    /// A parallel edge at most this far above the found edge is taken as the
+    /// upper boundary of the same slab face (pixels at 1080p; 0 disables).
+    pub band_px: f32,
+    /// ... when its gradient is at least this fraction of the found edge's.
+    pub band_min_ratio: f32,
+    /// Columns sampled every this many pixels at 1080p.
+    pub column_step_px: f32,
+    /// Columns per chunk for the slope re-fit.
+    pub chunk_columns: usize,
+}
+
+impl Default for RefineParams {
+    fn default() -> Self {
+        Self {
+            search_px: 6.0,
+            band_px: 20.0,
+            band_min_ratio: 0.25,
+            column_step_px: 2.0,
+            chunk_columns: 24,
+        }
+    }
+}
+
+/// Profile bins per pixel.
+const BINS_PER_PX: f32 = 2.0;
+
+/// Rec. 601 luma of pixel `(x, y)` (in the image).
+#[inline]
+fn luma(img: &RgbImage, x: u32, y: u32) -> f32 {
+    let p = img.get_pixel(x, y);
+    0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32
+}
+
+/// Local maxima of `|g|` (strict on the right) as `(bin, signed value)`.
+fn peaks(g: &[f32]) -> Vec<(usize, f32)> {
+    (1..g.len().saturating_sub(1))
+        .filter(|&i| {
+            let a = g[i].abs();
+            a > 0.0 && a >= g[i - 1].abs() && a > g[i + 1].abs()
+        })
+        .map(|i| (i, g[i]))
+        .collect()
+}
+
+/// Sub-bin position of the extremum at `i` (parabola through its neighbours).
+fn subbin(g: &[f32], i: usize) -> f32 {
+    if i == 0 || i + 1 >= g.len() {
+        return i as f32;
+    }
+    let (l, c, r) = (g[i - 1].abs(), g[i].abs(), g[i + 1].abs());
+    let den = l - 2.0 * c + r;
+    if den < 0.0 {
+        i as f32 + (0.5 * (l - r) / den).clamp(-0.5, 0.5)
+    } else {
+        i as f32
+    }
+}
+
+/// What [`refine_line`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Refined {
+    /// The line on the strongest edge near the input line.
+    pub line: FloorLine,
+    /// The upper edge of the face band whose edge `line` is, when found.
+    pub upper: Option<FloorLine>,
+}
+
+/// Refines `line` on the full-resolution image (see the module docs); `None`
+/// when it cannot be refined (steep, outside the image, no edge in reach), in
+/// which case the caller keeps the line as it is.
+pub fn refine_line(img: &RgbImage, line: &FloorLine, p: &RefineParams) -> Option<Refined> {
+    let (w, h) = img.dimensions();
+    let scale = w.max(h) as f32 / 1920.0;
+    let search = p.search_px * scale;
+    if search.is_nan() || search < 1.0 || w < 2 || h < 3 {
+        return None;
+    }
+    let band = (p.band_px * scale).max(0.0);
+    let (a, b) = (line.p1, line.p2);
+    let dx = b.x - a.x;
+    let dy = b.y - a.y;
+    if !(dx > 1.0 && dy.abs() <= dx) {
+        return None;
+    }
+    let slope = dy / dx;
+    let y_of = |x: f32| a.y + slope * (x - a.x);
+    let reach = (search + band).ceil() + 1.0;
+    let nbins = (2.0 * reach * BINS_PER_PX) as usize + 1;
+    let step = (p.column_step_px * scale).max(1.0);
+    let x0 = a.x.max(0.0);
+    let x1 = b.x.min(w as f32 - 1.0);
+    if x1 <= x0 {
+        return None;
+    }
+    let ncols = ((x1 - x0) / step).floor() as usize + 1;
+    let chunk = p.chunk_columns.max(1);
+    let nchunks = ncols.div_ceil(chunk);
+    // Per-chunk gradient profiles (positive: brighter below) and their centres.
+    let mut prof = vec![0.0f32; nchunks * nbins];
+    let mut centres = vec![0.0f64; nchunks];
+    let mut counts = vec![0usize; nchunks];
+    let r = reach as i32;
+    let mut col = Vec::with_capacity(2 * r as usize + 2);
+    for j in 0..ncols {
+        let x = x0 + j as f32 * step;
+        let xi = x as u32;
+        let yl = y_of(x + 0.5);
+        let r0 = yl.floor() as i32;
+        let (lo, hi) = (r0 - r - 1, r0 + r);
+        if lo < 0 || hi >= h as i32 {
+            continue;
+        }
+        col.clear();
+        col.extend((lo..=hi).map(|y| luma(img, xi, y as u32)));
+        let c = j / chunk;
+        let pc = &mut prof[c * nbins..(c + 1) * nbins];
+        for (k, pair) in col.windows(2).enumerate() {
+            // The edge between rows lo + k and lo + k + 1 lies at y = lo + k + 1.
+            let e = (lo + k as i32 + 1) as f32 - yl;
+            let pos = (e + reach) * BINS_PER_PX;
+            if pos < 0.0 {
+                continue;
+            }
+            let i = pos.floor() as usize;
+            if i + 1 >= nbins {
+                continue;
+            }
+            let f = pos - i as f32;
+            let g = pair[1] - pair[0];
+            pc[i] += g * (1.0 - f);
+            pc[i + 1] += g * f;
+        }
+        centres[c] += (x + 0.5) as f64;
+        counts[c] += 1;
+    }
+    let mut total = vec![0.0f32; nbins];
+    for c in 0..nchunks {
+        for (t, v) in total.iter_mut().zip(&prof[c * nbins..(c + 1) * nbins]) {
+            *t += v;
+        }
+    }
+    let off_of = |bin: f32| bin / BINS_PER_PX - reach;
+    let pk = peaks(&total);
+    // The strongest edge within the search half-height.
+    let &(main_bin, main_val) = pk
+        .iter()
+        .filter(|(i, _)| off_of(*i as f32).abs() <= search)
+        .max_by(|x, y| x.1.abs().total_cmp(&y.1.abs()))?;
+    let main = fit_edge(
+        &prof,
+        &centres,
+        &counts,
+        nbins,
+        reach,
+        subbin(&total, main_bin),
+        main_val.signum(),
+        x0,
+        x1,
+    )?;
+    let mut upper = None;
+    if band > 0.0 {
+        // The nearest strong edge above within the band: the face's upper edge.
+        let main_off = off_of(main_bin as f32);
+        let min_gap = 1.5;
+        if let Some(&(ub, uv)) = pk
+            .iter()
+            .filter(|(i, v)| {
+                let d = main_off - off_of(*i as f32);
+                d >= min_gap && d <= band && v.abs() >= p.band_min_ratio * main_val.abs()
+            })
+            .max_by(|x, y| x.0.cmp(&y.0))
+        {
+            upper = fit_edge(
+                &prof,
+                &centres,
+                &counts,
+                nbins,
+                reach,
+                subbin(&total, ub),
+                uv.signum(),
+                x0,
+                x1,
+            );
+        }
+    }
+    let make = |(c0, c1, xm): (f64, f64, f64)| {
+        let off_at = |x: f32| (c0 + c1 * (x as f64 - xm)) as f32;
+        let p1 = Point::new(a.x, y_of(a.x) + off_at(a.x));
+        let p2 = Point::new(b.x, y_of(b.x) + off_at(b.x));
+        FloorLine::new(p1, p2, line.support)
+    };
+    Some(Refined {
+        line: make(main),
+        upper: upper.map(make),
+    })
+}
+
+/// Fits the offset (and its slope along x) of the edge of polarity `sign` near
+/// profile bin `target_bin`, from the per-chunk profiles: `(c0, c1, xm)` with
+/// offset(x) = `c0 + c1 (x - xm)`.
+#[allow(clippy::too_many_arguments)]
+fn fit_edge(
+    prof: &[f32],
+    centres: &[f64],
+    counts: &[usize],
+    nbins: usize,
+    reach: f32,
+    target_bin: f32,
+    sign: f32,
+    x0: f32,
+    x1: f32,
+) -> Option<(f64, f64, f64)> {
+    let off_of = |bin: f32| bin / BINS_PER_PX - reach;
+    let nchunks = counts.len();
+    let target_off = off_of(target_bin);
+    // Per-chunk edge positions near the target (same polarity).
+    let win = (1.5 * BINS_PER_PX) as isize;
+    let mut obs: Vec<(f64, f64, f64)> = Vec::new(); // (x, offset, weight)
+    for c in 0..nchunks {
+        if counts[c] == 0 {
+            continue;
+        }
+        let pc = &prof[c * nbins..(c + 1) * nbins];
+        let tb = target_bin.round() as isize;
+        let best = (tb - win..=tb + win)
+            .filter(|&i| i >= 1 && (i as usize) + 1 < nbins)
+            .map(|i| i as usize)
+            .max_by(|&x, &y| (sign * pc[x]).total_cmp(&(sign * pc[y])));
+        let Some(bi) = best else { continue };
+        let v = sign * pc[bi];
+        if v <= 0.0 {
+            continue;
+        }
+        let cx = centres[c] / counts[c] as f64;
+        obs.push((cx, off_of(subbin(pc, bi)) as f64, v as f64));
+    }
+    let (mut c0, mut c1, xm) = (target_off as f64, 0.0f64, 0.5 * (x0 + x1 + 1.0) as f64);
+    if obs.len() >= 3 {
+        for round in 0..2 {
+            let use_: Vec<&(f64, f64, f64)> = obs
+                .iter()
+                .filter(|o| round == 0 || (o.1 - (c0 + c1 * (o.0 - xm))).abs() <= 1.0)
+                .collect();
+            let sw: f64 = use_.iter().map(|o| o.2).sum();
+            if sw <= 0.0 || use_.len() < 3 {
+                break;
+            }
+            let mx = use_.iter().map(|o| o.2 * (o.0 - xm)).sum::<f64>() / sw;
+            let my = use_.iter().map(|o| o.2 * o.1).sum::<f64>() / sw;
+            let sxx: f64 = use_.iter().map(|o| o.2 * (o.0 - xm - mx).powi(2)).sum();
+            let sxy: f64 = use_
+                .iter()
+                .map(|o| o.2 * (o.0 - xm - mx) * (o.1 - my))
+                .sum();
+            c1 = if sxx > 1e-9 { sxy / sxx } else { 0.0 };
+            c0 = my - c1 * mx;
+        }
+    }
+    (c0.is_finite() && c1.is_finite()).then_some((c0, c1, xm))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bright face `h` pixels tall from `y = top + tilt x` on a dark facade.
+    fn face(top: f32, h: f32, tilt: f32) -> RgbImage {
+        RgbImage::from_fn(640, 480, |x, y| {
+            let t = top + tilt * x as f32;
+            let yc = y as f32 + 0.5;
+            if yc >= t && yc < t + h {
+                image::Rgb([200, 200, 200])
+            } else {
+                image::Rgb([60, 60, 60])
+            }
+        })
+    }
+
+    #[test]
+    fn a_line_a_few_pixels_off_snaps_to_the_edge() {
+        let img = face(200.0, 30.0, 0.01);
+        // The top edge lies at y = 200 + 0.01 x; the merged line is 2 px low.
+        let l = FloorLine::new(Point::new(20.0, 202.2), Point::new(620.0, 208.2), 1.0);
+        let p = RefineParams {
+            search_px: 12.0,
+            ..RefineParams::default()
+        };
+        let r = refine_line(&img, &l, &p).unwrap().line;
+        for x in [20.0, 320.0, 620.0] {
+            let y = r.y_at(x).unwrap();
+            assert!((y - (200.0 + 0.01 * x)).abs() < 0.6, "{x} {y} {r:?}");
+        }
+    }
+
+    #[test]
+    fn the_upper_edge_of_a_thin_face_is_found_from_its_lower_edge() {
+        let img = face(200.0, 6.0, 0.0);
+        let l = FloorLine::new(Point::new(20.0, 206.5), Point::new(620.0, 206.5), 1.0);
+        let plain = RefineParams {
+            search_px: 12.0,
+            band_px: 0.0,
+            ..RefineParams::default()
+        };
+        let r = refine_line(&img, &l, &plain).unwrap();
+        assert!((r.line.y_at(300.0).unwrap() - 206.0).abs() < 0.6, "{r:?}");
+        assert!(r.upper.is_none());
+        let band = RefineParams {
+            band_px: 30.0,
+            ..plain
+        };
+        let r = refine_line(&img, &l, &band).unwrap();
+        assert!((r.line.y_at(300.0).unwrap() - 206.0).abs() < 0.6, "{r:?}");
+        let up = r.upper.expect("the face's upper edge");
+        assert!((up.y_at(300.0).unwrap() - 200.0).abs() < 0.6, "{r:?}");
+    }
+
+    #[test]
+    fn steep_or_flat_input_is_left_alone() {
+        let img = RgbImage::from_pixel(640, 480, image::Rgb([90, 90, 90]));
+        let l = FloorLine::new(Point::new(10.0, 200.0), Point::new(500.0, 220.0), 1.0);
+        assert!(refine_line(&img, &l, &RefineParams::default()).is_none());
+        let steep = FloorLine::new(Point::new(10.0, 0.0), Point::new(12.0, 40.0), 1.0);
+        assert!(refine_line(&img, &steep, &RefineParams::default()).is_none());
+    }
+}
