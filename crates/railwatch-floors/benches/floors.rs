@@ -72,6 +72,31 @@ fn analyze_3840x2160(b: divan::Bencher) {
 
 /// Baseline in the same run: the grey conversion alone (the machine is shared and
 /// noisy; ratios to this are more stable than absolute times).
+/// [`FloorParams`] with the full-resolution refinement off (the stage's cost).
+fn no_refine() -> FloorParams {
+    let mut p = FloorParams::default();
+    p.floors.refine.search_px = 0.0;
+    p
+}
+
+#[divan::bench(sample_count = 30)]
+fn analyze_640x480_no_refine(b: divan::Bencher) {
+    let img = load(&["yud", "images", "P1020171.jpg"], 640, 480);
+    let params = no_refine();
+    b.bench(|| analyze(divan::black_box(&img), &params, Some(674.9)));
+}
+
+#[divan::bench(sample_count = 10)]
+fn analyze_3840x2160_no_refine(b: divan::Bencher) {
+    let img = load(
+        &["drone-facade", "images", "001_new_bakul3_001_000100.jpg"],
+        3840,
+        2160,
+    );
+    let params = no_refine();
+    b.bench(|| analyze(divan::black_box(&img), &params, None));
+}
+
 #[divan::bench(sample_count = 30)]
 fn baseline_gray_640x480(b: divan::Bencher) {
     let img = load(&["yud", "images", "P1020171.jpg"], 640, 480);

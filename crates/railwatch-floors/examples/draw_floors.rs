@@ -82,6 +82,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         let name = path.file_stem().and_then(|n| n.to_str()).unwrap_or("image");
+        // DRAW_PNG=1 writes PNG (lossless, for close inspection) instead of JPEG.
+        if std::env::var_os("DRAW_PNG").is_some() {
+            let dest = out_dir.join(format!("{name}_floors.png"));
+            out.save(&dest)?;
+            println!("  wrote {}", dest.display());
+            continue;
+        }
         let dest = out_dir.join(format!("{name}_floors.jpg"));
         let mut file = std::io::BufWriter::new(std::fs::File::create(&dest)?);
         image::codecs::jpeg::JpegEncoder::new_with_quality(&mut file, 80).encode_image(&out)?;

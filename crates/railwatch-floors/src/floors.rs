@@ -497,6 +497,18 @@ fn select(
                 c.line.p2.y -= d;
             }
         }
+        let is_dup = |kept: &[FloorLine], line: &FloorLine| {
+            let mid = line.point_at(0.5);
+            kept.iter().any(|k| {
+                k.y_at(mid.x).is_some_and(|y| (y - mid.y).abs() < sep)
+                    && mid.x >= k.p1.x.min(line.p1.x)
+                    && mid.x <= k.p2.x.max(line.p2.x)
+            })
+        };
+        // A near-duplicate of a kept line is dropped before the (costlier) refinement.
+        if is_dup(&kept, &c.line) {
+            continue;
+        }
         let mut upper = None;
         if let Some(img) = img {
             if let Some(r) = refine_line(img, &c.line, &params.refine) {
@@ -505,13 +517,7 @@ fn select(
             }
         }
         for line in std::iter::once(c.line).chain(upper) {
-            let mid = line.point_at(0.5);
-            let dup = kept.iter().any(|k| {
-                k.y_at(mid.x).is_some_and(|y| (y - mid.y).abs() < sep)
-                    && mid.x >= k.p1.x.min(line.p1.x)
-                    && mid.x <= k.p2.x.max(line.p2.x)
-            });
-            if !dup && kept.len() < params.max_floors {
+            if !is_dup(&kept, &line) && kept.len() < params.max_floors {
                 kept.push(line);
             }
         }

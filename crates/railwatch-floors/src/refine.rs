@@ -31,7 +31,8 @@ pub struct RefineParams {
     pub band_px: f32,
     /// ... when its gradient is at least this fraction of the found edge's.
     pub band_min_ratio: f32,
-    /// Columns sampled every this many pixels at 1080p.
+    /// Columns sampled every this many pixels at 1080p (at least 2 px, and at
+    /// most 256 columns per line).
     pub column_step_px: f32,
     /// Columns per chunk for the slope re-fit.
     pub chunk_columns: usize,
@@ -49,14 +50,21 @@ impl Default for RefineParams {
     }
 }
 
+/// At most this many columns are read per line (the profile is an average:
+/// more add time, not precision).
+const MAX_COLUMNS: usize = 256;
+
 /// Profile bins per pixel.
 const BINS_PER_PX: f32 = 2.0;
 
-/// Rec. 601 luma of pixel `(x, y)` (in the image).
+/// Rec. 601 luma of pixel `(x, y)` (in the image), times 1000.
 #[inline]
-fn luma(img: &RgbImage, x: u32, y: u32) -> f32 {
-    let p = img.get_pixel(x, y);
-    0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32
+fn luma(raw: &[u8], w: u32, x: u32, y: u32) -> f32 {
+    let i = 3 * (y as usize * w as usize + x as usize);
+    match raw.get(i..i + 3) {
+        Some(p) => (299 * p[0] as u32 + 587 * p[1] as u32 + 114 * p[2] as u32) as f32,
+        None => 0.0,
+    }
 }
 
 /// Local maxima of `|g|` (strict on the right) as `(bin, signed value)`.
@@ -114,12 +122,14 @@ pub fn refine_line(img: &RgbImage, line: &FloorLine, p: &RefineParams) -> Option
     let y_of = |x: f32| a.y + slope * (x - a.x);
     let reach = (search + band).ceil() + 1.0;
     let nbins = (2.0 * reach * BINS_PER_PX) as usize + 1;
-    let step = (p.column_step_px * scale).max(1.0);
     let x0 = a.x.max(0.0);
     let x1 = b.x.min(w as f32 - 1.0);
     if x1 <= x0 {
         return None;
     }
+    let step = (p.column_step_px * scale)
+        .max(2.0)
+        .max((x1 - x0) / MAX_COLUMNS as f32);
     let ncols = ((x1 - x0) / step).floor() as usize + 1;
     let chunk = p.chunk_columns.max(1);
     let nchunks = ncols.div_ceil(chunk);
@@ -128,6 +138,7 @@ pub fn refine_line(img: &RgbImage, line: &FloorLine, p: &RefineParams) -> Option
     let mut centres = vec![0.0f64; nchunks];
     let mut counts = vec![0usize; nchunks];
     let r = reach as i32;
+    let raw = img.as_raw();
     let mut col = Vec::with_capacity(2 * r as usize + 2);
     for j in 0..ncols {
         let x = x0 + j as f32 * step;
@@ -139,7 +150,7 @@ pub fn refine_line(img: &RgbImage, line: &FloorLine, p: &RefineParams) -> Option
             continue;
         }
         col.clear();
-        col.extend((lo..=hi).map(|y| luma(img, xi, y as u32)));
+        col.extend((lo..=hi).map(|y| luma(raw, w, xi, y as u32)));
         let c = j / chunk;
         let pc = &mut prof[c * nbins..(c + 1) * nbins];
         for (k, pair) in col.windows(2).enumerate() {
