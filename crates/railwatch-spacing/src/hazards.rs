@@ -145,6 +145,46 @@ pub fn missing_posts(
     out
 }
 
+/// Evidence of an upright post in box `b`: the strongest step of the box's
+/// column profile (grey level averaged over the box's rows), in grey levels.
+///
+/// A post is an upright bar as tall as its box, so its sides survive the
+/// averaging over rows, while texture, rails and short edges mostly do not. It
+/// is meant to be compared between a candidate missing post and the posts next
+/// to it: a slot that looks as post-like as its neighbours more likely holds a
+/// post the detector missed than a missing one. `None` when the box is not
+/// finite or too little of it lies in the image.
+pub fn post_evidence(img: &RgbImage, b: &BBox) -> Option<f32> {
+    if !b.is_valid() {
+        return None;
+    }
+    let (w, h) = (i64::from(img.width()), i64::from(img.height()));
+    let x0 = ((b.x - 0.25 * b.w).floor() as i64).max(0);
+    let x1 = ((b.x + 1.25 * b.w).ceil() as i64).min(w - 1);
+    let y0 = (b.y.floor() as i64).max(0);
+    let y1 = (b.y2().ceil() as i64).min(h - 1);
+    if x1 - x0 < 3 || y1 - y0 < 2 {
+        return None;
+    }
+    let step = ((y1 - y0) / 48).max(1);
+    let mut prof = vec![0f32; (x1 - x0 + 1) as usize];
+    let mut rows = 0u32;
+    let mut y = y0;
+    while y <= y1 {
+        for (i, x) in (x0..=x1).enumerate() {
+            let p = img.get_pixel(x as u32, y as u32);
+            prof[i] += (f32::from(p[0]) + f32::from(p[1]) + f32::from(p[2])) / 3.0;
+        }
+        rows += 1;
+        y += step;
+    }
+    let top = prof
+        .windows(3)
+        .map(|v| (v[2] - v[0]).abs())
+        .fold(0.0f32, f32::max);
+    Some(top / rows as f32)
+}
+
 /// Stretches of `line` without posts: long interior gaps that are not missing
 /// posts, and the ends beyond the first/last post.
 pub fn open_spans(
@@ -328,5 +368,25 @@ mod tests {
                 prop_assert!(ta.min(tb) < t && t < ta.max(tb), "{} not between {} and {}", t, ta, tb);
             }
         }
+    }
+
+    #[test]
+    fn a_post_shows_more_evidence_than_a_plain_slot() {
+        let img = RgbImage::from_fn(200, 100, |x, y| {
+            // A dark post at x 50..56, a rail along y 40..43, noise-like texture.
+            let v = if (50..56).contains(&x) && y >= 30 {
+                40
+            } else if (40..43).contains(&y) {
+                90
+            } else {
+                150 + ((x * 7 + y * 13) % 11) as u8
+            };
+            image::Rgb([v, v, v])
+        });
+        let post = post_evidence(&img, &BBox::new(49.0, 30.0, 8.0, 60.0)).unwrap();
+        let slot = post_evidence(&img, &BBox::new(120.0, 30.0, 8.0, 60.0)).unwrap();
+        assert!(post > 50.0 && slot < 0.2 * post, "post {post} slot {slot}");
+        assert!(post_evidence(&img, &BBox::new(f32::NAN, 0.0, 8.0, 60.0)).is_none());
+        assert!(post_evidence(&img, &BBox::new(500.0, 30.0, 8.0, 60.0)).is_none());
     }
 }

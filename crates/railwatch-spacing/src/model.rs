@@ -11,6 +11,7 @@
 //!
 //! Selection, hazards and tuning live in their own modules and read this model.
 
+use railwatch_core::DetectorKind;
 use serde::{Deserialize, Serialize};
 
 use crate::gaps::{normalised_gaps, FloorPosts, Normalisation};
@@ -112,6 +113,34 @@ pub struct SpacingModel {
     pub openness: OpennessModel,
     /// The normalised training gaps (for the report's histogram and for tuning).
     pub training_gaps: Vec<f32>,
+    /// Per-detector selection parameters; a detector without an entry uses
+    /// [`SpacingModel::threshold`] and [`SpacingModel::score_weight`].
+    #[serde(default)]
+    pub tuning: Vec<DetectorTuning>,
+}
+
+/// Selection parameters tuned for one detector's detections.
+///
+/// Detector scores are on each detector's own scale (the cascade's sit near its
+/// stage count, the SVM's are margins below 1), so one score weight cannot serve
+/// both; [`crate::tune::tune_detector`] fits one set per detector.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DetectorTuning {
+    pub detector: DetectorKind,
+    /// Subtracted from the log-density (as [`SpacingModel::threshold`]).
+    pub threshold: f64,
+    /// Weight of the detector score in the selection objective.
+    pub score_weight: f64,
+    /// Detections scoring at least this are kept whatever their gaps (`None`: no such rule).
+    #[serde(default)]
+    pub keep_score: Option<f32>,
+    /// Floors with fewer detections than this are left as they are (all kept).
+    #[serde(default)]
+    pub min_dets: usize,
+    /// A missing post is reported only when its slot's [`crate::hazards::post_evidence`]
+    /// is at most this share of its neighbours' (`None`: always reported).
+    #[serde(default)]
+    pub missing_evidence_ratio: Option<f32>,
 }
 
 /// What the report's spacing histogram (the paper's figure 8) needs.
@@ -257,12 +286,36 @@ impl SpacingModel {
             hazards: cfg.hazards.clone(),
             openness: OpennessModel::default(),
             training_gaps: gaps.iter().map(|&g| g as f32).collect(),
+            tuning: Vec::new(),
         })
     }
 
     /// Ubiquity of a normalised gap: table log-density minus the threshold.
     pub fn ubiquity(&self, g: f64) -> f64 {
         self.table.ubiquity(g, self.threshold)
+    }
+
+    /// The selection parameters for `kind`'s detections: its tuned entry, else the
+    /// model-wide threshold and score weight with no keep rule.
+    pub fn tuning_for(&self, kind: DetectorKind) -> DetectorTuning {
+        self.tuning
+            .iter()
+            .find(|t| t.detector == kind)
+            .copied()
+            .unwrap_or(DetectorTuning {
+                detector: kind,
+                threshold: self.threshold,
+                score_weight: self.score_weight,
+                keep_score: None,
+                min_dets: 0,
+                missing_evidence_ratio: None,
+            })
+    }
+
+    /// Sets (replaces) the tuned parameters of `t.detector`.
+    pub fn set_tuning(&mut self, t: DetectorTuning) {
+        self.tuning.retain(|x| x.detector != t.detector);
+        self.tuning.push(t);
     }
 
     /// The smallest normalised gap with non-negative ubiquity (`+inf` if none).

@@ -33,7 +33,7 @@ use railwatch_core::{Detection, FloorLine, VanishingPoint};
 use serde::{Deserialize, Serialize};
 
 use crate::gaps::{median, ordered_positions, LineFrame};
-use crate::model::SpacingModel;
+use crate::model::{DetectorTuning, SpacingModel};
 
 /// Parameters of the selection. Stored in the model file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -69,6 +69,10 @@ impl Default for SelectConfig {
 }
 
 /// The outcome of [`select`] on one floor.
+///
+/// `kept` is the dynamic programme's chain, plus the detections the
+/// detector's [`crate::model::DetectorTuning`] protects (a score of at least
+/// `keep_score`, or every detection of a floor with fewer than `min_dets`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Selection {
     /// Indices into the input detections, in order along the line.
@@ -82,11 +86,11 @@ pub struct Selection {
 }
 
 /// Pair term of the objective for a normalised gap; `None` when forbidden.
-fn pair(model: &SpacingModel, g_min: f64, g: f64) -> Option<f64> {
+fn pair(model: &SpacingModel, threshold: f64, g_min: f64, g: f64) -> Option<f64> {
     if g < g_min {
         return None;
     }
-    let u = model.ubiquity(g);
+    let u = model.table.ubiquity(g, threshold);
     Some(if g >= model.select.break_min_gap {
         u.max(-model.select.break_penalty)
     } else {
@@ -99,16 +103,33 @@ fn pair(model: &SpacingModel, g_min: f64, g: f64) -> Option<f64> {
 /// Returns the kept indices (into `pos`) and the objective (0 for the empty chain).
 /// This is the exact DP; [`select`] calls it once per module candidate.
 pub fn select_fixed_module(model: &SpacingModel, pos: &[f64], scores: &[f32]) -> (Vec<usize>, f64) {
+    dp(
+        model,
+        model.threshold,
+        model.score_weight,
+        model.smallest_plausible_gap(),
+        pos,
+        scores,
+    )
+}
+
+/// [`select_fixed_module`] with the threshold, weight and smallest gap given.
+fn dp(
+    model: &SpacingModel,
+    threshold: f64,
+    w: f64,
+    g_min: f64,
+    pos: &[f64],
+    scores: &[f32],
+) -> (Vec<usize>, f64) {
     let n = pos.len().min(scores.len());
-    let g_min = model.smallest_plausible_gap();
-    let w = model.score_weight;
     let mut best = vec![0.0f64; n];
     let mut prev = vec![usize::MAX; n];
     for j in 0..n {
         let mut b = 0.0; // j is the first kept
         let mut p = usize::MAX;
         for i in 0..j {
-            if let Some(t) = pair(model, g_min, pos[j] - pos[i]) {
+            if let Some(t) = pair(model, threshold, g_min, pos[j] - pos[i]) {
                 let v = best[i] + t;
                 if v > b {
                     b = v;
@@ -136,6 +157,12 @@ pub fn select_fixed_module(model: &SpacingModel, pos: &[f64], scores: &[f32]) ->
     (kept, top)
 }
 
+/// Whether a detection scoring `score` on a floor of `n` detections is kept
+/// whatever the dynamic programme says.
+pub(crate) fn protected(t: &DetectorTuning, n: usize, score: f32) -> bool {
+    n < t.min_dets || t.keep_score.is_some_and(|s| score >= s)
+}
+
 /// Candidate module lengths (in frame units) from the gaps between near neighbours.
 fn module_candidates(cfg: &SelectConfig, u: &[f64], h_u: f64) -> Vec<f64> {
     let lo = cfg.module_min_h * h_u;
@@ -161,6 +188,9 @@ fn module_candidates(cfg: &SelectConfig, u: &[f64], h_u: f64) -> Vec<f64> {
 }
 
 /// Picks the detections of one floor whose spacing is most plausible.
+///
+/// The parameters are those of the first detection's detector
+/// ([`SpacingModel::tuning_for`]).
 ///
 /// `dets` are the detections assigned to `line` (see [`group_by_floor`]); `vp`
 /// the floor's horizontal vanishing point, used when the model normalises
@@ -201,16 +231,42 @@ pub fn select(
     if cands.is_empty() {
         cands.push(model.select.module_fallback_h * h_u);
     }
+    let tuning = model.tuning_for(
+        dets.first()
+            .map_or(railwatch_core::DetectorKind::Cascade, |d| d.detector),
+    );
+    let g_min = model
+        .table
+        .smallest_plausible(tuning.threshold)
+        .unwrap_or(f64::INFINITY);
     let mut best: Option<(f64, f64, Vec<usize>)> = None;
     for &m in &cands {
         let k = model.module / m;
         let pos: Vec<f64> = u.iter().map(|x| x * k).collect();
-        let (kept, obj) = select_fixed_module(model, &pos, &scores);
+        let (kept, obj) = dp(
+            model,
+            tuning.threshold,
+            tuning.score_weight,
+            g_min,
+            &pos,
+            &scores,
+        );
         if best.as_ref().is_none_or(|b| obj > b.0) {
             best = Some((obj, m, kept));
         }
     }
-    let (objective, m, kept_o) = best.unwrap_or((0.0, cands[0], Vec::new()));
+    let (objective, m, mut kept_o) = best.unwrap_or((0.0, cands[0], Vec::new()));
+    // Protected detections join the chain (`kept_o` indexes `ordered`, ascending).
+    let protect = |o: usize| protected(&tuning, dets.len(), scores[o]);
+    if (0..ordered.len()).any(protect) {
+        let mut keep = vec![false; ordered.len()];
+        for &o in &kept_o {
+            keep[o] = true;
+        }
+        kept_o = (0..ordered.len())
+            .filter(|&o| keep[o] || protect(o))
+            .collect();
+    }
     let k = model.module / m;
     let gaps = kept_o
         .windows(2)
@@ -278,7 +334,7 @@ mod tests {
                 .sum();
             let mut ok = true;
             for w in idx.windows(2) {
-                match pair(model, g_min, pos[w[1]] - pos[w[0]]) {
+                match pair(model, model.threshold, g_min, pos[w[1]] - pos[w[0]]) {
                     Some(t) => v += t,
                     None => ok = false,
                 }
@@ -317,7 +373,7 @@ mod tests {
             // The returned chain really scores the objective.
             let mut v: f64 = kept.iter().map(|&i| w * f64::from(sc[i])).sum();
             for k in kept.windows(2) {
-                v += pair(&model, model.smallest_plausible_gap(), pos[k[1]] - pos[k[0]]).unwrap();
+                v += pair(&model, model.threshold, model.smallest_plausible_gap(), pos[k[1]] - pos[k[0]]).unwrap();
             }
             prop_assert!((v - obj).abs() < 1e-9);
         }
@@ -374,5 +430,38 @@ mod tests {
         ];
         let g = group_by_floor(&dets, &floors, |d| 0.5 * d.bbox.h);
         assert_eq!(g, vec![vec![0], vec![1]]);
+    }
+
+    #[test]
+    fn protected_detections_are_kept_whatever_their_gaps() {
+        let mut model = fitted();
+        let line = FloorLine::new(Point::new(0.0, 300.0), Point::new(1200.0, 300.0), 1.0);
+        let mut dets: Vec<Detection> = (0..10)
+            .map(|i| det(40.0 + 60.0 * i as f32, 300.0, 0.5))
+            .collect();
+        dets.push(det(40.0 + 60.0 * 2.0 + 20.0, 300.0, 0.9)); // confident, off the module
+        dets.push(det(40.0 + 60.0 * 6.0 + 25.0, 300.0, 0.1)); // weak, off the module
+        let plain = select(&model, &line, None, &dets);
+        assert!(
+            !plain.kept.contains(&10) && !plain.kept.contains(&11),
+            "{plain:?}"
+        );
+        let t = model.tuning_for(DetectorKind::Cascade);
+        model.set_tuning(crate::model::DetectorTuning {
+            keep_score: Some(0.8),
+            ..t
+        });
+        let sel = select(&model, &line, None, &dets);
+        assert!(sel.kept.contains(&10) && !sel.kept.contains(&11), "{sel:?}");
+        assert_eq!(sel.gaps.len() + 1, sel.kept.len());
+        // A floor with fewer detections than `min_dets` is left alone.
+        model.set_tuning(crate::model::DetectorTuning { min_dets: 20, ..t });
+        assert_eq!(select(&model, &line, None, &dets).kept.len(), dets.len());
+        // Another detector's tuning does not apply.
+        let svm: Vec<Detection> = dets
+            .iter()
+            .map(|d| Detection::new(d.bbox, d.score, DetectorKind::Svm))
+            .collect();
+        assert_eq!(select(&model, &line, None, &svm).kept, plain.kept);
     }
 }

@@ -6,12 +6,18 @@
 //! log-densities) and the score weight, scoring each pair by the F1 of the
 //! kept detections pooled over all cases ([`evaluate`]). Ties keep the earlier
 //! grid point, so the grids are ordered from the most conservative choice.
+//!
+//! [`tune_detector`] tunes one detector's [`DetectorTuning`] (threshold, score
+//! weight, a score above which detections are always kept, and a smallest floor
+//! the stage acts on) the same way, but scores image-level F1 and keeps, among
+//! near-best grid points, the one that drops the fewest detections.
 
 use railwatch_core::{Detection, FloorLine, VanishingPoint};
 use serde::{Deserialize, Serialize};
 
-use crate::model::{quantile, SpacingModel};
-use crate::select::select;
+use crate::model::{quantile, DetectorTuning, SpacingModel};
+use crate::select::{protected, select};
+use railwatch_core::DetectorKind;
 
 /// One validation floor.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -54,15 +60,161 @@ impl Default for TuneGrid {
     }
 }
 
+/// The grids searched by [`tune_detector`], on top of [`TuneGrid`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct DetectorGrid {
+    pub base: TuneGrid,
+    /// `keep_score` candidates as quantiles of the cases' detection scores
+    /// (`None`: no keep rule; 0 keeps everything, i.e. the stage does nothing).
+    pub keep_quantiles: Vec<Option<f64>>,
+    /// `min_dets` candidates.
+    pub min_dets: Vec<usize>,
+    /// Among grid points within this much F1 of the best, the one keeping the
+    /// most detections wins: removing a detection is the riskier choice on
+    /// images the detector was not trained on.
+    pub f1_tolerance: f64,
+}
+
+impl Default for DetectorGrid {
+    fn default() -> Self {
+        Self {
+            base: TuneGrid::default(),
+            keep_quantiles: vec![
+                Some(0.0),
+                Some(0.25),
+                Some(0.5),
+                Some(0.75),
+                Some(0.9),
+                None,
+            ],
+            min_dets: vec![2, 4, 6],
+            f1_tolerance: 0.001,
+        }
+    }
+}
+
+/// Tunes threshold, score weight, keep score and smallest floor for `kind`'s
+/// detections on `validation` (cases holding that detector's detections).
+///
+/// Returns the tuning and its score; the grid's conservative choice is
+/// described at [`DetectorGrid::f1_tolerance`]. With no cases the model's
+/// current parameters for `kind` come back.
+///
+/// `outside` holds the counts the selection cannot change (true and false
+/// detections on no case's floor, labelled posts never detected); they are
+/// added to every grid point's counts so that F1 is the image-level F1.
+pub fn tune_detector(
+    model: &SpacingModel,
+    kind: DetectorKind,
+    validation: &[TuneCase],
+    outside: &TuneScore,
+    grid: &DetectorGrid,
+) -> (DetectorTuning, TuneScore) {
+    let current = model.tuning_for(kind);
+    if validation.is_empty() {
+        return (current, TuneScore::default());
+    }
+    let lds: Vec<f64> = model
+        .training_gaps
+        .iter()
+        .map(|&g| model.table.log_density(f64::from(g)))
+        .collect();
+    let scores: Vec<f64> = validation
+        .iter()
+        .flat_map(|c| c.dets.iter().map(|d| f64::from(d.score)))
+        .collect();
+    let mut points: Vec<(DetectorTuning, TuneScore)> = Vec::new();
+    let mut m = model.clone();
+    for &q in &grid.base.threshold_quantiles {
+        let Some(threshold) = quantile(&lds, q) else {
+            continue;
+        };
+        for &score_weight in &grid.base.score_weights {
+            // The chain does not depend on the keep rules: run the DP once, add them after.
+            let mut t = DetectorTuning {
+                detector: kind,
+                threshold,
+                score_weight,
+                keep_score: None,
+                min_dets: 0,
+                missing_evidence_ratio: current.missing_evidence_ratio,
+            };
+            m.set_tuning(t);
+            let chains: Vec<Vec<bool>> = validation
+                .iter()
+                .map(|c| {
+                    let mut k = vec![false; c.dets.len()];
+                    for i in select(&m, &c.line, c.vp.as_ref(), &c.dets).kept {
+                        k[i] = true;
+                    }
+                    k
+                })
+                .collect();
+            for &kq in &grid.keep_quantiles {
+                t.keep_score = match kq {
+                    Some(q) => match quantile(&scores, q) {
+                        Some(s) => Some(s as f32),
+                        None => continue,
+                    },
+                    None => None,
+                };
+                for &min_dets in &grid.min_dets {
+                    t.min_dets = min_dets;
+                    let kept: Vec<Vec<bool>> = validation
+                        .iter()
+                        .zip(&chains)
+                        .map(|(c, ch)| {
+                            ch.iter()
+                                .zip(&c.dets)
+                                .map(|(&k, d)| k || protected(&t, c.dets.len(), d.score))
+                                .collect()
+                        })
+                        .collect();
+                    points.push((t, score_kept(validation, &kept, outside)));
+                }
+            }
+        }
+    }
+    let best_f1 = points.iter().map(|p| p.1.f1).fold(0.0f64, f64::max);
+    let chosen = points
+        .iter()
+        .filter(|p| p.1.f1 >= best_f1 - grid.f1_tolerance)
+        .fold(None::<&(DetectorTuning, TuneScore)>, |acc, p| match acc {
+            Some(a) if a.1.tp + a.1.fp >= p.1.tp + p.1.fp => Some(a),
+            _ => Some(p),
+        })
+        .copied()
+        .unwrap_or((current, TuneScore::default()));
+    tracing::debug!(?kind, tuning = ?chosen.0, f1 = chosen.1.f1, "spacing tuned for a detector");
+    chosen
+}
+
 /// F1 of the detections `model` keeps, pooled over `cases`.
 pub fn evaluate(model: &SpacingModel, cases: &[TuneCase]) -> TuneScore {
-    let mut s = TuneScore::default();
-    for c in cases {
-        let sel = select(model, &c.line, c.vp.as_ref(), &c.dets);
-        let mut kept = vec![false; c.dets.len()];
-        for &k in &sel.kept {
-            kept[k] = true;
-        }
+    let kept: Vec<Vec<bool>> = cases
+        .iter()
+        .map(|c| {
+            let mut k = vec![false; c.dets.len()];
+            for i in select(model, &c.line, c.vp.as_ref(), &c.dets).kept {
+                k[i] = true;
+            }
+            k
+        })
+        .collect();
+    score_kept(cases, &kept, &TuneScore::default())
+}
+
+/// Counts of `kept[c][i]` (detection `i` of case `c` kept) against the flags.
+/// `base`'s counts are added first.
+fn score_kept(cases: &[TuneCase], kept: &[Vec<bool>], base: &TuneScore) -> TuneScore {
+    let mut s = TuneScore {
+        tp: base.tp,
+        fp: base.fp,
+        fn_: base.fn_,
+        ..Default::default()
+    };
+    for (c, kept) in cases.iter().zip(kept) {
         for (i, &k) in kept.iter().enumerate() {
             let t = c.is_post.get(i).copied().unwrap_or(false);
             match (k, t) {
@@ -186,5 +338,53 @@ mod tests {
         let keep_all_f1 = 2.0 * 12.0 / (2.0 * 12.0 + 6.0);
         assert!(after.f1 > keep_all_f1, "{after:?}");
         assert_eq!(tune_with(&model, &[], &grid).0, model);
+    }
+
+    #[test]
+    fn detector_tuning_switches_the_stage_off_when_it_cannot_help() {
+        let model = fitted();
+        let grid = DetectorGrid {
+            base: TuneGrid {
+                threshold_quantiles: vec![0.02, 0.1],
+                score_weights: vec![0.0, 1.0],
+            },
+            ..Default::default()
+        };
+        // Regular posts with random false positives: selection helps, and the tuning
+        // is stored under the detector's kind only.
+        let val = cases(5);
+        let none = TuneScore::default();
+        let (t, s) = tune_detector(&model, DetectorKind::Svm, &val, &none, &grid);
+        let keep_all_f1 = 2.0 * 12.0 / (2.0 * 12.0 + 6.0);
+        assert!(s.f1 > keep_all_f1, "{t:?} {s:?}");
+        let mut m = model.clone();
+        m.set_tuning(t);
+        assert_eq!(evaluate(&m, &val), s);
+        assert_eq!(m.tuning_for(DetectorKind::Cascade).keep_score, None);
+        // Every detection true, half the posts missing at random: dropping can only hurt,
+        // and the chosen tuning keeps every detection.
+        let mut rng = SplitMix64::new(9);
+        let all_true: Vec<TuneCase> = val
+            .iter()
+            .map(|c| {
+                let mut c = c.clone();
+                let keep: Vec<bool> = c
+                    .is_post
+                    .iter()
+                    .map(|&p| p && rng.next_f64() < 0.5)
+                    .collect();
+                c.dets = c
+                    .dets
+                    .iter()
+                    .zip(&keep)
+                    .filter(|(_, k)| **k)
+                    .map(|(d, _)| *d)
+                    .collect();
+                c.is_post = vec![true; c.dets.len()];
+                c
+            })
+            .collect();
+        let (t, s) = tune_detector(&model, DetectorKind::Svm, &all_true, &none, &grid);
+        assert_eq!(s.fn_, 0, "{t:?} {s:?}");
     }
 }

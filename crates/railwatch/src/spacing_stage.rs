@@ -9,18 +9,27 @@
 //!
 //! [`fit_spacing`] builds the training floors (labelled `floor_lines` when the
 //! data set has them, detected floors otherwise), fits the mixture, fits the
-//! open/enclosed classifier on labelled edge states, and tunes the threshold
-//! and score weight on what the trained detector finds on the training images.
+//! open/enclosed classifier on labelled edge states, and tunes, per detector
+//! (scores are on each detector's own scale), the threshold, score weight, keep
+//! score and smallest floor on what that detector finds on the training images,
+//! scored by image-level F1 and preferring, within 0.001 F1 of the best, the
+//! setting that keeps the most detections (so a stage that cannot help on the
+//! training images does nothing). It then tunes the post-evidence rule for
+//! missing posts (a slot as post-like as its neighbours is more likely a missed
+//! detection) on the training images' labelled missing posts.
 
 use image::RgbImage;
 use rayon::prelude::*;
 
 use railwatch_core::dataset::EdgeState;
 use railwatch_core::{
-    BBox, Dataset, Detection, FloorLine, LabelledImage, Point, Progress, VanishingPoint,
+    BBox, Dataset, Detection, DetectorKind, FloorLine, LabelledImage, Point, Progress,
+    VanishingPoint,
 };
 use railwatch_floors::{FloorAnalysis, FloorTolerance, VpKind};
-use railwatch_spacing::{FloorPosts, SpacingConfig, SpacingModel, TuneCase};
+use railwatch_spacing::{
+    DetectorGrid, FloorPosts, SpacingConfig, SpacingModel, TuneCase, TuneScore,
+};
 
 use crate::model::Model;
 
@@ -42,7 +51,23 @@ pub struct SpacingOutput {
     /// Indices (into the detections given) of the posts kept.
     pub kept: Vec<usize>,
     pub missing_posts: Vec<BBox>,
+    /// Every missing post the spacing found, with its slot's post evidence as a
+    /// share of its neighbours' (before the detector's evidence rule dropped any).
+    pub missing_candidates: Vec<(BBox, Option<f32>)>,
     pub unprotected_edges: Vec<[Point; 2]>,
+}
+
+/// Post evidence of a missing post's slot as a share of the mean of its two neighbours'.
+fn evidence_ratio(
+    img: &RgbImage,
+    m: &railwatch_spacing::MissingPost,
+    posts: &[BBox],
+) -> Option<f32> {
+    let slot = railwatch_spacing::post_evidence(img, &m.bbox)?;
+    let a = railwatch_spacing::post_evidence(img, posts.get(m.between.0)?)?;
+    let b = railwatch_spacing::post_evidence(img, posts.get(m.between.1)?)?;
+    let n = 0.5 * (a + b);
+    (n > 0.0).then(|| slot / n)
 }
 
 /// The dominant horizontal vanishing point of an analysis: the one its floors converge to.
@@ -75,6 +100,7 @@ pub fn run(
     let mut out = SpacingOutput::default();
     let image_post_h = median(dets.iter().map(|d| d.bbox.h).collect());
     let max_support = floors.iter().map(|f| f.support).fold(0.0f32, f32::max);
+    let tuning = dets.first().map(|d| model.tuning_for(d.detector));
     // Floor lines already searched for open edges, to skip the other edge of the same slab.
     let mut edge_lines: Vec<(FloorLine, f32)> = Vec::new();
     for (fi, members) in groups.iter().enumerate() {
@@ -99,11 +125,17 @@ pub fn run(
             .filter(|m| m.is_finite() && *m > 0.0)
             .unwrap_or(post_h * MODULE_PER_POST_HEIGHT);
         if kept_boxes.len() >= 2 {
-            out.missing_posts.extend(
-                railwatch_spacing::missing_posts(model, line, vp, &kept_boxes, module_px)
-                    .into_iter()
-                    .map(|m| m.bbox),
-            );
+            for m in railwatch_spacing::missing_posts(model, line, vp, &kept_boxes, module_px) {
+                let ratio = evidence_ratio(img, &m, &kept_boxes);
+                let report = match (ratio, tuning.and_then(|t| t.missing_evidence_ratio)) {
+                    (Some(r), Some(max)) => r <= max,
+                    _ => true,
+                };
+                out.missing_candidates.push((m.bbox, ratio));
+                if report {
+                    out.missing_posts.push(m.bbox);
+                }
+            }
         }
         // Open edges only on lines that look like slab edges: well supported (rails and
         // sills make weak lines) and not a twin of a stronger line a few pixels away.
@@ -202,15 +234,140 @@ fn match_flags(dets: &[Detection], posts: &[BBox]) -> Vec<bool> {
     flags
 }
 
-/// Fits the spacing model of `model`'s training run; see the module documentation.
+/// Tuning cases of the training images: per floor with at least two detections, the
+/// floor-filtered detections `dets[i]` of image `i` with their match flags; and the
+/// counts the spacing stage cannot change (true and false detections on no such
+/// floor, labelled posts no detection matches).
+pub fn tune_cases(
+    images: &[LabelledImage],
+    analyses: &[FloorAnalysis],
+    dets: &[Vec<Detection>],
+    tol: &FloorTolerance,
+) -> (Vec<TuneCase>, TuneScore) {
+    let mut outside = TuneScore::default();
+    let mut cases = Vec::new();
+    for ((li, a), d) in images.iter().zip(analyses).zip(dets) {
+        let (kept, _) = railwatch_floors::floor_filter(d.clone(), &a.floors, tol);
+        let flags = match_flags(&kept, &li.posts);
+        let n_true = flags.iter().filter(|f| **f).count();
+        outside.fn_ += li.posts.len().saturating_sub(n_true);
+        let vp = horizontal_vp(a);
+        let groups = railwatch_spacing::group_by_floor(&kept, &a.floors, |d| tol.tol_px(d.bbox.h));
+        let mut in_case = vec![false; kept.len()];
+        for (fi, g) in groups.into_iter().enumerate() {
+            if g.len() < 2 {
+                continue;
+            }
+            for &i in &g {
+                in_case[i] = true;
+            }
+            cases.push(TuneCase {
+                line: a.floors[fi],
+                vp,
+                dets: g.iter().map(|&i| kept[i]).collect(),
+                is_post: g.iter().map(|&i| flags[i]).collect(),
+            });
+        }
+        for (i, &f) in flags.iter().enumerate() {
+            if !in_case[i] {
+                if f {
+                    outside.tp += 1;
+                } else {
+                    outside.fp += 1;
+                }
+            }
+        }
+    }
+    (cases, outside)
+}
+
+/// Candidate evidence ratios, most permissive (no rule) first.
+const EVIDENCE_RATIOS: [Option<f32>; 8] = [
+    None,
+    Some(1.0),
+    Some(0.8),
+    Some(0.65),
+    Some(0.5),
+    Some(0.4),
+    Some(0.3),
+    Some(0.2),
+];
+
+/// The evidence ratio (see [`railwatch_spacing::DetectorTuning::missing_evidence_ratio`])
+/// with the best missing-post F1 on the training images that label missing posts;
+/// `None` (no rule) when none does or no ratio beats it.
+fn tune_missing_evidence(
+    ds: &Dataset,
+    images: &[LabelledImage],
+    analyses: &[FloorAnalysis],
+    dets: &[Vec<Detection>],
+    spacing: &SpacingModel,
+    tol: &FloorTolerance,
+) -> Option<f32> {
+    // Per image: the candidates with their evidence ratios, and the labelled missing posts.
+    type Candidates = (Vec<(BBox, Option<f32>)>, Vec<BBox>);
+    let per_image: Vec<Candidates> = images
+        .par_iter()
+        .zip(analyses)
+        .zip(dets)
+        .filter_map(|((li, a), d)| {
+            let truth = ds
+                .images
+                .iter()
+                .find(|r| r.id == li.image_id)?
+                .missing_posts()?;
+            let (kept, _) = railwatch_floors::floor_filter(d.clone(), &a.floors, tol);
+            let vp = horizontal_vp(a);
+            let out = run(spacing, &li.image, &a.floors, vp.as_ref(), &kept, tol);
+            Some((out.missing_candidates, truth))
+        })
+        .collect();
+    if per_image.is_empty() {
+        return None;
+    }
+    let f1_of = |max: Option<f32>| {
+        let (mut tp, mut fp, mut fn_) = (0usize, 0usize, 0usize);
+        for (cands, truth) in &per_image {
+            let pred: Vec<BBox> = cands
+                .iter()
+                .filter(|(_, r)| match (r, max) {
+                    (Some(r), Some(m)) => *r <= m,
+                    _ => true,
+                })
+                .map(|(b, _)| *b)
+                .collect();
+            let pm = railwatch_data::eval::match_points(&pred, truth);
+            tp += pm.tp;
+            fp += pm.fp;
+            fn_ += pm.fn_;
+        }
+        if tp == 0 {
+            0.0
+        } else {
+            2.0 * tp as f64 / (2 * tp + fp + fn_) as f64
+        }
+    };
+    let mut best = (None, f1_of(None));
+    for r in EVIDENCE_RATIOS.into_iter().skip(1) {
+        let f = f1_of(r);
+        if f > best.1 {
+            best = (r, f);
+        }
+    }
+    best.0
+}
+
+/// [`fit_spacing`] with the detections of the training images already made:
+/// `dets` holds, per detector, the raw detections of every image of `images`.
 ///
 /// # Errors
 /// A message when the training labels have too few neighbouring posts for a mixture.
-pub fn fit_spacing(
+pub fn fit_spacing_with(
     ds: &Dataset,
     images: &[LabelledImage],
     analyses: &[FloorAnalysis],
     model: &Model,
+    dets: &[(DetectorKind, Vec<Vec<Detection>>)],
     progress: &dyn Progress,
 ) -> Result<SpacingModel, String> {
     let tol = model.floors.tolerance;
@@ -259,55 +416,78 @@ pub fn fit_spacing(
         ));
     }
 
-    // Tune on what the detector really proposes on the training images.
-    let detector: Option<&dyn railwatch_detect::Detector> = model
-        .cascade
-        .as_ref()
-        .map(|d| d as &dyn railwatch_detect::Detector)
-        .or(model
-            .svm
-            .as_ref()
-            .map(|d| d as &dyn railwatch_detect::Detector));
-    if let Some(det) = detector {
-        progress.start("tuning spacing", images.len() as u64);
-        let cases: Vec<TuneCase> = images
+    // Tune on what each detector really proposes on the training images: scores are
+    // on each detector's own scale, so each gets its own parameters.
+    for (kind, d) in dets {
+        let (cases, outside) = tune_cases(images, analyses, d, &tol);
+        if cases.is_empty() {
+            continue;
+        }
+        let (t, score) = railwatch_spacing::tune_detector(
+            &spacing,
+            *kind,
+            &cases,
+            &outside,
+            &DetectorGrid::default(),
+        );
+        spacing.set_tuning(t);
+        let ratio = tune_missing_evidence(ds, images, analyses, d, &spacing, &tol);
+        let t = railwatch_spacing::DetectorTuning {
+            missing_evidence_ratio: ratio,
+            ..t
+        };
+        spacing.set_tuning(t);
+        progress.message(&format!(
+            "spacing tuned for the {kind} on {} floors: threshold {:.3}, score weight {:.3}, keep score {}, floors of {}+ detections; training F1 {:.3}; missing posts need a slot evidence ratio of at most {}",
+            cases.len(),
+            t.threshold,
+            t.score_weight,
+            t.keep_score.map_or("none".to_string(), |s| format!("{s:.3}")),
+            t.min_dets,
+            score.f1,
+            t.missing_evidence_ratio.map_or("any".to_string(), |r| format!("{r:.2}")),
+        ));
+    }
+    Ok(spacing)
+}
+
+/// Fits the spacing model of `model`'s training run; see the module documentation.
+///
+/// # Errors
+/// A message when the training labels have too few neighbouring posts for a mixture.
+pub fn fit_spacing(
+    ds: &Dataset,
+    images: &[LabelledImage],
+    analyses: &[FloorAnalysis],
+    model: &Model,
+    progress: &dyn Progress,
+) -> Result<SpacingModel, String> {
+    let mut dets = Vec::new();
+    for kind in [DetectorKind::Cascade, DetectorKind::Svm] {
+        let det: &dyn railwatch_detect::Detector = match kind {
+            DetectorKind::Cascade => match &model.cascade {
+                Some(d) => d,
+                None => continue,
+            },
+            DetectorKind::Svm => match &model.svm {
+                Some(d) => d,
+                None => continue,
+            },
+        };
+        progress.start(
+            &format!("{kind} on the training images"),
+            images.len() as u64,
+        );
+        let d: Vec<Vec<Detection>> = images
             .par_iter()
-            .zip(analyses)
-            .flat_map_iter(|(li, a)| {
-                let dets = det.detect(&li.image);
-                let (kept, _) = railwatch_floors::floor_filter(dets, &a.floors, &tol);
-                let vp = horizontal_vp(a);
-                let groups =
-                    railwatch_spacing::group_by_floor(&kept, &a.floors, |d| tol.tol_px(d.bbox.h));
+            .map(|li| {
+                let d = det.detect(&li.image);
                 progress.inc(1);
-                let cases: Vec<TuneCase> = groups
-                    .into_iter()
-                    .enumerate()
-                    .filter(|(_, g)| g.len() >= 2)
-                    .map(|(fi, g)| {
-                        let dets: Vec<Detection> = g.iter().map(|&i| kept[i]).collect();
-                        let is_post = match_flags(&dets, &li.posts);
-                        TuneCase {
-                            line: a.floors[fi],
-                            vp,
-                            dets,
-                            is_post,
-                        }
-                    })
-                    .collect();
-                cases
+                d
             })
             .collect();
         progress.finish();
-        if !cases.is_empty() {
-            spacing = railwatch_spacing::tune(&spacing, &cases);
-            progress.message(&format!(
-                "spacing tuned on {} floors: threshold {:.3}, score weight {:.3}",
-                cases.len(),
-                spacing.threshold,
-                spacing.score_weight
-            ));
-        }
+        dets.push((kind, d));
     }
-    Ok(spacing)
+    fit_spacing_with(ds, images, analyses, model, &dets, progress)
 }
