@@ -2,9 +2,12 @@
 //! Run: `cargo bench -p railwatch-detect --bench detect`
 //! (one core: `RAYON_NUM_THREADS=1 cargo bench -p railwatch-detect --bench detect`).
 //!
-//! The model has the shape `train_svm` picks by default for posts 15-80 px
-//! tall (cell 4, 3x6-cell window, 4 scales per octave) and fixed
-//! pseudo-random weights; the cost does not depend on the weight values.
+//! The model has the shape `train_svm` picks by default (cell 4, a 4x12-cell
+//! window with 2 cells of context, 4 scales per octave) for the post heights
+//! of the synthetic 1080p scenes (24.5-94.6 px, their 1-99 % quantiles) and
+//! fixed pseudo-random weights; the cost does not depend on the weight values.
+//! `score_map_*` compare the vectorised template correlation with the
+//! per-window dot products it replaced, on the scale-1 level.
 
 use image::{Rgb, RgbImage};
 use railwatch_detect::mining::SampleConfig;
@@ -40,13 +43,18 @@ fn model() -> SvmDetector {
         cell: 4,
         ..HogParams::default()
     };
-    let window = WindowShape::default();
+    let window = WindowShape {
+        cells_w: 4,
+        cells_h: 12,
+        context: 2.0,
+        aspect: 0.15,
+    };
     let n = window.descriptor_len(&hog);
     let weights = (0..n)
         .map(|i| ((i * 7919 % 101) as f32 - 50.0) * 0.002)
         .collect();
     let mut pyramid =
-        PyramidConfig::for_object_heights(window.object_height_px(hog.cell), 15.0, 80.0, 4);
+        PyramidConfig::for_object_heights(window.object_height_px(hog.cell), 24.5, 94.6, 4);
     pyramid.max_scale = pyramid.max_scale.min(2.0);
     SvmDetector {
         hog,
@@ -78,4 +86,20 @@ fn scoring_and_nms_1080p(bencher: divan::Bencher) {
     let det = model();
     let pyr = FeaturePyramid::build(&img, det.hog(), det.pyramid_config());
     bencher.bench(|| det.detect_pyramid(divan::black_box(&pyr)));
+}
+
+#[divan::bench]
+fn score_map_vectorised_1080p(bencher: divan::Bencher) {
+    let img = frame(1920, 1080);
+    let det = model();
+    let grid = railwatch_detect::HogGrid::compute(&img, det.hog());
+    bencher.bench(|| det.score_map(divan::black_box(&grid)));
+}
+
+#[divan::bench]
+fn score_map_per_window_1080p(bencher: divan::Bencher) {
+    let img = frame(1920, 1080);
+    let det = model();
+    let grid = railwatch_detect::HogGrid::compute(&img, det.hog());
+    bencher.bench(|| det.score_map_per_window(divan::black_box(&grid)));
 }

@@ -5,6 +5,8 @@
 //! - [`window`]: sliding-window geometry (window <-> image box at a level);
 //! - [`nms`]: non-maximum suppression suited to thin vertical posts;
 //! - [`regress`]: bounding-box regression from the window descriptor;
+//! - [`template`]: a linear template correlated with a block grid, vectorised
+//!   across windows (the SVM's score maps);
 //! - [`detector`]: the [`Detector`] trait both detectors implement;
 //! - [`mining`]: positive, random negative and hard negative training windows.
 //!
@@ -21,6 +23,7 @@ pub mod rng;
 pub mod simd;
 pub mod svm;
 pub mod svm_detector;
+pub mod template;
 pub mod train;
 pub mod window;
 

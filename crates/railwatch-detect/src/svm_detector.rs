@@ -35,6 +35,7 @@ use crate::pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
 use crate::regress::BoxRegressor;
 use crate::simd::dot;
 use crate::svm::SvmParams;
+use crate::template::{correlate, PlanarGrid, Rejection, Template};
 use crate::window::WindowShape;
 
 /// Cross-validated detection quality of one value of C.
@@ -95,6 +96,12 @@ pub struct EarlyReject {
 
 fn yes() -> bool {
     true
+}
+
+/// Float sums of the same terms in another order differ in the last bits:
+/// the margin early rejection leaves around a value `t`.
+fn slack(t: f32) -> f32 {
+    1e-4 * (1.0 + t.abs())
 }
 
 /// Scores of every window position of one level, row-major `ny x nx`.
@@ -195,10 +202,17 @@ impl SvmDetector {
         s
     }
 
-    /// The score map of one grid: every window position, in parallel over rows.
+    /// The score map of one grid: every window position, in parallel over rows
+    /// (see [`crate::template`]).
     pub fn score_map(&self, grid: &HogGrid) -> ScoreMap {
+        self.correlate(grid, None)
+    }
+
+    /// [`Self::score_map`] computed the plain way, one dot product per window
+    /// and block row: the baseline the benchmarks compare the vectorised
+    /// correlation with. Same scores up to the order of float additions.
+    pub fn score_map_per_window(&self, grid: &HogGrid) -> ScoreMap {
         let (nx, ny) = self.window.positions(grid);
-        let mut scores = vec![self.bias; nx * ny];
         if nx == 0 || ny == 0 || grid.params() != &self.hog {
             return ScoreMap {
                 nx: 0,
@@ -206,10 +220,10 @@ impl SvmDetector {
                 scores: Vec::new(),
             };
         }
+        let mut scores = vec![self.bias; nx * ny];
         let p = grid.params();
         let l = p.block_len();
-        let bw = self.window.blocks_w(p);
-        let run = bw * l;
+        let run = self.window.blocks_w(p) * l;
         let bh = self.window.blocks_h(p);
         scores.par_chunks_mut(nx).enumerate().for_each(|(cy, row)| {
             for r in 0..bh {
@@ -233,44 +247,34 @@ impl SvmDetector {
     /// [`Self::score_map`] with early rejection: windows rejected by `early`
     /// score `-inf`; the others get their full score.
     pub fn score_map_early(&self, grid: &HogGrid, early: &EarlyReject) -> ScoreMap {
-        let (nx, ny) = self.window.positions(grid);
-        if nx == 0 || ny == 0 || grid.params() != &self.hog {
-            return ScoreMap {
-                nx: 0,
-                ny: 0,
-                scores: Vec::new(),
-            };
-        }
+        self.correlate(grid, Some(early))
+    }
+
+    fn correlate(&self, grid: &HogGrid, early: Option<&EarlyReject>) -> ScoreMap {
+        let empty = ScoreMap {
+            nx: 0,
+            ny: 0,
+            scores: Vec::new(),
+        };
         let p = grid.params();
-        let l = p.block_len();
-        let run = self.window.blocks_w(p) * l;
-        let mut scores = vec![f32::NEG_INFINITY; nx * ny];
-        scores.par_chunks_mut(nx).enumerate().for_each_init(
-            || (Vec::<f32>::new(), Vec::<u32>::new()),
-            |(acc, alive), (cy, row)| {
-                acc.clear();
-                acc.resize(nx, self.bias);
-                alive.clear();
-                alive.extend(0..nx as u32);
-                for (k, &r) in early.order.iter().enumerate() {
-                    let wr = &self.weights[r * run..(r + 1) * run];
-                    let g = grid.block_row(cy + r);
-                    for &cx in alive.iter() {
-                        let cx = cx as usize;
-                        acc[cx] += dot(wr, &g[cx * l..cx * l + run]);
-                    }
-                    if let Some(&t) = early.thresholds.get(k) {
-                        alive.retain(|&cx| acc[cx as usize] >= t);
-                        if alive.is_empty() {
-                            break;
-                        }
-                    }
-                }
-                for &cx in alive.iter() {
-                    row[cx as usize] = acc[cx as usize];
-                }
-            },
-        );
+        if p != &self.hog || self.window.positions(grid).0 == 0 {
+            return empty;
+        }
+        let t = Template {
+            weights: &self.weights,
+            bias: self.bias,
+            blocks_w: self.window.blocks_w(p),
+            blocks_h: self.window.blocks_h(p),
+            block_len: p.block_len(),
+        };
+        let reject = early.map(|e| Rejection {
+            order: &e.order,
+            thresholds: &e.thresholds,
+        });
+        let (nx, ny, scores) = correlate(&PlanarGrid::new(grid), &t, reject.as_ref());
+        if nx * ny == 0 {
+            return empty;
+        }
         ScoreMap { nx, ny, scores }
     }
 
@@ -282,6 +286,20 @@ impl SvmDetector {
     pub fn fit_early_reject<'a>(
         &self,
         positives: impl Iterator<Item = &'a [f32]>,
+    ) -> Option<EarlyReject> {
+        self.fit_early_reject_with(positives, 0.0)
+    }
+
+    /// [`Self::fit_early_reject`] allowing a share `loss` (in `[0, 0.5]`) of
+    /// those positives to be rejected: each step's threshold is the
+    /// `loss / steps` quantile of the partial sums of the positives still
+    /// alive, so at most about `loss` of them are rejected in all. Outliers
+    /// among the training positives (a post half hidden by a column, a
+    /// mislabelled box) otherwise set thresholds that reject almost nothing.
+    pub fn fit_early_reject_with<'a>(
+        &self,
+        positives: impl Iterator<Item = &'a [f32]>,
+        loss: f32,
     ) -> Option<EarlyReject> {
         let p = &self.hog;
         let bh = self.window.blocks_h(p);
@@ -297,33 +315,40 @@ impl SvmDetector {
         };
         let mut order: Vec<usize> = (0..bh).collect();
         order.sort_by(|&a, &b| norm(b).total_cmp(&norm(a)));
-        let mut thresholds = vec![f32::INFINITY; bh - 1];
-        let mut any = false;
-        let mut partial = vec![0f32; bh];
+        // Partial sums of every positive above the operating threshold.
+        let mut partials: Vec<Vec<f32>> = Vec::new();
         for d in positives.filter(|d| d.len() == bh * run) {
             let mut s = self.bias;
-            for (k, &r) in order.iter().enumerate() {
+            let mut row = Vec::with_capacity(bh);
+            for &r in &order {
                 s += dot(
                     &self.weights[r * run..(r + 1) * run],
                     &d[r * run..(r + 1) * run],
                 );
-                partial[k] = s;
+                row.push(s);
             }
-            if s < self.threshold {
-                continue;
-            }
-            any = true;
-            for (t, &v) in thresholds.iter_mut().zip(&partial) {
-                *t = t.min(v);
+            // Detection sums in another order: a window scoring exactly the
+            // threshold there may fall a hair short here.
+            if s >= self.threshold - slack(self.threshold) {
+                partials.push(row);
             }
         }
-        any.then_some(EarlyReject {
+        if partials.is_empty() {
+            return None;
+        }
+        let per_step = (loss.clamp(0.0, 0.5) as f64 / (bh - 1).max(1) as f64).max(0.0);
+        let mut alive: Vec<&Vec<f32>> = partials.iter().collect();
+        let mut thresholds = Vec::with_capacity(bh.saturating_sub(1));
+        for k in 0..bh.saturating_sub(1) {
+            let mut v: Vec<f32> = alive.iter().map(|row| row[k]).collect();
+            v.sort_by(f32::total_cmp);
+            let t = v[((per_step * v.len() as f64).floor() as usize).min(v.len() - 1)];
+            alive.retain(|row| row[k] >= t);
+            thresholds.push(t - slack(t));
+        }
+        Some(EarlyReject {
             order,
-            // Float sums in another order differ in the last bits: keep a hair of slack.
-            thresholds: thresholds
-                .into_iter()
-                .map(|t| t - 1e-4 * (1.0 + t.abs()))
-                .collect(),
+            thresholds,
             for_threshold: self.threshold,
         })
     }
@@ -495,6 +520,11 @@ mod tests {
         let g = HogGrid::compute(&img, &hog);
         let map = m.score_map(&g);
         assert_eq!((map.nx, map.ny), w.positions(&g));
+        let plain = m.score_map_per_window(&g);
+        assert_eq!((plain.nx, plain.ny), (map.nx, map.ny));
+        for (a, b) in map.scores.iter().zip(&plain.scores) {
+            assert!((a - b).abs() < 1e-4);
+        }
         for (cx, cy) in [(0, 0), (3, 2), (map.nx - 1, map.ny - 1)] {
             let d = w.descriptor(&g, cx, cy);
             let want: f32 = d.iter().zip(&weights).map(|(a, b)| a * b).sum::<f32>() + m.bias;
@@ -527,7 +557,10 @@ mod tests {
         let full = m.score_map(g);
         let mut sorted = full.scores.clone();
         sorted.sort_by(f32::total_cmp);
-        m.threshold = sorted[sorted.len() * 9 / 10];
+        // Between two scores: a window scoring exactly the threshold would be
+        // kept or not by the order of the float additions.
+        let i = sorted.len() * 9 / 10;
+        m.threshold = 0.5 * (sorted[i - 1] + sorted[i]);
         let pos: Vec<Vec<f32>> = (0..full.ny)
             .flat_map(|cy| (0..full.nx).map(move |cx| (cx, cy)))
             .filter(|&(cx, cy)| full.at(cx, cy) >= m.threshold)
