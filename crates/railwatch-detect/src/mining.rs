@@ -306,7 +306,9 @@ impl Ord for ScoredWindow {
 /// The `k` top-scoring windows of `pyr` scoring above `threshold` whose
 /// object box is a valid negative of `img` (false positives), strongest
 /// first, together with the number of such windows in total.
-/// `score(grid, cx, cy)` scores the window at cell `(cx, cy)` of a level.
+/// `score(grid)` gives the scores of every window position of a level,
+/// row-major as [`WindowShape::positions`] (a level whose map has another
+/// length is skipped).
 pub fn false_positive_windows<F>(
     img: &LabelledImage,
     pyr: &FeaturePyramid,
@@ -317,15 +319,19 @@ pub fn false_positive_windows<F>(
     score: &F,
 ) -> (Vec<ScoredWindow>, usize)
 where
-    F: Fn(&HogGrid, usize, usize) -> f32 + Sync,
+    F: Fn(&HogGrid) -> Vec<f32> + Sync,
 {
     let mut heap: BinaryHeap<ScoredWindow> = BinaryHeap::with_capacity(k + 1);
     let mut count = 0;
     for (lev, l) in pyr.levels.iter().enumerate() {
         let (nx, ny) = window.positions(&l.grid);
+        let map = score(&l.grid);
+        if map.len() != nx * ny {
+            continue;
+        }
         for cy in 0..ny {
             for cx in 0..nx {
-                let s = score(&l.grid, cx, cy);
+                let s = map[cy * nx + cx];
                 if s.is_nan() || s <= threshold {
                     continue;
                 }
@@ -381,7 +387,7 @@ pub fn mine_hard_negatives<F>(
     progress: &dyn Progress,
 ) -> HardNegatives
 where
-    F: Fn(&HogGrid, usize, usize) -> f32 + Sync,
+    F: Fn(&HogGrid) -> Vec<f32> + Sync,
 {
     let dim = window.descriptor_len(hog);
     type Part = (WindowSamples, Vec<f32>, Vec<WindowPos>, usize);
@@ -510,7 +516,12 @@ mod tests {
         };
         let w = WindowShape::default();
         // Score = position, so the top windows are bottom-right ones.
-        let score = |_: &HogGrid, cx: usize, cy: usize| (cx + 100 * cy) as f32;
+        let score = |g: &HogGrid| {
+            let (nx, ny) = w.positions(g);
+            (0..nx * ny)
+                .map(|i| (i % nx + 100 * (i / nx)) as f32)
+                .collect::<Vec<f32>>()
+        };
         let pyr = FeaturePyramid::build(&li.image, &hog, &pc);
         let (wins, count) = false_positive_windows(&li, &pyr, &w, 0.2, -1.0, 5, &score);
         assert_eq!(wins.len(), 5);

@@ -79,6 +79,9 @@ pub struct SvmTrainConfig {
     /// used by the cross-validation models too, so that C and the
     /// threshold are judged on the boxes the detector will report).
     pub regress: RegressConfig,
+    /// Share of the training positives above the operating threshold that
+    /// early rejection may lose (see [`SvmDetector::fit_early_reject_with`]).
+    pub early_loss: f32,
 }
 
 impl Default for SvmTrainConfig {
@@ -117,6 +120,13 @@ impl Default for SvmTrainConfig {
             nms: NmsConfig::default(),
             iou: 0.5,
             regress: RegressConfig::default(),
+            // No loss: examples/early_reject.rs (railwatch crate) on 10 synthetic
+            // 1080p test scenes gave strict F1 0.506 at 0 (0.57x the time of no
+            // rejection), 0.508 at 0.03 (0.54x) and 0.497 at 0.1 (0.28x), but on
+            // small scenes (the bars test below) 0.03 halved the recall: the
+            // positives it gives up are the jittered ones, which stand for the
+            // misaligned windows detection actually sees.
+            early_loss: 0.0,
         }
     }
 }
@@ -250,7 +260,7 @@ pub fn train_svm(
             &format!("hard negatives, round {}", round + 1),
             images.len() as u64,
         );
-        let score = |g: &crate::hog::HogGrid, cx: usize, cy: usize| det.score_window(g, cx, cy);
+        let score = |g: &crate::hog::HogGrid| det.score_map(g).scores;
         let hn = mine_hard_negatives(
             images,
             &hog,
@@ -326,7 +336,7 @@ pub fn train_svm(
     let mut det = assemble(&hog, &window, &pyramid, cfg, &m, params, best.threshold);
     det.cv = cv.clone();
     det.regressor = regressor;
-    det.early = det.fit_early_reject((0..pos.len()).map(|i| pos.row(i)));
+    det.early = det.fit_early_reject_with((0..pos.len()).map(|i| pos.row(i)), cfg.early_loss);
     det.validate()?;
     let report = TrainReport {
         images: images.len(),
