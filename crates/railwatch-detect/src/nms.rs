@@ -68,16 +68,64 @@ impl NmsConfig {
 pub fn nms(mut dets: Vec<Detection>, cfg: &NmsConfig) -> Vec<Detection> {
     dets.retain(|d| d.score.is_finite() && d.bbox.is_valid());
     dets.sort_by(|a, b| b.score.total_cmp(&a.score));
+    // Both rules need the boxes to overlap in x, so a candidate is only
+    // compared with the kept boxes of the x buckets it spans.
+    let Some(cols) = Columns::new(&dets) else {
+        return Vec::new();
+    };
+    let mut buckets: Vec<Vec<u32>> = vec![Vec::new(); cols.n];
     let mut keep: Vec<Detection> = Vec::new();
     for d in dets {
         if keep.len() >= cfg.max_detections {
             break;
         }
-        if !keep.iter().any(|k| cfg.suppresses(&k.bbox, &d.bbox)) {
+        let (b0, b1) = cols.span(&d.bbox);
+        let suppressed = buckets[b0..=b1]
+            .iter()
+            .flatten()
+            .any(|&k| cfg.suppresses(&keep[k as usize].bbox, &d.bbox));
+        if !suppressed {
+            for b in &mut buckets[b0..=b1] {
+                b.push(keep.len() as u32);
+            }
             keep.push(d);
         }
     }
     keep
+}
+
+/// Equal-width x buckets over the detections' extent.
+struct Columns {
+    x0: f32,
+    width: f32,
+    n: usize,
+}
+
+impl Columns {
+    /// Most buckets used (wide extents get wider buckets).
+    const MAX: usize = 4096;
+    /// Narrowest bucket, in pixels.
+    const MIN_WIDTH: f32 = 16.0;
+
+    fn new(dets: &[Detection]) -> Option<Columns> {
+        let x0 = dets.iter().map(|d| d.bbox.x).fold(f32::INFINITY, f32::min);
+        let x1 = dets
+            .iter()
+            .map(|d| d.bbox.x2())
+            .fold(f32::NEG_INFINITY, f32::max);
+        if !(x0.is_finite() && x1.is_finite()) {
+            return None;
+        }
+        let width = ((x1 - x0) / Self::MAX as f32).max(Self::MIN_WIDTH);
+        let n = (((x1 - x0) / width).floor() as usize + 1).min(Self::MAX);
+        Some(Columns { x0, width, n })
+    }
+
+    /// First and last bucket of the box's closed x range.
+    fn span(&self, b: &BBox) -> (usize, usize) {
+        let at = |x: f32| (((x - self.x0) / self.width).floor().max(0.0) as usize).min(self.n - 1);
+        (at(b.x), at(b.x2()))
+    }
 }
 
 #[cfg(test)]
@@ -136,7 +184,39 @@ mod tests {
         })
     }
 
+    /// Greedy NMS comparing every candidate with every kept box.
+    fn all_pairs(mut dets: Vec<Detection>, cfg: &NmsConfig) -> Vec<Detection> {
+        dets.retain(|d| d.score.is_finite() && d.bbox.is_valid());
+        dets.sort_by(|a, b| b.score.total_cmp(&a.score));
+        let mut keep: Vec<Detection> = Vec::new();
+        for d in dets {
+            if keep.len() >= cfg.max_detections {
+                break;
+            }
+            if !keep.iter().any(|k| cfg.suppresses(&k.bbox, &d.bbox)) {
+                keep.push(d);
+            }
+        }
+        keep
+    }
+
     proptest! {
+        #[test]
+        fn buckets_give_the_all_pairs_result(d in arb_dets(), spread in 1.0f32..400.0) {
+            // Spread the boxes over a wide range so that many buckets are in play.
+            let wide: Vec<Detection> = d
+                .iter()
+                .enumerate()
+                .map(|(i, x)| {
+                    let mut y = *x;
+                    y.bbox.x += (i % 7) as f32 * spread;
+                    y
+                })
+                .collect();
+            let c = NmsConfig::default();
+            prop_assert_eq!(nms(wide.clone(), &c), all_pairs(wide, &c));
+        }
+
         #[test]
         fn output_is_a_subset_of_input(d in arb_dets()) {
             let out = nms(d.clone(), &NmsConfig::default());
