@@ -95,6 +95,20 @@ impl Cascade {
         self.score_of(self.evaluate(x))
     }
 
+    /// [`Self::score`] when it is at least `min_score`, else `None`. A window
+    /// rejected by a stage too early to reach `min_score` costs no logistic.
+    #[inline]
+    pub fn score_at_least<S: FeatureSource + ?Sized>(&self, x: &S, min_score: f32) -> Option<f32> {
+        let e = self.evaluate(x);
+        let last = e.stages_passed.min(self.stages.len().saturating_sub(1));
+        // score_of(e) < last + 1.
+        if last as f32 + 1.0 <= min_score {
+            return None;
+        }
+        let s = self.score_of(e);
+        (s >= min_score).then_some(s)
+    }
+
     /// The lowest score of a window that passes every stage (`n - 0.5`).
     pub fn accept_score(&self) -> f32 {
         self.stages.len().saturating_sub(1) as f32 + 0.5
@@ -195,6 +209,24 @@ mod tests {
         };
         assert!(c.accepts(&y));
         assert_eq!(*y.reads.borrow(), vec![0, 1, 2, 3, 4, 5, 6, 7]);
+    }
+
+    #[test]
+    fn score_at_least_agrees_with_score() {
+        let c = three_stages();
+        let mut samples = vec![[1.0f32; 10], [0.0f32; 10]];
+        for k in 0..8 {
+            let mut v = [1.0f32; 10];
+            v[k] = 0.0;
+            samples.push(v);
+        }
+        for v in &samples {
+            let s = c.score(&v[..]);
+            for min in [0.0, 0.4, 0.99, 1.0, 1.3, 2.0, 2.5, 2.9, 3.0] {
+                let want = (s >= min).then_some(s);
+                assert_eq!(c.score_at_least(&v[..], min), want, "{v:?} at {min}");
+            }
+        }
     }
 
     #[test]

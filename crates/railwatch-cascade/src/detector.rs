@@ -165,10 +165,9 @@ impl CascadeDetector {
                 let table = &table;
                 (0..nx).filter_map(move |cx| {
                     let score = |x: usize, y: usize| self.cascade.score(&table.window(grid, x, y));
-                    let s = score(cx, cy);
-                    if s < min_score {
-                        return None;
-                    }
+                    let s = self
+                        .cascade
+                        .score_at_least(&table.window(grid, cx, cy), min_score)?;
                     if let Some(r) = &self.regressor {
                         let desc = self.window.descriptor(grid, cx, cy);
                         let b = self.window.object_box(level, cx as f32, cy as f32);
