@@ -132,14 +132,16 @@ pub struct DetectorTuning {
     /// Weight of the detector score in the selection objective.
     pub score_weight: f64,
     /// Detections scoring at least this are kept whatever their gaps (`None`: no such rule).
-    #[serde(default)]
+    // Absent rather than `null` when unset: model files refuse `null` (the JSON
+    // of a non-finite number).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keep_score: Option<f32>,
     /// Floors with fewer detections than this are left as they are (all kept).
     #[serde(default)]
     pub min_dets: usize,
     /// A missing post is reported only when its slot's [`crate::hazards::post_evidence`]
     /// is at most this share of its neighbours' (`None`: always reported).
-    #[serde(default)]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub missing_evidence_ratio: Option<f32>,
 }
 
