@@ -2,9 +2,10 @@
 //!
 //! Scoring a pyramid level correlates the weight template with the block
 //! grid: the template is `blocks_h` rows of `blocks_w` blocks; the window at
-//! cell `(cx, cy)` scores `bias + sum_r w_r . grid_row(cy + r)[cx ..]`, where
-//! each term is one dot product of two contiguous slices (`blocks_w *
-//! block_len` values). Windows scoring at least the threshold that are
+//! cell `(cx, cy)` scores `bias + sum_r w_r . grid_row(cy + r)[cx ..]`
+//! (computed for many windows at once by [`crate::template`]; the plain
+//! per-window dot products remain as [`SvmDetector::score_map_per_window`],
+//! the benchmarks' baseline). Windows scoring at least the threshold that are
 //! local maxima of their level's score map become candidates; their
 //! position is refined to sub-cell precision by fitting a parabola through
 //! the score and its two neighbours in x and in y (posts are a few pixels
