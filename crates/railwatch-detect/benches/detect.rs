@@ -88,18 +88,21 @@ fn scoring_and_nms_1080p(bencher: divan::Bencher) {
     bencher.bench(|| det.detect_pyramid(divan::black_box(&pyr)));
 }
 
+/// The model and the HOG grid of a 1080p frame at scale 1.
+fn scale1_grid() -> (SvmDetector, railwatch_detect::HogGrid) {
+    let det = model();
+    let grid = railwatch_detect::HogGrid::compute(&frame(1920, 1080), det.hog());
+    (det, grid)
+}
+
 #[divan::bench]
 fn score_map_vectorised_1080p(bencher: divan::Bencher) {
-    let img = frame(1920, 1080);
-    let det = model();
-    let grid = railwatch_detect::HogGrid::compute(&img, det.hog());
+    let (det, grid) = scale1_grid();
     bencher.bench(|| det.score_map(divan::black_box(&grid)));
 }
 
 #[divan::bench]
 fn score_map_per_window_1080p(bencher: divan::Bencher) {
-    let img = frame(1920, 1080);
-    let det = model();
-    let grid = railwatch_detect::HogGrid::compute(&img, det.hog());
+    let (det, grid) = scale1_grid();
     bencher.bench(|| det.score_map_per_window(divan::black_box(&grid)));
 }

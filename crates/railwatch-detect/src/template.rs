@@ -269,14 +269,19 @@ mod tests {
         s
     }
 
+    /// `n` fixed pseudo-random weights of both signs: `((i * mul) % m - m / 2) * scale`.
+    fn weights(n: usize, mul: usize, m: usize, scale: f32) -> Vec<f32> {
+        (0..n)
+            .map(|i| ((i * mul % m) as f32 - (m / 2) as f32) * scale)
+            .collect()
+    }
+
     #[test]
     fn correlation_equals_per_window_dot_products() {
         let g = grid();
         let l = g.block_len();
         let (bw, bh) = (3, 5);
-        let w: Vec<f32> = (0..bw * bh * l)
-            .map(|i| ((i * 31 % 19) as f32 - 9.0) * 0.03)
-            .collect();
+        let w = weights(bw * bh * l, 31, 19, 0.03);
         let t = Template {
             weights: &w,
             bias: -0.25,
@@ -301,9 +306,7 @@ mod tests {
         let g = grid();
         let l = g.block_len();
         let (bw, bh) = (2, 4);
-        let w: Vec<f32> = (0..bw * bh * l)
-            .map(|i| ((i * 17 % 23) as f32 - 11.0) * 0.02)
-            .collect();
+        let w = weights(bw * bh * l, 17, 23, 0.02);
         let t = Template {
             weights: &w,
             bias: 0.1,
