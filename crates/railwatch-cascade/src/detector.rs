@@ -240,6 +240,17 @@ impl Detector for CascadeDetector {
     fn nms_config(&self) -> &NmsConfig {
         &self.nms
     }
+
+    fn threshold(&self) -> f32 {
+        self.score_threshold
+    }
+
+    fn with_threshold(&self, threshold: f32) -> Box<dyn Detector> {
+        Box::new(CascadeDetector {
+            score_threshold: threshold,
+            ..self.clone()
+        })
+    }
 }
 
 #[cfg(test)]

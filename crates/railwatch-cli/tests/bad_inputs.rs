@@ -496,6 +496,48 @@ fn unwritable_outputs_are_named_before_any_work() {
 }
 
 #[test]
+fn a_lower_score_threshold_reports_more_detections() {
+    // The threshold is the detector's, not a filter on its output: below the
+    // operating threshold it reports windows the default run does not.
+    let dir = tempfile::tempdir().unwrap();
+    let img = dir.path().join("a.png");
+    textured(160, 120, 3).save(&img).unwrap();
+    let model = trained_model();
+    let count = |t: Option<&str>, out: &str| {
+        let out = dir.path().join(out);
+        let mut args = vec![
+            "detect".to_string(),
+            "--model".into(),
+            s(model).into(),
+            "--detector".into(),
+            "svm".into(),
+            "--stages".into(),
+            "detector".into(),
+            "--no-report".into(),
+            s(&img).into(),
+            "--out".into(),
+            s(&out).into(),
+        ];
+        if let Some(t) = t {
+            args.push(format!("--score-threshold={t}"));
+        }
+        let o = run(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("detections.json")).unwrap()).unwrap();
+        v.as_array().unwrap().len()
+    };
+    let default = count(None, "default");
+    let low = count(Some("-3"), "low");
+    let high = count(Some("1000"), "high");
+    assert!(
+        low > default,
+        "{low} detections at -3, {default} at the operating threshold"
+    );
+    assert_eq!(high, 0);
+}
+
+#[test]
 fn score_threshold_out_of_range_is_a_usage_error() {
     let dir = tempfile::tempdir().unwrap();
     let img = dir.path().join("a.png");

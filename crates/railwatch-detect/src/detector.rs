@@ -37,6 +37,14 @@ pub trait Detector: Send + Sync {
     /// The non-maximum suppression [`Self::detect_pyramid`] applies.
     fn nms_config(&self) -> &NmsConfig;
 
+    /// The operating threshold: windows scoring at least this are detections.
+    fn threshold(&self) -> f32;
+
+    /// A copy of this detector operating at `threshold` instead, lower or
+    /// higher than the stored one (early rejection fitted for a higher
+    /// threshold is not used below it).
+    fn with_threshold(&self, threshold: f32) -> Box<dyn Detector>;
+
     /// Detections of `img` with the detector's own pyramid, the same as
     /// [`Self::detect_pyramid`] on [`FeaturePyramid::build`]'s pyramid, but
     /// built one level at a time and each level dropped once scored: peak

@@ -475,6 +475,17 @@ impl Detector for SvmDetector {
     fn nms_config(&self) -> &NmsConfig {
         &self.nms
     }
+
+    fn threshold(&self) -> f32 {
+        self.threshold
+    }
+
+    fn with_threshold(&self, threshold: f32) -> Box<dyn Detector> {
+        Box::new(SvmDetector {
+            threshold,
+            ..self.clone()
+        })
+    }
 }
 
 #[cfg(test)]

@@ -26,7 +26,8 @@ pub struct PipelineOptions {
     pub detector: DetectorKind,
     /// The last stage to run.
     pub last_stage: Stage,
-    /// Keep only detections scoring at least this (default: the detector's operating threshold).
+    /// Run the detector at this threshold instead of its operating one (lower
+    /// reports more, weaker detections; higher fewer).
     pub score_threshold: Option<f32>,
     /// Focal length in pixels, when known.
     pub focal_px: Option<f32>,
@@ -68,6 +69,8 @@ fn ms(t: Instant) -> f64 {
 pub struct Pipeline<'m> {
     model: &'m Model,
     detector: &'m dyn Detector,
+    /// The model's detector at [`PipelineOptions::score_threshold`], when one is set.
+    rethresholded: Option<Box<dyn Detector>>,
     opts: PipelineOptions,
 }
 
@@ -82,11 +85,18 @@ impl<'m> Pipeline<'m> {
         model_path: &Path,
     ) -> Result<Self, ModelError> {
         let detector = model.detector(opts.detector, model_path)?;
+        let rethresholded = opts.score_threshold.map(|t| detector.with_threshold(t));
         Ok(Self {
             model,
             detector,
+            rethresholded,
             opts,
         })
+    }
+
+    /// The detector proposing posts, at the threshold the options ask for.
+    fn detector(&self) -> &dyn Detector {
+        self.rethresholded.as_deref().unwrap_or(self.detector)
     }
 
     /// The options this pipeline runs with.
@@ -137,10 +147,7 @@ impl<'m> Pipeline<'m> {
             height: img.height(),
             ..Default::default()
         };
-        let mut dets = self.detector.detect(img);
-        if let Some(t) = self.opts.score_threshold {
-            dets.retain(|d| d.score >= t);
-        }
+        let mut dets = self.detector().detect(img);
         times.detector_ms = ms(t);
         let t = Instant::now();
         let analysis = match floors {
