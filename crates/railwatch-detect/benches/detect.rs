@@ -70,6 +70,7 @@ fn model() -> SvmDetector {
         cv: Vec::new(),
         early: None,
         regressor: None,
+        components: Vec::new(),
     }
 }
 

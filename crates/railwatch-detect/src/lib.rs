@@ -8,7 +8,8 @@
 //! - [`template`]: a linear template correlated with a block grid, vectorised
 //!   across windows (the SVM's score maps);
 //! - [`detector`]: the [`Detector`] trait both detectors implement;
-//! - [`mining`]: positive, random negative and hard negative training windows.
+//! - [`mining`]: positive, random negative and hard negative training windows;
+//! - [`mixture`]: which template of a mixture SVM learns which post (by view).
 //!
 //! The boosted cascade lives in `railwatch-cascade` and builds on these.
 
@@ -16,6 +17,7 @@ pub mod detector;
 pub mod error;
 pub mod hog;
 pub mod mining;
+pub mod mixture;
 pub mod nms;
 pub mod pyramid;
 pub mod regress;
@@ -34,6 +36,6 @@ pub use mining::{SampleConfig, WindowSamples};
 pub use nms::{nms, NmsConfig};
 pub use pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
 pub use regress::{fit_box_regressor, BoxRegressor, RegressConfig};
-pub use svm_detector::{CvScore, SvmDetector};
+pub use svm_detector::{CvScore, SvmComponent, SvmDetector};
 pub use train::{train_svm, SvmTrainConfig, TrainReport};
 pub use window::{WindowPos, WindowShape};

@@ -21,6 +21,14 @@
 //! a window that is rejected scores `-inf` in the score map. Detection at a
 //! threshold below the operating one scores every window in full.
 //!
+//! A detector may hold a *mixture* of templates ([`SvmDetector::components`]
+//! besides the main one; Felzenszwalb et al.'s root mixtures): a window
+//! scores the largest of its templates' scores. Training gives each template
+//! the posts of one view (flat rails, or rails slanting one way or the other
+//! on a side facade, see [`crate::mixture`]); every template is correlated
+//! with the same HOG grid, each with its own early-rejection table, so a
+//! mixture of `k` templates costs about `k` times the scoring of one.
+//!
 //! Training lives in [`crate::train`].
 
 use railwatch_core::{BBox, Detection, DetectorKind};
@@ -80,6 +88,29 @@ pub struct SvmDetector {
     /// when present it replaces the sub-cell refinement.
     #[serde(default)]
     pub regressor: Option<BoxRegressor>,
+    /// Further templates of a mixture (the main one is `weights`, `bias`,
+    /// `early`); a window scores the largest of all. Empty for one template.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub components: Vec<SvmComponent>,
+}
+
+/// One further template of a mixture [`SvmDetector`]. Stored in model files.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SvmComponent {
+    /// Template, laid out as the window descriptor.
+    pub weights: Vec<f32>,
+    pub bias: f32,
+    /// This template's early-rejection table (see [`EarlyReject`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub early: Option<EarlyReject>,
+}
+
+/// A template of an [`SvmDetector`], borrowed.
+#[derive(Debug, Clone, Copy)]
+struct TemplateRef<'a> {
+    weights: &'a [f32],
+    bias: f32,
+    early: Option<&'a EarlyReject>,
 }
 
 /// Early-rejection table of an [`SvmDetector`]: the template's block rows in
@@ -160,20 +191,33 @@ impl SvmDetector {
                 )));
             }
         }
-        if let Some(e) = &self.early {
-            let bh = self.window.blocks_h(&self.hog);
-            let mut seen = vec![false; bh];
-            let perm = e.order.len() == bh
-                && e.order
-                    .iter()
-                    .all(|&r| r < bh && !std::mem::replace(&mut seen[r], true));
-            if !perm
-                || e.thresholds.len() + 1 != bh.max(1)
-                || e.thresholds.iter().any(|t| t.is_nan())
-            {
+        let bh = self.window.blocks_h(&self.hog);
+        for (k, t) in self.templates().enumerate() {
+            if t.weights.len() != want {
                 return Err(DetectError::InvalidModel(format!(
-                    "early-rejection table does not fit a window of {bh} block rows"
+                    "template {k} has {} weights, the window descriptor has {want}",
+                    t.weights.len()
                 )));
+            }
+            if !t.weights.iter().all(|w| w.is_finite()) || !t.bias.is_finite() {
+                return Err(DetectError::InvalidModel(format!(
+                    "template {k} has a non-finite weight or bias"
+                )));
+            }
+            if let Some(e) = t.early {
+                let mut seen = vec![false; bh];
+                let perm = e.order.len() == bh
+                    && e.order
+                        .iter()
+                        .all(|&r| r < bh && !std::mem::replace(&mut seen[r], true));
+                if !perm
+                    || e.thresholds.len() + 1 != bh.max(1)
+                    || e.thresholds.iter().any(|t| t.is_nan())
+                {
+                    return Err(DetectError::InvalidModel(format!(
+                        "early-rejection table of template {k} does not fit a window of {bh} block rows"
+                    )));
+                }
             }
         }
         if !self.weights.iter().all(|w| w.is_finite())
@@ -189,24 +233,55 @@ impl SvmDetector {
 
     /// `w.x + b` of the window at cell `(cx, cy)` of `grid` (must fit, see
     /// [`WindowShape::positions`]).
+    /// With a mixture, the largest score of its templates.
     pub fn score_window(&self, grid: &HogGrid, cx: usize, cy: usize) -> f32 {
         let p = grid.params();
         let bw = self.window.blocks_w(p);
         let run = bw * p.block_len();
-        let mut s = self.bias;
-        for r in 0..self.window.blocks_h(p) {
-            s += dot(
-                &self.weights[r * run..(r + 1) * run],
-                grid.block_run(cx, cy + r, bw),
-            );
-        }
-        s
+        self.templates()
+            .map(|t| {
+                let mut s = t.bias;
+                for r in 0..self.window.blocks_h(p) {
+                    s += dot(
+                        &t.weights[r * run..(r + 1) * run],
+                        grid.block_run(cx, cy + r, bw),
+                    );
+                }
+                s
+            })
+            .fold(f32::NEG_INFINITY, f32::max)
+    }
+
+    /// The main template, then the further components of a mixture.
+    fn templates(&self) -> impl Iterator<Item = TemplateRef<'_>> {
+        std::iter::once(TemplateRef {
+            weights: &self.weights,
+            bias: self.bias,
+            early: self.early.as_ref(),
+        })
+        .chain(self.components.iter().map(|c| TemplateRef {
+            weights: &c.weights,
+            bias: c.bias,
+            early: c.early.as_ref(),
+        }))
+    }
+
+    /// True when every template has the window descriptor's length.
+    fn templates_fit(&self) -> bool {
+        let want = self.window.descriptor_len(&self.hog);
+        self.templates().all(|t| t.weights.len() == want)
+    }
+
+    /// Number of templates (1 without a mixture).
+    pub fn template_count(&self) -> usize {
+        1 + self.components.len()
     }
 
     /// The score map of one grid: every window position, in parallel over rows
-    /// (see [`crate::template`]).
+    /// (see [`crate::template`]). With a mixture, the largest score of the
+    /// templates at each position.
     pub fn score_map(&self, grid: &HogGrid) -> ScoreMap {
-        self.correlate(grid, None)
+        self.correlate_all(grid, |_| None)
     }
 
     /// [`Self::score_map`] computed the plain way, one dot product per window
@@ -221,37 +296,61 @@ impl SvmDetector {
                 scores: Vec::new(),
             };
         }
-        let mut scores = vec![self.bias; nx * ny];
+        let mut scores = vec![f32::NEG_INFINITY; nx * ny];
         let p = grid.params();
         let l = p.block_len();
         let run = self.window.blocks_w(p) * l;
         let bh = self.window.blocks_h(p);
-        scores.par_chunks_mut(nx).enumerate().for_each(|(cy, row)| {
-            for r in 0..bh {
-                let wr = &self.weights[r * run..(r + 1) * run];
-                let g = grid.block_row(cy + r);
-                for (cx, s) in row.iter_mut().enumerate() {
-                    *s += dot(wr, &g[cx * l..cx * l + run]);
+        for t in self.templates() {
+            scores.par_chunks_mut(nx).enumerate().for_each(|(cy, row)| {
+                let mut acc = vec![t.bias; nx];
+                for r in 0..bh {
+                    let wr = &t.weights[r * run..(r + 1) * run];
+                    let g = grid.block_row(cy + r);
+                    for (cx, s) in acc.iter_mut().enumerate() {
+                        *s += dot(wr, &g[cx * l..cx * l + run]);
+                    }
                 }
-            }
-        });
+                for (s, a) in row.iter_mut().zip(acc) {
+                    *s = s.max(a);
+                }
+            });
+        }
         ScoreMap { nx, ny, scores }
     }
 
-    /// The early-rejection table to use at `threshold`, if any applies.
-    fn early_for(&self, threshold: f32) -> Option<&EarlyReject> {
-        self.early.as_ref().filter(|e| {
+    /// The early-rejection table of template `t` to use at `threshold`, if any applies.
+    fn early_of<'a>(&self, t: &TemplateRef<'a>, threshold: f32) -> Option<&'a EarlyReject> {
+        t.early.filter(|e| {
             threshold >= e.for_threshold && e.order.len() == self.window.blocks_h(&self.hog)
         })
     }
 
     /// [`Self::score_map`] with early rejection: windows rejected by `early`
-    /// score `-inf`; the others get their full score.
+    /// (the main template's table; further templates of a mixture use their
+    /// own) score `-inf`; the others get their full score.
     pub fn score_map_early(&self, grid: &HogGrid, early: &EarlyReject) -> ScoreMap {
-        self.correlate(grid, Some(early))
+        let own: Vec<Option<&EarlyReject>> = self.templates().map(|t| t.early).collect();
+        self.correlate_all(grid, |k| if k == 0 { Some(early) } else { own[k] })
     }
 
-    fn correlate(&self, grid: &HogGrid, early: Option<&EarlyReject>) -> ScoreMap {
+    /// Scores at `threshold`: each template with its early-rejection table
+    /// when the table applies at that threshold.
+    fn score_map_at(&self, grid: &HogGrid, threshold: f32) -> ScoreMap {
+        let tables: Vec<Option<&EarlyReject>> = self
+            .templates()
+            .map(|t| self.early_of(&t, threshold))
+            .collect();
+        self.correlate_all(grid, |k| tables[k])
+    }
+
+    /// Correlates every template with `grid` (template `k` with early
+    /// rejection table `early(k)`) and keeps the largest score per window.
+    fn correlate_all<'e>(
+        &self,
+        grid: &HogGrid,
+        early: impl Fn(usize) -> Option<&'e EarlyReject>,
+    ) -> ScoreMap {
         let empty = ScoreMap {
             nx: 0,
             ny: 0,
@@ -261,22 +360,34 @@ impl SvmDetector {
         if p != &self.hog || self.window.positions(grid).0 == 0 {
             return empty;
         }
-        let t = Template {
-            weights: &self.weights,
-            bias: self.bias,
-            blocks_w: self.window.blocks_w(p),
-            blocks_h: self.window.blocks_h(p),
-            block_len: p.block_len(),
-        };
-        let reject = early.map(|e| Rejection {
-            order: &e.order,
-            thresholds: &e.thresholds,
-        });
-        let (nx, ny, scores) = correlate(&PlanarGrid::new(grid), &t, reject.as_ref());
-        if nx * ny == 0 {
-            return empty;
+        let planar = PlanarGrid::new(grid);
+        let mut out: Option<ScoreMap> = None;
+        for (k, tr) in self.templates().enumerate() {
+            let t = Template {
+                weights: tr.weights,
+                bias: tr.bias,
+                blocks_w: self.window.blocks_w(p),
+                blocks_h: self.window.blocks_h(p),
+                block_len: p.block_len(),
+            };
+            let reject = early(k).map(|e| Rejection {
+                order: &e.order,
+                thresholds: &e.thresholds,
+            });
+            let (nx, ny, scores) = correlate(&planar, &t, reject.as_ref());
+            if nx * ny == 0 {
+                return empty;
+            }
+            match &mut out {
+                None => out = Some(ScoreMap { nx, ny, scores }),
+                Some(m) => {
+                    for (a, b) in m.scores.iter_mut().zip(scores) {
+                        *a = a.max(b);
+                    }
+                }
+            }
         }
-        ScoreMap { nx, ny, scores }
+        out.unwrap_or(empty)
     }
 
     /// Fits the early-rejection table for the current weights and operating
@@ -302,30 +413,60 @@ impl SvmDetector {
         positives: impl Iterator<Item = &'a [f32]>,
         loss: f32,
     ) -> Option<EarlyReject> {
+        let main = TemplateRef {
+            weights: &self.weights,
+            bias: self.bias,
+            early: None,
+        };
+        self.fit_template_early(&main, positives, loss)
+    }
+
+    /// Fits every template's early-rejection table (the main one's and each
+    /// mixture component's) with [`Self::fit_early_reject_with`]'s rule. A
+    /// training positive scoring at least the threshold under some template
+    /// is kept by that template's table, so none is lost to the mixture.
+    pub fn fit_all_early_reject(&mut self, positives: &[&[f32]], loss: f32) {
+        self.early = self.fit_early_reject_with(positives.iter().copied(), loss);
+        let tables: Vec<Option<EarlyReject>> = self
+            .components
+            .iter()
+            .map(|c| {
+                let t = TemplateRef {
+                    weights: &c.weights,
+                    bias: c.bias,
+                    early: None,
+                };
+                self.fit_template_early(&t, positives.iter().copied(), loss)
+            })
+            .collect();
+        for (c, e) in self.components.iter_mut().zip(tables) {
+            c.early = e;
+        }
+    }
+
+    fn fit_template_early<'a>(
+        &self,
+        t: &TemplateRef<'_>,
+        positives: impl Iterator<Item = &'a [f32]>,
+        loss: f32,
+    ) -> Option<EarlyReject> {
         let p = &self.hog;
         let bh = self.window.blocks_h(p);
         let run = self.window.blocks_w(p) * p.block_len();
-        if bh == 0 || self.weights.len() != bh * run {
+        if bh == 0 || t.weights.len() != bh * run {
             return None;
         }
-        let norm = |r: usize| {
-            dot(
-                &self.weights[r * run..(r + 1) * run],
-                &self.weights[r * run..(r + 1) * run],
-            )
-        };
+        let w = t.weights;
+        let norm = |r: usize| dot(&w[r * run..(r + 1) * run], &w[r * run..(r + 1) * run]);
         let mut order: Vec<usize> = (0..bh).collect();
         order.sort_by(|&a, &b| norm(b).total_cmp(&norm(a)));
         // Partial sums of every positive above the operating threshold.
         let mut partials: Vec<Vec<f32>> = Vec::new();
         for d in positives.filter(|d| d.len() == bh * run) {
-            let mut s = self.bias;
+            let mut s = t.bias;
             let mut row = Vec::with_capacity(bh);
             for &r in &order {
-                s += dot(
-                    &self.weights[r * run..(r + 1) * run],
-                    &d[r * run..(r + 1) * run],
-                );
+                s += dot(&w[r * run..(r + 1) * run], &d[r * run..(r + 1) * run]);
                 row.push(s);
             }
             // Detection sums in another order: a window scoring exactly the
@@ -356,10 +497,7 @@ impl SvmDetector {
 
     /// Detections of one level scoring at least `threshold` (before NMS).
     pub fn level_candidates(&self, level: &PyramidLevel, threshold: f32) -> Vec<Detection> {
-        let map = match self.early_for(threshold) {
-            Some(e) => self.score_map_early(&level.grid, e),
-            None => self.score_map(&level.grid),
-        };
+        let map = self.score_map_at(&level.grid, threshold);
         // A rejected neighbour (-inf) is scored in full for the sub-cell fit.
         let full = |cx: usize, cy: usize| {
             let v = map.at(cx, cy);
@@ -402,7 +540,7 @@ impl SvmDetector {
     /// Detections of the whole pyramid at `threshold` instead of the stored
     /// operating threshold, after NMS (used for threshold selection).
     pub fn detect_with_threshold(&self, pyr: &FeaturePyramid, threshold: f32) -> Vec<Detection> {
-        if pyr.hog != self.hog || self.weights.len() != self.window.descriptor_len(&self.hog) {
+        if pyr.hog != self.hog || !self.templates_fit() {
             return Vec::new();
         }
         let cands: Vec<Detection> = pyr
@@ -464,9 +602,7 @@ impl Detector for SvmDetector {
     }
 
     fn level_detections(&self, level: &PyramidLevel) -> Vec<Detection> {
-        if level.grid.params() != &self.hog
-            || self.weights.len() != self.window.descriptor_len(&self.hog)
-        {
+        if level.grid.params() != &self.hog || !self.templates_fit() {
             return Vec::new();
         }
         self.level_candidates(level, self.threshold)
@@ -512,6 +648,7 @@ mod tests {
             cv: Vec::new(),
             early: None,
             regressor: None,
+            components: Vec::new(),
         }
     }
 
@@ -646,6 +783,103 @@ mod tests {
             order: vec![0, 0, 1, 2, 3],
             thresholds: vec![0.0; 4],
             for_threshold: 0.0,
+        });
+        assert!(matches!(m.validate(), Err(DetectError::InvalidModel(_))));
+    }
+
+    #[test]
+    fn a_mixture_scores_the_best_of_its_templates_and_early_rejection_keeps_its_positives() {
+        let img = RgbImage::from_fn(96, 80, |x, y| {
+            Rgb([
+                ((x * 7) ^ (y * 11)) as u8,
+                ((x + 2 * y) * 5) as u8,
+                (x * y % 200) as u8,
+            ])
+        });
+        let hog = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let w = WindowShape::default();
+        let n = w.descriptor_len(&hog);
+        let wa: Vec<f32> = (0..n)
+            .map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.05)
+            .collect();
+        let wb: Vec<f32> = (0..n).map(|i| ((i * 17 % 7) as f32 - 3.0) * 0.07).collect();
+        let g = HogGrid::compute(&img, &hog);
+        let a = model(hog, w, wa.clone());
+        let mut b = model(hog, w, wb.clone());
+        // Bias b so that each template wins about half of the windows.
+        let (ra, rb) = (a.score_map(&g), b.score_map(&g));
+        let mut d: Vec<f32> = ra
+            .scores
+            .iter()
+            .zip(&rb.scores)
+            .map(|(x, y)| x - y)
+            .collect();
+        d.sort_by(f32::total_cmp);
+        b.bias += d[d.len() / 2];
+        let mut mix = model(hog, w, wa);
+        mix.components.push(SvmComponent {
+            weights: wb,
+            bias: b.bias,
+            early: None,
+        });
+        mix.validate().unwrap();
+        assert_eq!(mix.template_count(), 2);
+        let (ma, mb, mm) = (a.score_map(&g), b.score_map(&g), mix.score_map(&g));
+        let plain = mix.score_map_per_window(&g);
+        let mut from_b = 0;
+        for i in 0..mm.scores.len() {
+            let want = ma.scores[i].max(mb.scores[i]);
+            assert!((mm.scores[i] - want).abs() < 1e-4);
+            assert!((plain.scores[i] - want).abs() < 1e-4);
+            from_b += usize::from(mb.scores[i] > ma.scores[i]);
+        }
+        assert!(
+            from_b > 0 && from_b < mm.scores.len(),
+            "one template wins everywhere"
+        );
+        let (cx, cy) = (2, 3);
+        assert!((mix.score_window(&g, cx, cy) - mm.at(cx, cy)).abs() < 1e-4);
+
+        // Early rejection fitted on the windows above the threshold keeps them all.
+        let mut sorted = mm.scores.clone();
+        sorted.sort_by(f32::total_cmp);
+        let i = sorted.len() * 8 / 10;
+        mix.threshold = 0.5 * (sorted[i - 1] + sorted[i]);
+        let pos: Vec<Vec<f32>> = (0..mm.ny)
+            .flat_map(|cy| (0..mm.nx).map(move |cx| (cx, cy)))
+            .filter(|&(cx, cy)| mm.at(cx, cy) >= mix.threshold)
+            .map(|(cx, cy)| w.descriptor(&g, cx, cy))
+            .collect();
+        let rows: Vec<&[f32]> = pos.iter().map(|v| v.as_slice()).collect();
+        mix.fit_all_early_reject(&rows, 0.0);
+        assert!(mix.early.is_some() && mix.components[0].early.is_some());
+        mix.validate().unwrap();
+        let fast = mix.score_map_at(&g, mix.threshold);
+        let mut rejected = 0;
+        for (full, fast) in mm.scores.iter().zip(&fast.scores) {
+            if *full >= mix.threshold {
+                assert!(
+                    (full - fast).abs() < 1e-4,
+                    "positive lost: {full} vs {fast}"
+                );
+            }
+            rejected += usize::from(*fast == f32::NEG_INFINITY);
+        }
+        assert!(rejected > 0, "nothing was rejected early");
+    }
+
+    #[test]
+    fn validate_rejects_a_component_of_the_wrong_length() {
+        let hog = HogParams::default();
+        let w = WindowShape::default();
+        let mut m = model(hog, w, vec![0.1; w.descriptor_len(&hog)]);
+        m.components.push(SvmComponent {
+            weights: vec![0.1; 5],
+            bias: 0.0,
+            early: None,
         });
         assert!(matches!(m.validate(), Err(DetectError::InvalidModel(_))));
     }

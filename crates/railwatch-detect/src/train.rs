@@ -4,7 +4,10 @@
 //! 1. chooses the window from the training boxes (median aspect, fixed
 //!    height in cells) unless given, and the pyramid scales from the post
 //!    heights (so every post fills the window's object box at some level);
-//! 2. cuts aligned positives (plus mirrors and jitter) and random negatives;
+//! 2. cuts aligned positives (plus mirrors and jitter) and random negatives,
+//!    and splits the positives by view into [`SvmTrainConfig::components`]
+//!    groups (see [`crate::mixture`]), one template each; every template is
+//!    trained against all negatives and a window scores the best template;
 //! 3. mines hard negatives on all training images with the middle C of the
 //!    grid, round after round, until a round brings fewer than
 //!    [`SvmTrainConfig::mining_stop_fraction`] new ones (or the round limit);
@@ -28,12 +31,13 @@ use crate::hog::HogParams;
 use crate::mining::{
     mine_hard_negatives, positive_samples, random_negatives, SampleConfig, WindowSamples,
 };
+use crate::mixture::{assign_by_slant, slant};
 use crate::nms::NmsConfig;
 use crate::pyramid::{FeaturePyramid, PyramidConfig};
 use crate::regress::{fit_box_regressor, BoxRegressor, RegressConfig};
 use crate::rng::SplitMix64;
 use crate::svm::{train, LinearModel, SvmParams};
-use crate::svm_detector::{CvScore, SvmDetector};
+use crate::svm_detector::{CvScore, SvmComponent, SvmDetector};
 use crate::window::{WindowPos, WindowShape};
 
 /// Everything [`train_svm`] can be told.
@@ -82,6 +86,13 @@ pub struct SvmTrainConfig {
     /// Share of the training positives above the operating threshold that
     /// early rejection may lose (see [`SvmDetector::fit_early_reject_with`]).
     pub early_loss: f32,
+    /// Templates of the mixture (1: a single template). The positives are
+    /// split by view into this many equal groups (see [`crate::mixture`]);
+    /// fewer are trained when a group would hold fewer than
+    /// [`Self::min_component_positives`].
+    pub components: usize,
+    /// Smallest number of positive windows a mixture component is trained on.
+    pub min_component_positives: usize,
 }
 
 impl Default for SvmTrainConfig {
@@ -111,6 +122,8 @@ impl Default for SvmTrainConfig {
             svm: SvmParams::default(),
             // C = 0.003, the smallest value of the earlier grid 0.003..0.1, won every
             // cross-validation on synthetic scenes: the grid now reaches lower.
+            // (A mixture of three templates chose 0.01; a grid shifted to
+            // 0.001..0.03 mined with C = 0.01 and lost 0.016 test F1.)
             c_grid: vec![0.0003, 0.001, 0.003, 0.01],
             folds: 3,
             mining_rounds: 3,
@@ -127,6 +140,14 @@ impl Default for SvmTrainConfig {
             // positives it gives up are the jittered ones, which stand for the
             // misaligned windows detection actually sees.
             early_loss: 0.0,
+            // One template. Measured on 30 synthetic 1080p training scenes
+            // (README, detector figures): three templates by view raised
+            // held-out strict F1 from 0.506 to 0.521 (default style) and 0.376
+            // to 0.384 (hard style) at 1.9x the detector time; a latent step
+            // (each positive moved to its best template, retrained) lowered it
+            // to about 0.47 / 0.34.
+            components: 1,
+            min_component_positives: 200,
         }
     }
 }
@@ -160,8 +181,11 @@ pub struct TrainReport {
     pub cv: Vec<CvScore>,
     pub chosen_c: f32,
     pub threshold: f32,
-    /// Solver passes of the final model.
+    /// Solver passes of the final model (the most of its templates).
     pub final_passes: usize,
+    /// Positive windows per template of the mixture (one entry for a single template).
+    #[serde(default)]
+    pub component_positives: Vec<usize>,
 }
 
 /// Trains a linear-SVM detector on `images` (see the module documentation).
@@ -227,6 +251,14 @@ pub fn train_svm(
             usable.len()
         )));
     }
+    let parts = split_by_view(&pos, &hog, cfg);
+    if parts.len() > 1 {
+        progress.message(&format!(
+            "{} templates by view, positives {:?}",
+            parts.len(),
+            parts.iter().map(WindowSamples::len).collect::<Vec<_>>()
+        ));
+    }
     progress.start("random negatives", images.len() as u64);
     let neg_parts: Vec<WindowSamples> = images
         .par_iter()
@@ -254,7 +286,7 @@ pub fn train_svm(
     let mut seen: HashSet<(usize, WindowPos)> = HashSet::new();
     let mut rounds = Vec::new();
     for round in 0..cfg.mining_rounds {
-        let m = fit(&pos, &neg, &params_for(c_mid));
+        let m = fit(&parts, &neg, &params_for(c_mid));
         let det = assemble(&hog, &window, &pyramid, cfg, &m, params_for(c_mid), 0.0);
         progress.start(
             &format!("hard negatives, round {}", round + 1),
@@ -305,7 +337,7 @@ pub fn train_svm(
     // Cross-validation over C, folds by image.
     let cv = cross_validate(
         images,
-        &pos,
+        &parts,
         &neg,
         &grid,
         cfg,
@@ -332,11 +364,12 @@ pub fn train_svm(
 
     // Final model.
     let params = params_for(best.c);
-    let m = fit(&pos, &neg, &params);
+    let m = fit(&parts, &neg, &params);
     let mut det = assemble(&hog, &window, &pyramid, cfg, &m, params, best.threshold);
     det.cv = cv.clone();
     det.regressor = regressor;
-    det.early = det.fit_early_reject_with((0..pos.len()).map(|i| pos.row(i)), cfg.early_loss);
+    let rows: Vec<&[f32]> = (0..pos.len()).map(|i| pos.row(i)).collect();
+    det.fit_all_early_reject(&rows, cfg.early_loss);
     det.validate()?;
     let report = TrainReport {
         images: images.len(),
@@ -351,7 +384,8 @@ pub fn train_svm(
         cv,
         chosen_c: best.c,
         threshold: best.threshold,
-        final_passes: m.passes,
+        final_passes: m.iter().map(|m| m.passes).max().unwrap_or(0),
+        component_positives: parts.iter().map(WindowSamples::len).collect(),
     };
     Ok((det, report))
 }
@@ -398,14 +432,37 @@ fn derived_pyramid(
     p
 }
 
-/// Trains on positives and negatives.
-fn fit(pos: &WindowSamples, neg: &WindowSamples, p: &SvmParams) -> LinearModel {
-    let mut rows = Vec::with_capacity(pos.data.len() + neg.data.len());
-    rows.extend_from_slice(&pos.data);
-    rows.extend_from_slice(&neg.data);
-    let mut labels = vec![true; pos.len()];
-    labels.resize(pos.len() + neg.len(), false);
-    train(&rows, pos.dim, &labels, p)
+/// The positives split into mixture components by view (see
+/// [`crate::mixture`]): `cfg.components` groups, or as many as keep
+/// [`SvmTrainConfig::min_component_positives`] in each (at least one).
+fn split_by_view(pos: &WindowSamples, hog: &HogParams, cfg: &SvmTrainConfig) -> Vec<WindowSamples> {
+    let per = cfg.min_component_positives.max(1);
+    let k = cfg.components.clamp(1, (pos.len() / per).max(1));
+    let slants: Vec<f32> = (0..pos.len())
+        .map(|i| slant(pos.row(i), hog.bins, hog.signed))
+        .collect();
+    let assign = assign_by_slant(&slants, k);
+    let mut parts = vec![WindowSamples::new(pos.dim); k];
+    for (i, &c) in assign.iter().enumerate() {
+        parts[c].push(pos.row(i), pos.image[i]);
+    }
+    parts
+}
+
+/// Trains one template per group of positives, each against all negatives
+/// (in parallel).
+fn fit(parts: &[WindowSamples], neg: &WindowSamples, p: &SvmParams) -> Vec<LinearModel> {
+    parts
+        .par_iter()
+        .map(|pos| {
+            let mut rows = Vec::with_capacity(pos.data.len() + neg.data.len());
+            rows.extend_from_slice(&pos.data);
+            rows.extend_from_slice(&neg.data);
+            let mut labels = vec![true; pos.len()];
+            labels.resize(pos.len() + neg.len(), false);
+            train(&rows, neg.dim, &labels, p)
+        })
+        .collect()
 }
 
 fn assemble(
@@ -413,7 +470,7 @@ fn assemble(
     window: &WindowShape,
     pyramid: &PyramidConfig,
     cfg: &SvmTrainConfig,
-    m: &LinearModel,
+    m: &[LinearModel],
     svm: SvmParams,
     threshold: f32,
 ) -> SvmDetector {
@@ -421,8 +478,8 @@ fn assemble(
         hog: *hog,
         window: *window,
         pyramid: *pyramid,
-        weights: m.weights.clone(),
-        bias: m.bias,
+        weights: m[0].weights.clone(),
+        bias: m[0].bias,
         threshold,
         nms: cfg.nms,
         subcell: true,
@@ -431,6 +488,14 @@ fn assemble(
         cv: Vec::new(),
         early: None,
         regressor: None,
+        components: m[1..]
+            .iter()
+            .map(|m| SvmComponent {
+                weights: m.weights.clone(),
+                bias: m.bias,
+                early: None,
+            })
+            .collect(),
     }
 }
 
@@ -445,7 +510,7 @@ struct Geometry<'a> {
 /// Strict-F1 cross-validation of every C in `grid`.
 fn cross_validate(
     images: &[LabelledImage],
-    pos: &WindowSamples,
+    parts: &[WindowSamples],
     neg: &WindowSamples,
     grid: &[f32],
     cfg: &SvmTrainConfig,
@@ -471,7 +536,10 @@ fn cross_validate(
     let models: Vec<SvmDetector> = jobs
         .par_iter()
         .map(|&(f, c)| {
-            let p = pos.filter_images(|i| !held_out(f, i));
+            let p: Vec<WindowSamples> = parts
+                .iter()
+                .map(|pos| pos.filter_images(|i| !held_out(f, i)))
+                .collect();
             let q = neg.filter_images(|i| !held_out(f, i));
             let params = SvmParams {
                 c: grid[c],
@@ -597,6 +665,45 @@ mod tests {
         // Deterministic.
         let (det2, _) = train_svm(&train, &cfg, &NoProgress).unwrap();
         assert_eq!(det, det2);
+    }
+
+    #[test]
+    fn a_mixture_trains_one_template_per_view_group_and_finds_bars() {
+        let train: Vec<LabelledImage> = (0..6).map(|s| scene(s, 240, 160)).collect();
+        let cfg = SvmTrainConfig {
+            c_grid: vec![0.01, 0.1],
+            window_cells_h: 6,
+            window_context: 1.0,
+            mining_rounds: 1,
+            scales_per_octave: 2,
+            components: 3,
+            min_component_positives: 20,
+            ..SvmTrainConfig::default()
+        };
+        let (det, rep) = train_svm(&train, &cfg, &NoProgress).unwrap();
+        det.validate().unwrap();
+        assert_eq!(det.template_count(), 3);
+        assert_eq!(rep.component_positives.len(), 3);
+        assert_eq!(rep.component_positives.iter().sum::<usize>(), rep.positives);
+        assert!(det.components.iter().all(|c| c.weights != det.weights));
+        let test = scene(99, 240, 160);
+        let dets = det.detect(&test.image);
+        let m = evaluate(
+            &[ImageEval {
+                gt: test.posts.clone(),
+                ignored: vec![],
+                dets: dets.iter().map(|d| (d.bbox, d.score)).collect(),
+            }],
+            0.5,
+        );
+        assert!(m.strict.f1 > 0.6, "{:?} / report {rep:?}", m.strict);
+        // Too few positives for three groups of the minimum size: one template.
+        let one = SvmTrainConfig {
+            min_component_positives: rep.positives,
+            ..cfg
+        };
+        let (det1, _) = train_svm(&train, &one, &NoProgress).unwrap();
+        assert_eq!(det1.template_count(), 1);
     }
 
     #[test]

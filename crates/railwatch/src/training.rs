@@ -33,6 +33,8 @@ pub struct TrainOptions {
     pub folds: usize,
     /// Seed of every random choice.
     pub seed: u64,
+    /// Templates of the SVM's mixture by view (1: a single template).
+    pub svm_components: usize,
     /// Camera focal length in pixels, when known.
     pub focal_px: Option<f32>,
     /// Image decoding limits.
@@ -45,6 +47,7 @@ impl Default for TrainOptions {
             detectors: vec![DetectorKind::Cascade, DetectorKind::Svm],
             folds: 3,
             seed: 1,
+            svm_components: railwatch_detect::SvmTrainConfig::default().components,
             focal_px: None,
             limits: DecodeLimits::default(),
         }
@@ -184,6 +187,7 @@ pub fn train(
         let t = Instant::now();
         let mut cfg = railwatch_detect::SvmTrainConfig {
             folds: opts.folds,
+            components: opts.svm_components,
             ..Default::default()
         };
         cfg.samples.seed = opts.seed;

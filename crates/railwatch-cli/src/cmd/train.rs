@@ -11,6 +11,12 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
     if a.folds < 2 {
         usage!("--folds must be at least 2, got {}", a.folds);
     }
+    if !(1..=8).contains(&a.svm_components) {
+        usage!(
+            "--svm-components must be between 1 and 8, got {}",
+            a.svm_components
+        );
+    }
     if let Some(f) = a.focal_px {
         if !(f > 0.0 && f.is_finite()) {
             usage!("--focal-px must be positive, got {f}");
@@ -35,6 +41,7 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         detectors,
         folds: a.folds,
         seed: a.seed,
+        svm_components: a.svm_components,
         focal_px: a.focal_px,
         ..Default::default()
     };
