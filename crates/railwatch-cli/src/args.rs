@@ -261,6 +261,15 @@ pub struct EvalArgs {
     /// Print one JSON object (or a list of rows with --model) instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// With --detections: also print the strict recall by ground-truth box height between
+    /// these edges in pixels (comma-separated, increasing), e.g. 0,30,40,60,1e9
+    #[arg(
+        long,
+        value_name = "EDGES",
+        value_delimiter = ',',
+        requires = "detections"
+    )]
+    pub by_height: Option<Vec<f32>>,
 }
 
 #[derive(Args, Debug)]

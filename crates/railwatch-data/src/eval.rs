@@ -152,6 +152,11 @@ fn strict_hit(a: &BBox, b: &BBox, iou: f32) -> bool {
 
 /// Strict matching of one image: `(rank key, outcome)` per detection, in rank order.
 fn match_strict(img: &ImageEval, iou: f32) -> Vec<(f32, Outcome)> {
+    match_strict_gt(img, iou).0
+}
+
+/// [`match_strict`], also saying which ground-truth boxes were matched.
+fn match_strict_gt(img: &ImageEval, iou: f32) -> (Vec<(f32, Outcome)>, Vec<bool>) {
     let mut order: Vec<usize> = (0..img.dets.len()).collect();
     // Stable sort: equal scores keep input order, so ties are deterministic.
     order.sort_by(|&a, &b| rank_key(img.dets[b].1).total_cmp(&rank_key(img.dets[a].1)));
@@ -179,7 +184,62 @@ fn match_strict(img: &ImageEval, iou: f32) -> Vec<(f32, Outcome)> {
         };
         out.push((rank_key(score), outcome));
     }
-    out
+    (out, taken)
+}
+
+/// Strict recall of the ground-truth boxes whose height lies in `[min_h, max_h)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct HeightBin {
+    pub min_h: f32,
+    pub max_h: f32,
+    /// Ground-truth boxes of this height.
+    pub n_gt: usize,
+    /// Of those, matched one-to-one at the IoU threshold.
+    pub tp: usize,
+    pub recall: f64,
+}
+
+/// Strict recall by ground-truth box height: one bin per interval between
+/// consecutive `edges` (sorted; heights outside the first and last edge are
+/// not counted), with the same one-to-one matching as [`evaluate`]. Small
+/// objects are where sliding-window detectors lose most; this says how much.
+///
+/// ```
+/// use railwatch_core::BBox;
+/// use railwatch_data::eval::{recall_by_height, ImageEval};
+/// let img = ImageEval {
+///     gt: vec![BBox::new(0.0, 0.0, 4.0, 20.0), BBox::new(50.0, 0.0, 10.0, 60.0)],
+///     ignored: vec![],
+///     dets: vec![(BBox::new(50.0, 0.0, 10.0, 60.0), 0.9)],
+/// };
+/// let bins = recall_by_height(&[img], 0.5, &[0.0, 40.0, 1000.0]);
+/// assert_eq!((bins[0].n_gt, bins[0].tp), (1, 0));
+/// assert_eq!((bins[1].n_gt, bins[1].tp, bins[1].recall), (1, 1, 1.0));
+/// ```
+pub fn recall_by_height(images: &[ImageEval], iou: f32, edges: &[f32]) -> Vec<HeightBin> {
+    let mut bins: Vec<HeightBin> = edges
+        .windows(2)
+        .map(|e| HeightBin {
+            min_h: e[0],
+            max_h: e[1],
+            n_gt: 0,
+            tp: 0,
+            recall: 0.0,
+        })
+        .collect();
+    for img in images {
+        let (_, taken) = match_strict_gt(img, iou);
+        for (g, hit) in img.gt.iter().zip(taken) {
+            if let Some(b) = bins.iter_mut().find(|b| g.h >= b.min_h && g.h < b.max_h) {
+                b.n_gt += 1;
+                b.tp += usize::from(hit);
+            }
+        }
+    }
+    for b in &mut bins {
+        b.recall = ratio(b.tp, b.n_gt);
+    }
+    bins
 }
 
 /// Cumulative strict counts at each distinct score, highest first: `(score, tp, fp)`.

@@ -12,6 +12,11 @@ pub fn run(a: EvalArgs, bars: &Bars) -> anyhow::Result<Outcome> {
     if !(a.iou > 0.0 && a.iou <= 1.0) {
         usage!("--iou must be in (0, 1], got {}", a.iou);
     }
+    if let Some(e) = &a.by_height {
+        if e.len() < 2 || e.iter().any(|v| v.is_nan()) || e.windows(2).any(|w| w[0] >= w[1]) {
+            usage!("--by-height needs at least two increasing edges, got {e:?}");
+        }
+    }
     let gt = railwatch::data::coco::load(
         &a.data,
         &railwatch::data::coco::LoadOptions {
@@ -33,10 +38,37 @@ pub fn run(a: EvalArgs, bars: &Bars) -> anyhow::Result<Outcome> {
                 a.data.display()
             )
         })?;
+        let bins = match &a.by_height {
+            Some(edges) => {
+                let images = railwatch::data::eval::images_for_eval(&gt, &dets)?;
+                railwatch::data::eval::recall_by_height(&images, a.iou, edges)
+            }
+            None => Vec::new(),
+        };
         if a.json {
-            println!("{}", serde_json::to_string_pretty(&flat_json(&m))?);
+            let mut v = flat_json(&m);
+            if a.by_height.is_some() {
+                v["recall_by_height"] = serde_json::to_value(&bins)?;
+            }
+            println!("{}", serde_json::to_string_pretty(&v)?);
         } else {
             print_table(&[TableRow::from_metrics("detections", &m, None)]);
+            if a.by_height.is_some() {
+                println!();
+                println!(
+                    "{:>16} {:>7} {:>7} {:>7}",
+                    "box height px", "posts", "found", "recall"
+                );
+                for b in &bins {
+                    println!(
+                        "{:>16} {:>7} {:>7} {:>7.3}",
+                        format!("{}..{}", b.min_h, b.max_h),
+                        b.n_gt,
+                        b.tp,
+                        b.recall
+                    );
+                }
+            }
         }
         return Ok(Outcome::Ok);
     }
