@@ -6,9 +6,14 @@
 //! template's block rows `r`, block columns `j` and block values `k`. Dot
 //! products per window (the obvious way) spend much of their time in
 //! horizontal sums and in the tail of a 36-value block. Here the grid is
-//! first transposed, block row by block row, into *planes*: for each value
-//! `k`, the `k`-th value of every block of the row, contiguous in `bx`
-//! ([`PlanarGrid`]). A run of [`CHUNK`] neighbouring windows then gains
+//! transposed, block row by block row, into *planes*: for each value `k`,
+//! the `k`-th value of every block of the row, contiguous in `bx`
+//! ([`PlanarGrid`]). The transposition is done as the window rows need the
+//! block rows, into a ring holding only the template's `blocks_h` block
+//! rows (one ring per band of window rows run in parallel), so the planes
+//! are hot in cache when scored and no grid-sized copy is allocated (a
+//! whole-grid transposition was about a third of the scoring time at 1080p).
+//! A run of [`CHUNK`] neighbouring windows then gains
 //! `w[r][j][k] * plane_k[cx + j ..]` as one broadcast multiply-add over
 //! [`CHUNK`] lanes, with the partial sums held in registers for the whole
 //! template.
@@ -28,42 +33,32 @@ use crate::hog::HogGrid;
 /// Window positions scored together (four AVX registers of `f32`).
 pub const CHUNK: usize = 32;
 
-/// A [`HogGrid`]'s blocks rearranged for [`correlate`]: block row `by`
-/// holds `block_len` planes of `stride` values, plane `k` holding value `k`
-/// of blocks `0..blocks_x` followed by zero padding.
-#[derive(Debug, Clone)]
-pub struct PlanarGrid {
+/// A [`HogGrid`] prepared for [`correlate`]: it borrows the grid, and
+/// [`correlate`] transposes the block rows it needs into planes as it goes:
+/// block row `by` becomes `block_len` planes of `stride` values, plane `k`
+/// holding value `k` of blocks `0..blocks_x` followed by zero padding. Only
+/// the template's `blocks_h` block rows are held at a time (a ring per band
+/// of window rows), so the planes stay in cache and no grid-sized copy is
+/// made.
+#[derive(Debug, Clone, Copy)]
+pub struct PlanarGrid<'a> {
+    grid: &'a HogGrid,
     blocks_x: usize,
     blocks_y: usize,
     block_len: usize,
     stride: usize,
-    data: Vec<f32>,
 }
 
-impl PlanarGrid {
-    /// Transposes `grid` (in parallel over block rows).
-    pub fn new(grid: &HogGrid) -> Self {
+impl<'a> PlanarGrid<'a> {
+    /// Prepares `grid` (cheap: nothing is copied here).
+    pub fn new(grid: &'a HogGrid) -> Self {
         let (bx, by, l) = (grid.blocks_x(), grid.blocks_y(), grid.block_len());
-        let stride = bx + CHUNK;
-        let mut data = vec![0f32; by * l * stride];
-        if bx > 0 && l > 0 {
-            data.par_chunks_mut(l * stride)
-                .enumerate()
-                .for_each(|(row, out)| {
-                    let src = grid.block_row(row);
-                    for (b, block) in src.chunks_exact(l).enumerate() {
-                        for (k, &v) in block.iter().enumerate() {
-                            out[k * stride + b] = v;
-                        }
-                    }
-                });
-        }
         Self {
+            grid,
             blocks_x: bx,
             blocks_y: by,
             block_len: l,
-            stride,
-            data,
+            stride: bx + CHUNK,
         }
     }
 
@@ -77,10 +72,45 @@ impl PlanarGrid {
         self.blocks_y
     }
 
-    /// The planes of block row `by`.
+    /// Values of one block row's planes.
+    fn row_len(&self) -> usize {
+        self.block_len * self.stride
+    }
+
+    /// Writes the planes of block row `by` into `out` (`row_len` values);
+    /// the padding of each plane is left as it is (zero in a fresh buffer).
+    fn fill_row(&self, by: usize, out: &mut [f32]) {
+        let (l, stride) = (self.block_len, self.stride);
+        if self.blocks_x == 0 || l == 0 {
+            return;
+        }
+        let src = self.grid.block_row(by);
+        for (k, plane) in out.chunks_exact_mut(stride).take(l).enumerate() {
+            for (d, block) in plane.iter_mut().zip(src.chunks_exact(l)) {
+                *d = block[k];
+            }
+        }
+    }
+}
+
+/// Block rows transposed into planes, `bh` at a time: block row `by` is in
+/// slot `by % bh`.
+struct Ring {
+    data: Vec<f32>,
+    row_len: usize,
+    bh: usize,
+}
+
+impl Ring {
     fn row(&self, by: usize) -> &[f32] {
-        let n = self.block_len * self.stride;
-        &self.data[by * n..(by + 1) * n]
+        let k = by % self.bh;
+        &self.data[k * self.row_len..(k + 1) * self.row_len]
+    }
+
+    fn fill(&mut self, grid: &PlanarGrid<'_>, by: usize) {
+        let k = by % self.bh;
+        let n = self.row_len;
+        grid.fill_row(by, &mut self.data[k * n..(k + 1) * n]);
     }
 }
 
@@ -109,7 +139,7 @@ pub struct Rejection<'a> {
 /// `-inf`. Returns `(nx, ny, scores)`; `(0, 0, [])` when the template does
 /// not fit the grid or its length is wrong.
 pub fn correlate(
-    grid: &PlanarGrid,
+    grid: &PlanarGrid<'_>,
     t: &Template<'_>,
     reject: Option<&Rejection<'_>>,
 ) -> (usize, usize, Vec<f32>) {
@@ -136,102 +166,141 @@ pub fn correlate(
         None => (&natural, &[]),
     };
     let mut scores = vec![f32::NEG_INFINITY; nx * ny];
-    scores.par_chunks_mut(nx).enumerate().for_each(|(cy, row)| {
-        for cx0 in (0..nx).step_by(CHUNK) {
-            let out = run_chunk(grid, t, order, thresholds, cx0, cy);
-            let n = CHUNK.min(nx - cx0);
-            row[cx0..cx0 + n].copy_from_slice(&out[..n]);
-        }
-    });
+    let bh = t.blocks_h;
+    // Bands of window rows, each with its own ring of block rows: more bands
+    // than threads for balance, few enough that the `bh - 1` block rows each
+    // band transposes in addition stay a small overhead.
+    let band = ny
+        .div_ceil(2 * rayon::current_num_threads().max(1))
+        .max(4 * bh);
+    scores
+        .par_chunks_mut(band * nx)
+        .enumerate()
+        .for_each(|(bi, out)| score_band(grid, t, order, thresholds, bi * band, nx, out));
     (nx, ny, scores)
 }
 
-/// Scores of windows `cx0 .. cx0 + CHUNK` of window row `cy` (lanes past the
-/// row's end hold garbage the caller drops).
-#[inline]
-fn run_chunk(
-    grid: &PlanarGrid,
+/// Scores window rows `cy0..` of one band into `out` (`nx` per row).
+fn score_band(
+    grid: &PlanarGrid<'_>,
     t: &Template<'_>,
     order: &[usize],
     thresholds: &[f32],
-    cx0: usize,
-    cy: usize,
-) -> [f32; CHUNK] {
+    cy0: usize,
+    nx: usize,
+    out: &mut [f32],
+) {
     #[cfg(target_arch = "x86_64")]
     {
         if crate::simd::has_avx2() {
             // SAFETY: the CPU supports AVX2 and FMA (checked above).
-            return unsafe { run_chunk_avx2(grid, t, order, thresholds, cx0, cy) };
+            unsafe { score_band_avx2(grid, t, order, thresholds, cy0, nx, out) };
+            return;
         }
     }
-    run_chunk_impl::<false>(grid, t, order, thresholds, cx0, cy)
+    score_band_impl::<false>(grid, t, order, thresholds, cy0, nx, out);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn run_chunk_avx2(
-    grid: &PlanarGrid,
+unsafe fn score_band_avx2(
+    grid: &PlanarGrid<'_>,
     t: &Template<'_>,
     order: &[usize],
     thresholds: &[f32],
-    cx0: usize,
-    cy: usize,
-) -> [f32; CHUNK] {
-    run_chunk_impl::<true>(grid, t, order, thresholds, cx0, cy)
+    cy0: usize,
+    nx: usize,
+    out: &mut [f32],
+) {
+    score_band_impl::<true>(grid, t, order, thresholds, cy0, nx, out);
 }
 
-/// `FMA`: fused multiply-adds (only where the CPU has them: elsewhere
-/// `mul_add` is a slow library call).
+/// One band, row by row. Within a window row the template's rows are the
+/// outer loop (in `order`) and runs of [`CHUNK`] windows the inner one, so
+/// that one block row's planes stream through the cache at a time; each
+/// run's partial sums wait in `acc` between rows. A run is skipped from the
+/// step after all its windows were rejected. Per window the additions are
+/// in the same order as a run scored row after row.
 #[inline(always)]
-fn run_chunk_impl<const FMA: bool>(
-    grid: &PlanarGrid,
+fn score_band_impl<const FMA: bool>(
+    grid: &PlanarGrid<'_>,
     t: &Template<'_>,
     order: &[usize],
     thresholds: &[f32],
-    cx0: usize,
-    cy: usize,
-) -> [f32; CHUNK] {
+    cy0: usize,
+    nx: usize,
+    out: &mut [f32],
+) {
+    let bh = t.blocks_h;
     let l = t.block_len;
     let run = t.blocks_w * l;
     let stride = grid.stride;
-    let mut acc = [t.bias; CHUNK];
-    let mut alive = [true; CHUNK];
-    for (step, &r) in order.iter().enumerate() {
-        let planes = grid.row(cy + r);
-        let wr = &t.weights[r * run..(r + 1) * run];
-        for j in 0..t.blocks_w {
-            let wj = &wr[j * l..(j + 1) * l];
-            for (k, &w) in wj.iter().enumerate() {
-                let start = k * stride + cx0 + j;
-                let p: &[f32; CHUNK] = planes[start..start + CHUNK]
-                    .try_into()
-                    .expect("planes are padded by CHUNK");
-                for v in 0..CHUNK {
-                    acc[v] = if FMA {
-                        w.mul_add(p[v], acc[v])
-                    } else {
-                        acc[v] + w * p[v]
-                    };
+    let mut ring = Ring {
+        data: vec![0f32; bh * grid.row_len()],
+        row_len: grid.row_len(),
+        bh,
+    };
+    for by in cy0..cy0 + bh - 1 {
+        ring.fill(grid, by);
+    }
+    let n_runs = nx.div_ceil(CHUNK);
+    let mut acc = vec![[0f32; CHUNK]; n_runs];
+    let mut alive = vec![[true; CHUNK]; n_runs];
+    let mut run_alive = vec![true; n_runs];
+    for (i, row) in out.chunks_exact_mut(nx).enumerate() {
+        let cy = cy0 + i;
+        ring.fill(grid, cy + bh - 1);
+        acc.fill([t.bias; CHUNK]);
+        alive.fill([true; CHUNK]);
+        run_alive.fill(true);
+        for (step, &r) in order.iter().enumerate() {
+            let planes = ring.row(cy + r);
+            let wr = &t.weights[r * run..(r + 1) * run];
+            let th = thresholds.get(step).copied();
+            for c in 0..n_runs {
+                if !run_alive[c] {
+                    continue;
+                }
+                let mut a = acc[c];
+                let cx0 = c * CHUNK;
+                for j in 0..t.blocks_w {
+                    let wj = &wr[j * l..(j + 1) * l];
+                    for (k, &w) in wj.iter().enumerate() {
+                        let start = k * stride + cx0 + j;
+                        let p: &[f32; CHUNK] = planes[start..start + CHUNK]
+                            .try_into()
+                            .expect("planes are padded by CHUNK");
+                        for v in 0..CHUNK {
+                            a[v] = if FMA {
+                                w.mul_add(p[v], a[v])
+                            } else {
+                                a[v] + w * p[v]
+                            };
+                        }
+                    }
+                }
+                acc[c] = a;
+                if let Some(th) = th {
+                    let al = &mut alive[c];
+                    let mut any = false;
+                    for v in 0..CHUNK {
+                        al[v] &= a[v] >= th;
+                        any |= al[v];
+                    }
+                    run_alive[c] = any;
                 }
             }
         }
-        if let Some(&th) = thresholds.get(step) {
-            let mut any = false;
-            for v in 0..CHUNK {
-                alive[v] &= acc[v] >= th;
-                any |= alive[v];
-            }
-            if !any {
-                return [f32::NEG_INFINITY; CHUNK];
+        for (c, dst) in row.chunks_mut(CHUNK).enumerate() {
+            for (v, d) in dst.iter_mut().enumerate() {
+                *d = if run_alive[c] && alive[c][v] {
+                    acc[c][v]
+                } else {
+                    f32::NEG_INFINITY
+                };
             }
         }
     }
-    for v in 0..CHUNK {
-        if !alive[v] {
-            acc[v] = f32::NEG_INFINITY;
-        }
-    }
-    acc
 }
 
 #[cfg(test)]
@@ -358,6 +427,60 @@ mod tests {
             }
         }
         assert!(kept > 0 && dropped > 0, "kept {kept}, dropped {dropped}");
+    }
+
+    #[test]
+    fn bands_and_ring_slots_on_a_tall_grid_give_the_dot_products() {
+        // Tall enough for several bands of window rows (and ring wrap-arounds)
+        // whatever the thread count; rows go in a shuffled order with
+        // rejection so that both paths cross band seams.
+        let img = RgbImage::from_fn(150, 420, |x, y| {
+            Rgb([
+                ((x * 5) ^ (y * 3)) as u8,
+                ((x + y * y) % 251) as u8,
+                (x * y) as u8,
+            ])
+        });
+        let g = HogGrid::compute(
+            &img,
+            &HogParams {
+                cell: 4,
+                ..HogParams::default()
+            },
+        );
+        let l = g.block_len();
+        let (bw, bh) = (3, 3);
+        let w = weights(bw * bh * l, 13, 29, 0.025);
+        let t = Template {
+            weights: &w,
+            bias: 0.05,
+            blocks_w: bw,
+            blocks_h: bh,
+            block_len: l,
+        };
+        let pg = PlanarGrid::new(&g);
+        let (nx, ny, s) = correlate(&pg, &t, None);
+        assert!(ny > 8 * bh * 2, "the test must span several bands");
+        for cy in 0..ny {
+            for cx in 0..nx {
+                let want = naive(&g, &t, cx, cy);
+                assert!((s[cy * nx + cx] - want).abs() < 1e-4, "({cx}, {cy})");
+            }
+        }
+        let order = [1usize, 2, 0];
+        let th = [-1e9f32, -1e9];
+        let (_, _, e) = correlate(
+            &pg,
+            &t,
+            Some(&Rejection {
+                order: &order,
+                thresholds: &th,
+            }),
+        );
+        // Nothing is rejected at such thresholds: the same scores up to rounding.
+        for (a, b) in e.iter().zip(&s) {
+            assert!((a - b).abs() < 1e-4);
+        }
     }
 
     #[test]
