@@ -50,6 +50,7 @@ fn pyramid_1080p_cell4(bencher: divan::Bencher) {
         min_scale: 0.2,
         max_scale: 1.0,
         scales_per_octave: 3,
+        approx_levels: 0,
     };
     bencher.bench(|| FeaturePyramid::build(divan::black_box(&img), &p, &c));
 }

@@ -128,6 +128,38 @@ impl HogGrid {
         let cells_x = if valid { w / p.cell } else { 0 };
         let cells_y = if valid { h / p.cell } else { 0 };
         let cells = compute_cells(img, p, cells_x, cells_y);
+        Self::from_cells(p, cells_x, cells_y, cells)
+    }
+
+    /// A copy of the grid's cell histograms only (no blocks).
+    pub(crate) fn cells_only_copy(&self) -> HogGrid {
+        HogGrid {
+            params: self.params,
+            cells_x: self.cells_x,
+            cells_y: self.cells_y,
+            blocks_x: 0,
+            blocks_y: 0,
+            cells: self.cells.clone(),
+            blocks: Vec::new(),
+        }
+    }
+
+    /// A grid made from given cell histograms (`(cy * cells_x + cx) * bins + bin`,
+    /// `cells.len() == cells_x * cells_y * bins`), block-normalised as in
+    /// [`Self::compute`]. An inconsistent length or invalid parameters give
+    /// an empty grid.
+    pub(crate) fn from_cells(
+        p: &HogParams,
+        cells_x: usize,
+        cells_y: usize,
+        cells: Vec<f32>,
+    ) -> HogGrid {
+        let (cells_x, cells_y, cells) = if p.is_valid() && cells.len() == cells_x * cells_y * p.bins
+        {
+            (cells_x, cells_y, cells)
+        } else {
+            (0, 0, Vec::new())
+        };
         let blocks_x = (cells_x + 1).saturating_sub(p.block.max(1));
         let blocks_y = (cells_y + 1).saturating_sub(p.block.max(1));
         let (blocks_x, blocks_y) = if blocks_x == 0 || blocks_y == 0 {

@@ -490,6 +490,7 @@ mod tests {
             min_scale: 0.5,
             max_scale: 1.0,
             scales_per_octave: 2,
+            approx_levels: 0,
         };
         let pyr = FeaturePyramid::build(&li.image, &hog, &pc);
         let w = WindowShape::default();
@@ -513,6 +514,7 @@ mod tests {
             min_scale: 1.0,
             max_scale: 1.0,
             scales_per_octave: 1,
+            approx_levels: 0,
         };
         let w = WindowShape::default();
         // Score = position, so the top windows are bottom-right ones.

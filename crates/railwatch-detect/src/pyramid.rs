@@ -6,6 +6,29 @@
 //! above 1 upsample, so that posts smaller than the detection window can be
 //! found. Levels too small to hold one HOG block are left out.
 //!
+//! **Approximated levels** ([`PyramidConfig::approx_levels`] `= n > 0`, after
+//! Dollár et al., "Fast Feature Pyramids"): only every `(n + 1)`-th level,
+//! starting with the largest, is computed as above; each of the `n` levels
+//! after it gets its unnormalised cell histograms by resampling those of
+//! that exact level to its own cell grid (a box filter over the source cells
+//! its cells cover, see [`approximate_level`]), scaled by the power law
+//! `q^LAMBDA` of gradient energy per pixel ([`LAMBDA`], fitted on real
+//! frames), and is then block-normalised as usual. Levels keep the sizes,
+//! scales and grid shapes of the exact pyramid, so detectors need not know.
+//! What it does not do: it does not reproduce exact features (on the 1080p
+//! test frames the blocks of an approximated level differ from the exact
+//! ones by about 25 % in relative L1, and the SVM trained on exact features
+//! loses strict F1 on them: 0.506 -> 0.458 with `n = 3` on the 1080p test
+//! set, measured by `examples/pyramid_speed.rs eval`);
+//! it does not approximate upwards (no level is made from a coarser one);
+//! and it does not touch [`FeaturePyramid::level`], which is always exact.
+//! `0`, the default and what model files without the field load as, builds
+//! every level exactly, bit-identical to before the option existed.
+//!
+//! [`FeaturePyramid::build`] builds all levels (in parallel over exact
+//! levels); [`FeaturePyramid::for_each_level`] streams the same levels one
+//! at a time.
+//!
 //! This module knows nothing of windows or classifiers; it only says where
 //! each level is in image coordinates.
 
@@ -28,6 +51,10 @@ pub struct PyramidConfig {
     pub max_scale: f32,
     /// Levels per factor of two in scale.
     pub scales_per_octave: usize,
+    /// Approximated levels between two computed ones (see the module
+    /// documentation). `0`, the default (and what older model files load
+    /// as), computes every level exactly.
+    pub approx_levels: usize,
 }
 
 impl Default for PyramidConfig {
@@ -36,6 +63,7 @@ impl Default for PyramidConfig {
             min_scale: 0.25,
             max_scale: 1.0,
             scales_per_octave: 4,
+            approx_levels: 0,
         }
     }
 }
@@ -48,7 +76,7 @@ impl PyramidConfig {
     ///
     /// ```
     /// use railwatch_detect::PyramidConfig;
-    /// let c = PyramidConfig { min_scale: 0.25, max_scale: 1.0, scales_per_octave: 2 };
+    /// let c = PyramidConfig { min_scale: 0.25, max_scale: 1.0, scales_per_octave: 2, approx_levels: 0 };
     /// let s = c.scales();
     /// assert_eq!(s.len(), 5);
     /// assert!((s[1] - 0.7071).abs() < 1e-3 && (s[4] - 0.25).abs() < 1e-5);
@@ -91,6 +119,7 @@ impl PyramidConfig {
             min_scale: lo.min(hi),
             max_scale: hi.max(lo),
             scales_per_octave: scales_per_octave.max(1),
+            approx_levels: 0,
         }
     }
 
@@ -100,6 +129,8 @@ impl PyramidConfig {
             min_scale: self.min_scale.min(other.min_scale),
             max_scale: self.max_scale.max(other.max_scale),
             scales_per_octave: self.scales_per_octave.max(other.scales_per_octave),
+            // The more exact of the two.
+            approx_levels: self.approx_levels.min(other.approx_levels),
         }
     }
 }
@@ -142,15 +173,34 @@ impl FeaturePyramid {
     /// Levels are built in parallel.
     pub fn build(img: &RgbImage, hog: &HogParams, cfg: &PyramidConfig) -> FeaturePyramid {
         let (w, h) = img.dimensions();
-        let levels: Vec<PyramidLevel> = Self::scales_for(w, h, hog, cfg)
+        let levels: Vec<PyramidLevel> = plan(w, h, hog, cfg)
             .par_iter()
-            .filter_map(|&s| Self::level(img, hog, s))
+            .map(|g| g.levels(img, hog))
+            .collect::<Vec<_>>()
+            .into_iter()
+            .flatten()
             .collect();
         FeaturePyramid {
             image_width: w,
             image_height: h,
             hog: *hog,
             levels,
+        }
+    }
+
+    /// Calls `f` on every level [`Self::build`] makes, largest scale first,
+    /// building them one source at a time: peak memory is one level plus,
+    /// with [`PyramidConfig::approx_levels`], the cell histograms it is
+    /// approximated from. The levels are those of [`Self::build`].
+    pub fn for_each_level(
+        img: &RgbImage,
+        hog: &HogParams,
+        cfg: &PyramidConfig,
+        mut f: impl FnMut(PyramidLevel),
+    ) {
+        let (w, h) = img.dimensions();
+        for g in plan(w, h, hog, cfg) {
+            g.for_each(img, hog, &mut f);
         }
     }
 
@@ -192,6 +242,243 @@ impl FeaturePyramid {
             grid,
         })
     }
+}
+
+/// One exactly computed level and the levels approximated from it.
+#[derive(Debug, Clone, PartialEq)]
+struct Group {
+    /// Scale of the exact level, the group's first.
+    exact: f32,
+    /// Scales of the approximated levels, largest first.
+    approx: Vec<f32>,
+}
+
+/// Exponent of the power law `q^lambda` relating the gradient energy per
+/// pixel of an approximated level to that of the exact level it comes from,
+/// `q` being the ratio of their pixel sizes in image pixels (`> 1`).
+/// Fitted by least squares on `log(exact energy / resampled energy) =
+/// lambda log q` over the first 12 frames of `/work/d1080/images` (84 level
+/// pairs) by `examples/pyramid_speed.rs fit`. Since blocks are L2-Hys
+/// normalised, it only matters where a block's energy is comparable to the
+/// normalisation's regulariser.
+pub const LAMBDA: f32 = 0.57;
+
+/// The groups of levels [`FeaturePyramid::build`] makes, largest scale first:
+/// every level its own group when exact, else every `approx_levels + 1`-th
+/// level exact and the ones after it approximated from it.
+fn plan(w: u32, h: u32, hog: &HogParams, cfg: &PyramidConfig) -> Vec<Group> {
+    let step = cfg.approx_levels + 1;
+    let mut out: Vec<Group> = Vec::new();
+    for (i, s) in FeaturePyramid::scales_for(w, h, hog, cfg)
+        .into_iter()
+        .enumerate()
+    {
+        match out.last_mut() {
+            Some(g) if i % step != 0 => g.approx.push(s),
+            _ => out.push(Group {
+                exact: s,
+                approx: Vec::new(),
+            }),
+        }
+    }
+    out
+}
+
+impl Group {
+    fn for_each(&self, img: &RgbImage, hog: &HogParams, f: &mut impl FnMut(PyramidLevel)) {
+        let (w, h) = img.dimensions();
+        let Some(first) = FeaturePyramid::level(img, hog, self.exact) else {
+            return;
+        };
+        if self.approx.is_empty() {
+            f(first);
+            return;
+        }
+        let src = (first.grid.cells_only_copy(), first.scale_x, first.scale_y);
+        f(first);
+        for &t in &self.approx {
+            f(approximate_level(&src.0, src.1, src.2, w, h, hog, t));
+        }
+    }
+
+    fn levels(&self, img: &RgbImage, hog: &HogParams) -> Vec<PyramidLevel> {
+        let mut out = Vec::with_capacity(1 + self.approx.len());
+        self.for_each(img, hog, &mut |l| out.push(l));
+        out
+    }
+}
+
+/// The level of a `w x h` image at `scale`, its cell histograms resampled
+/// from those of `src` (a grid of the image resized by `src_scale_x,
+/// src_scale_y`, with cells no larger than the level's in image pixels)
+/// instead of computed, then block-normalised as usual.
+///
+/// Each level cell gets the area-weighted mean of the source cells its
+/// footprint covers (a box filter, separable, see [`box_weights`]), times the cell-area ratio
+/// and the gradient-energy correction `q^lambda` ([`LAMBDA`]; `q` = level
+/// pixel / source pixel).
+/// Level cells past the source grid use the source cells that exist. The
+/// level has the size and `scale_x, scale_y` of [`FeaturePyramid::level`].
+pub fn approximate_level(
+    src: &HogGrid,
+    src_scale_x: f32,
+    src_scale_y: f32,
+    w: u32,
+    h: u32,
+    hog: &HogParams,
+    scale: f32,
+) -> PyramidLevel {
+    approximate_level_with(src, src_scale_x, src_scale_y, w, h, hog, scale, LAMBDA)
+}
+
+/// [`approximate_level`] with the energy exponent `lambda` given (for fitting it).
+#[allow(clippy::too_many_arguments)]
+pub fn approximate_level_with(
+    src: &HogGrid,
+    src_scale_x: f32,
+    src_scale_y: f32,
+    w: u32,
+    h: u32,
+    hog: &HogParams,
+    scale: f32,
+    lambda: f32,
+) -> PyramidLevel {
+    let lw = ((w as f32 * scale).round() as u32).max(1);
+    let lh = ((h as f32 * scale).round() as u32).max(1);
+    let (scale_x, scale_y) = (lw as f32 / w as f32, lh as f32 / h as f32);
+    let valid =
+        hog.is_valid() && src.params().bins == hog.bins && src.params().signed == hog.signed;
+    let (cx_n, cy_n) = if valid {
+        (lw as usize / hog.cell, lh as usize / hog.cell)
+    } else {
+        (0, 0)
+    };
+    let bins = hog.bins;
+    let sc = src.params().cell as f32;
+    // Level cell edges in source cell units: level px -> image px -> source px -> cells.
+    let rx = hog.cell as f32 * src_scale_x / (scale_x * sc);
+    let ry = hog.cell as f32 * src_scale_y / (scale_y * sc);
+    let wx = box_weights(cx_n, rx, src.cells_x());
+    let wy = box_weights(cy_n, ry, src.cells_y());
+    let q = (src_scale_x * src_scale_y).sqrt() / scale;
+    let area = (hog.cell as f32 / sc).powi(2);
+    let gain = area * q.powf(lambda);
+    let (sx_n, s_cells) = (src.cells_x(), src.cell_histograms());
+    // Every source row resampled in x once, then rows combined in y.
+    let sy_used = wy
+        .iter()
+        .flatten()
+        .map(|&(sy, _)| sy + 1)
+        .max()
+        .unwrap_or(0);
+    let row_len = cx_n * bins;
+    let mut tmp = vec![0f32; sy_used * row_len];
+    if bins == 9 {
+        resample_rows::<9>(s_cells, sx_n, &wx, &mut tmp);
+    } else {
+        resample_rows_dyn(s_cells, sx_n, bins, &wx, &mut tmp);
+    }
+    let mut cells = vec![0f32; cy_n * row_len];
+    for (out, wys) in cells.chunks_exact_mut(row_len.max(1)).zip(&wy) {
+        for &(sy, a) in wys {
+            let a = a * gain;
+            for (d, v) in out.iter_mut().zip(&tmp[sy * row_len..(sy + 1) * row_len]) {
+                *d += a * v;
+            }
+        }
+    }
+    PyramidLevel {
+        scale,
+        scale_x,
+        scale_y,
+        width: lw,
+        height: lh,
+        grid: HogGrid::from_cells(hog, cx_n, cy_n, cells),
+    }
+}
+
+/// Resamples each row of `tmp.len() / (wx.len() * B)` source cell rows in x.
+fn resample_rows<const B: usize>(
+    src: &[f32],
+    sx_n: usize,
+    wx: &[Vec<(usize, f32)>],
+    tmp: &mut [f32],
+) {
+    let row_len = wx.len() * B;
+    if row_len == 0 {
+        return;
+    }
+    for (sy, out) in tmp.chunks_exact_mut(row_len).enumerate() {
+        let srow = &src[sy * sx_n * B..(sy + 1) * sx_n * B];
+        for (dst, wxs) in out.chunks_exact_mut(B).zip(wx) {
+            let mut acc = [0f32; B];
+            for &(sx, b) in wxs {
+                let v: &[f32; B] = srow[sx * B..(sx + 1) * B].try_into().expect("B values");
+                for k in 0..B {
+                    acc[k] += b * v[k];
+                }
+            }
+            dst.copy_from_slice(&acc);
+        }
+    }
+}
+
+/// [`resample_rows`] for any number of bins.
+fn resample_rows_dyn(
+    src: &[f32],
+    sx_n: usize,
+    bins: usize,
+    wx: &[Vec<(usize, f32)>],
+    tmp: &mut [f32],
+) {
+    let row_len = wx.len() * bins;
+    if row_len == 0 {
+        return;
+    }
+    for (sy, out) in tmp.chunks_exact_mut(row_len).enumerate() {
+        let srow = &src[sy * sx_n * bins..(sy + 1) * sx_n * bins];
+        for (dst, wxs) in out.chunks_exact_mut(bins).zip(wx) {
+            for &(sx, b) in wxs {
+                for (d, v) in dst.iter_mut().zip(&srow[sx * bins..(sx + 1) * bins]) {
+                    *d += b * v;
+                }
+            }
+        }
+    }
+}
+
+/// Per level cell `t in 0..n`, the source cells its footprint `[t r, (t+1) r)`
+/// overlaps and their overlap fractions (summing to 1): a box filter. Clipped
+/// to the `src_n` source cells (the nearest one when the footprint lies past
+/// them). (A tent as wide as the level cell, which would interpolate the
+/// bilinear voting footprint, measured worse: larger block errors and a lower
+/// F1 on the 1080p test frames.)
+fn box_weights(n: usize, r: f32, src_n: usize) -> Vec<Vec<(usize, f32)>> {
+    (0..n)
+        .map(|t| {
+            if src_n == 0 {
+                return Vec::new();
+            }
+            let (a, b) = (t as f32 * r, (t + 1) as f32 * r);
+            let mut v = Vec::new();
+            let lo = (a.floor().max(0.0) as usize).min(src_n - 1);
+            let hi = (b.ceil().max(1.0) as usize).min(src_n);
+            for j in lo..hi {
+                let o = (b.min(j as f32 + 1.0) - a.max(j as f32)).max(0.0);
+                if o > 0.0 {
+                    v.push((j, o));
+                }
+            }
+            if v.is_empty() {
+                v.push((lo, 1.0));
+            }
+            let s: f32 = v.iter().map(|x| x.1).sum();
+            for x in &mut v {
+                x.1 /= s;
+            }
+            v
+        })
+        .collect()
 }
 
 /// The resampling filter of pyramid levels and training crops (they must match).
@@ -236,6 +523,7 @@ mod tests {
             min_scale: 0.3,
             max_scale: 1.6,
             scales_per_octave: 3,
+            approx_levels: 0,
         };
         let s = c.scales();
         assert!((s[0] - 1.6).abs() < 1e-6);
@@ -248,6 +536,7 @@ mod tests {
             min_scale: 2.0,
             max_scale: 1.0,
             scales_per_octave: 3,
+            approx_levels: 0,
         };
         assert!(bad.scales().is_empty());
     }
@@ -256,6 +545,121 @@ mod tests {
     fn object_height_config_maps_heights_to_target() {
         let c = PyramidConfig::for_object_heights(16.0, 15.0, 80.0, 4);
         assert!(c.max_scale > 16.0 / 15.0 && c.min_scale < 16.0 / 80.0);
+    }
+
+    /// Smooth structure at several scales (so that levels agree with each
+    /// other), plus a few thin bars.
+    fn multiscale(w: u32, h: u32, shift: u32) -> RgbImage {
+        RgbImage::from_fn(w, h, |x, y| {
+            let (x, y) = (x + shift, y + shift / 2);
+            let (fx, fy) = (x as f32, y as f32);
+            let v = 128.0
+                + 50.0 * (fx / 9.0 + fy / 23.0).sin()
+                + 40.0 * (fx * fy / 2000.0).sin()
+                + 30.0 * ((fx - 2.0 * fy) / 31.0).cos();
+            let bar = (x % 53) < 5 && (y % 90) < 60;
+            let v = if bar { 20.0 } else { v };
+            image::Rgb([v as u8, (v * 0.8) as u8, (255.0 - v) as u8])
+        })
+    }
+
+    fn cfg(approx_levels: usize) -> PyramidConfig {
+        PyramidConfig {
+            min_scale: 0.3,
+            max_scale: 1.5,
+            scales_per_octave: 4,
+            approx_levels,
+        }
+    }
+
+    /// Relative L1 difference of two grids' blocks.
+    fn block_error(a: &HogGrid, b: &HogGrid) -> f32 {
+        assert_eq!(a.blocks().len(), b.blocks().len());
+        let num: f32 = a
+            .blocks()
+            .iter()
+            .zip(b.blocks())
+            .map(|(x, y)| (x - y).abs())
+            .sum();
+        num / a.blocks().iter().sum::<f32>()
+    }
+
+    #[test]
+    fn the_exact_setting_builds_every_level_exactly_and_streams_the_same_levels() {
+        let img = multiscale(160, 120, 0);
+        let hog = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let p = FeaturePyramid::build(&img, &hog, &cfg(0));
+        let scales = FeaturePyramid::scales_for(160, 120, &hog, &cfg(0));
+        assert_eq!(p.levels.len(), scales.len());
+        for (l, &s) in p.levels.iter().zip(&scales) {
+            let e = FeaturePyramid::level(&img, &hog, s).unwrap();
+            assert_eq!(l.grid, e.grid, "level {s} must be bit-identical");
+        }
+        for a in [0, 3] {
+            let built = FeaturePyramid::build(&img, &hog, &cfg(a));
+            let mut streamed = Vec::new();
+            FeaturePyramid::for_each_level(&img, &hog, &cfg(a), |l| streamed.push(l));
+            assert_eq!(built.levels.len(), streamed.len());
+            for (x, y) in built.levels.iter().zip(&streamed) {
+                assert_eq!((x.scale, x.width, &x.grid), (y.scale, y.width, &y.grid));
+            }
+        }
+    }
+
+    #[test]
+    fn every_fourth_level_is_exact_with_three_approximated_levels() {
+        let hog = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let g = plan(1920, 1080, &hog, &cfg(3));
+        let exact: Vec<f32> = g.iter().map(|g| g.exact).collect();
+        let all = cfg(3).scales();
+        assert_eq!(exact, vec![all[0], all[4], all[8]]);
+        assert_eq!(
+            g.iter().map(|g| g.approx.len()).sum::<usize>(),
+            all.len() - 3
+        );
+        assert!(plan(1920, 1080, &hog, &cfg(0))
+            .iter()
+            .all(|g| g.approx.is_empty()));
+    }
+
+    #[test]
+    fn an_approximated_level_is_close_to_the_exact_one() {
+        let img = multiscale(480, 320, 0);
+        // The same pattern shifted by a few cells.
+        let other = multiscale(480, 320, 13);
+        let hog = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let src = FeaturePyramid::level(&img, &hog, 1.0).unwrap();
+        let other_src = FeaturePyramid::level(&other, &hog, 1.0).unwrap();
+        for s in [0.84f32, 0.71, 0.59] {
+            let exact = FeaturePyramid::level(&img, &hog, s).unwrap();
+            let a = approximate_level(&src.grid, 1.0, 1.0, 480, 320, &hog, s);
+            assert_eq!((a.width, a.height), (exact.width, exact.height));
+            assert_eq!(a.grid.blocks_x(), exact.grid.blocks_x());
+            let err = block_error(&exact.grid, &a.grid);
+            // The same resampling of a shifted image's grid: what "not
+            // close" looks like.
+            let b = approximate_level(&other_src.grid, 1.0, 1.0, 480, 320, &hog, s);
+            let base = block_error(&exact.grid, &b.grid);
+            assert!(err < 0.3 && err < 0.5 * base, "scale {s}: {err} vs {base}");
+        }
+    }
+
+    #[test]
+    fn old_model_files_load_as_exact() {
+        let c: PyramidConfig =
+            serde_json::from_str(r#"{"min_scale":0.3,"max_scale":1.2,"scales_per_octave":4}"#)
+                .unwrap();
+        assert_eq!(c.approx_levels, 0);
+        assert_eq!(c.union(&cfg(3)).approx_levels, 0);
     }
 
     #[test]
@@ -269,6 +673,7 @@ mod tests {
             min_scale: 0.1,
             max_scale: 1.5,
             scales_per_octave: 2,
+            approx_levels: 0,
         };
         let p = FeaturePyramid::build(&img, &hog, &cfg);
         assert_eq!(p.levels[0].width, 300);

@@ -490,6 +490,7 @@ mod tests {
                 min_scale: 1.0,
                 max_scale: 1.0,
                 scales_per_octave: 1,
+                approx_levels: 0,
             },
             weights,
             bias: -0.5,
@@ -617,6 +618,7 @@ mod tests {
             min_scale: 0.5,
             max_scale: 1.5,
             scales_per_octave: 3,
+            approx_levels: 0,
         };
         m.threshold = -0.3;
         let pyr = FeaturePyramid::build(&img, &hog, &m.pyramid);

@@ -1,0 +1,314 @@
+//! Exact vs approximated feature pyramids on real frames: the energy law's
+//! exponent, the approximation error, and the SVM detector stage's time and
+//! strict F1.
+//!
+//! ```sh
+//! # fit LAMBDA_DOWN / LAMBDA_UP and print per-level errors (first N frames of a folder)
+//! cargo run --release -p railwatch-detect --example pyramid_speed -- fit /work/d1080/images 40
+//! # detector stage (streamed levels, one thread) and strict F1 at IoU 0.5, for approx_levels 0 and 3
+//! RAYON_NUM_THREADS=1 cargo run --release -p railwatch-detect --example pyramid_speed -- \
+//!     eval /work/m-svm.json /work/d1080/test.json 0,3
+//! ```
+//!
+//! `eval` runs the model's SVM detector the way `Detector::detect` does
+//! (levels built one at a time, NMS at the end) but through
+//! [`FeaturePyramid::for_each_level`], so that `approx_levels` applies; the
+//! exact setting gives the same detections as `Detector::detect`.
+//! It measures nothing else of the pipeline (no floors or spacing stage).
+
+use std::path::Path;
+use std::time::Instant;
+
+use railwatch_core::Detection;
+use railwatch_data::eval::{evaluate, ImageEval};
+use railwatch_data::{coco, LoadOptions};
+use railwatch_detect::pyramid::{approximate_level_with, FeaturePyramid};
+use railwatch_detect::{nms, Detector, HogParams, SvmDetector};
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match args.first().map(String::as_str) {
+        Some("fit") => fit(
+            Path::new(args.get(1).map_or("/work/d1080/images", String::as_str)),
+            args.get(2).and_then(|a| a.parse().ok()).unwrap_or(40),
+        ),
+        Some("parts") => parts(),
+        Some("corr") => corr(),
+        Some("eval") => eval(
+            Path::new(args.get(1).map_or("/work/m-svm.json", String::as_str)),
+            Path::new(args.get(2).map_or("/work/d1080/test.json", String::as_str)),
+            args.get(3).map_or("0,3", String::as_str),
+            args.get(4).and_then(|a| a.parse().ok()).unwrap_or(2),
+        ),
+        _ => eprintln!(
+            "usage: pyramid_speed fit DIR [N] | eval MODEL.json TEST.json [A,B,..] [REPS]"
+        ),
+    }
+}
+
+fn load_svm(path: &Path) -> SvmDetector {
+    let text = std::fs::read_to_string(path).expect("model file");
+    let v: serde_json::Value = serde_json::from_str(&text).expect("model JSON");
+    serde_json::from_value(v["svm"].clone()).expect("svm field")
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v[v.len() / 2]
+}
+
+fn fit(dir: &Path, n: usize) {
+    let hog = HogParams {
+        cell: 4,
+        ..HogParams::default()
+    };
+    let cfg = load_svm(Path::new("/work/m-svm.json")).pyramid;
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .expect("image folder")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "jpg" || x == "png"))
+        .collect();
+    files.sort();
+    files.truncate(n);
+    // (log q, log(exact energy / approximated energy)) per level pair.
+    let mut pairs = Vec::new();
+    // Relative L1 error of the normalised blocks per level index.
+    let mut errs: std::collections::BTreeMap<usize, Vec<f64>> = Default::default();
+    for f in &files {
+        let img = image::open(f).expect("image").to_rgb8();
+        let (w, h) = img.dimensions();
+        let scales = FeaturePyramid::scales_for(w, h, &hog, &cfg);
+        let exact: Vec<_> = scales
+            .iter()
+            .map(|&s| FeaturePyramid::level(&img, &hog, s).expect("level"))
+            .collect();
+        for i in 0..scales.len() {
+            // Source: the nearest exact level of `approx_levels = 3` (every 4th).
+            let j = i / 4 * 4;
+            if j == i {
+                continue;
+            }
+            let (src, sx, sy, s) = (
+                &exact[j].grid,
+                exact[j].scale_x,
+                exact[j].scale_y,
+                scales[i],
+            );
+            let a = approximate_level_with(src, sx, sy, w, h, &hog, s, 0.0);
+            let e = &exact[i];
+            let ea: f64 = e.grid.cell_histograms().iter().map(|&v| v as f64).sum();
+            let aa: f64 = a.grid.cell_histograms().iter().map(|&v| v as f64).sum();
+            let q = ((sx * sy) as f64).sqrt() / s as f64;
+            pairs.push((q.ln(), (ea / aa).ln()));
+            let num: f64 = e
+                .grid
+                .blocks()
+                .iter()
+                .zip(a.grid.blocks())
+                .map(|(x, y)| (x - y).abs() as f64)
+                .sum();
+            let den: f64 = e.grid.blocks().iter().map(|&x| x as f64).sum();
+            errs.entry(i).or_default().push(num / den);
+        }
+    }
+    // Least squares through the origin: log ratio = lambda * log q.
+    let lam = |v: &[(f64, f64)]| {
+        let sxy: f64 = v.iter().map(|p| p.0 * p.1).sum();
+        let sxx: f64 = v.iter().map(|p| p.0 * p.0).sum();
+        sxy / sxx
+    };
+    println!("{} frames", files.len());
+    println!("LAMBDA = {:.4} ({} level pairs)", lam(&pairs), pairs.len());
+    for (i, v) in errs {
+        println!(
+            "level {i} (scale {:.3}) from level {}: median relative L1 block error {:.3}",
+            cfg.scales()[i],
+            i / 4 * 4,
+            median(v)
+        );
+    }
+}
+
+fn eval(model: &Path, test: &Path, approx: &str, reps: usize) {
+    let svm = load_svm(model);
+    let loaded = coco::load(test, &LoadOptions::default()).expect("test set");
+    let ds = loaded.dataset;
+    let imgs: Vec<_> = ds
+        .images
+        .iter()
+        .map(|r| image::open(ds.image_path(r)).expect("image").to_rgb8())
+        .collect();
+    let cat = ds
+        .categories
+        .iter()
+        .find(|c| c.name == "guardrail_post")
+        .map(|c| c.id);
+    let settings: Vec<usize> = approx.split(',').filter_map(|a| a.parse().ok()).collect();
+    // Interleave settings per rep so that load changes hit them alike.
+    let mut times: Vec<Vec<f64>> = vec![Vec::new(); settings.len()];
+    let mut pyr_times: Vec<Vec<f64>> = vec![Vec::new(); settings.len()];
+    let mut dets: Vec<Vec<Vec<Detection>>> = vec![Vec::new(); settings.len()];
+    for rep in 0..reps {
+        for (k, &a) in settings.iter().enumerate() {
+            let mut det = svm.clone();
+            det.pyramid.approx_levels = a;
+            for img in &imgs {
+                let t = Instant::now();
+                let mut cands = Vec::new();
+                FeaturePyramid::for_each_level(img, det.hog(), det.pyramid_config(), |l| {
+                    cands.extend(det.level_detections(&l))
+                });
+                let d = nms(cands, det.nms_config());
+                times[k].push(t.elapsed().as_secs_f64() * 1e3);
+                let t = Instant::now();
+                FeaturePyramid::for_each_level(img, det.hog(), det.pyramid_config(), |l| {
+                    std::hint::black_box(l);
+                });
+                pyr_times[k].push(t.elapsed().as_secs_f64() * 1e3);
+                if rep == 0 {
+                    dets[k].push(d);
+                }
+            }
+        }
+    }
+    // The exact setting must reproduce Detector::detect.
+    if let Some(k) = settings.iter().position(|&a| a == 0) {
+        let same = imgs
+            .iter()
+            .zip(&dets[k])
+            .all(|(img, d)| &svm.detect(img) == d);
+        println!("approx_levels 0 equals Detector::detect: {same}");
+    }
+    println!(
+        "{} frames x {reps} reps, threads {}",
+        imgs.len(),
+        rayon::current_num_threads()
+    );
+    println!("| approx_levels | stage median ms | pyramid only ms | P | R | strict F1 | dets |");
+    println!("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
+    for (k, &a) in settings.iter().enumerate() {
+        let evals: Vec<ImageEval> = ds
+            .images
+            .iter()
+            .zip(&dets[k])
+            .map(|(r, d)| {
+                let mut e = ImageEval::default();
+                for an in ds.annotations.iter().filter(|an| an.image_id == r.id) {
+                    if Some(an.category_id) != cat {
+                        continue;
+                    }
+                    if an.is_ignored() {
+                        e.ignored.push(an.bbox);
+                    } else {
+                        e.gt.push(an.bbox);
+                    }
+                }
+                e.dets = d.iter().map(|x| (x.bbox, x.score)).collect();
+                e
+            })
+            .collect();
+        let m = evaluate(&evals, 0.5);
+        let n: usize = dets[k].iter().map(Vec::len).sum();
+        println!(
+            "| {a} | {:.1} | {:.1} | {:.3} | {:.3} | {:.3} | {n} |",
+            median(times[k].clone()),
+            median(pyr_times[k].clone()),
+            m.strict.precision,
+            m.strict.recall,
+            m.strict.f1
+        );
+    }
+}
+
+/// Single-thread times of the pieces of an approximated pyramid of one frame.
+fn parts() {
+    let svm = load_svm(Path::new("/work/m-svm.json"));
+    let img = image::open("/work/d1080/images/test_000000.jpg")
+        .expect("image")
+        .to_rgb8();
+    let (w, h) = img.dimensions();
+    let hog = *svm.hog();
+    let best = |f: &mut dyn FnMut()| {
+        (0..3)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .fold(f64::MAX, f64::min)
+    };
+    for s in FeaturePyramid::scales_for(w, h, &hog, &svm.pyramid) {
+        let ms = best(&mut || {
+            std::hint::black_box(FeaturePyramid::level(&img, &hog, s));
+        });
+        println!("exact level {s:.3}: {ms:.1} ms");
+    }
+    let top = FeaturePyramid::level(&img, &hog, svm.pyramid.max_scale).expect("level");
+    let next = svm.pyramid.scales()[1];
+    let ms = best(&mut || {
+        std::hint::black_box(approximate_level_with(
+            &top.grid,
+            top.scale_x,
+            top.scale_y,
+            w,
+            h,
+            &hog,
+            next,
+            0.57,
+        ));
+    });
+    println!("approximate level {next:.3} from the top level: {ms:.1} ms");
+}
+
+/// Single-thread times of scoring the levels of one frame: the planar
+/// transpose, the full score map, the score map with early rejection and
+/// the level's candidates.
+fn corr() {
+    use railwatch_detect::template::PlanarGrid;
+    let svm = load_svm(Path::new("/work/m-svm.json"));
+    let img = image::open("/work/d1080/images/test_000000.jpg")
+        .expect("image")
+        .to_rgb8();
+    let best = |f: &mut dyn FnMut()| {
+        (0..3)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .fold(f64::MAX, f64::min)
+    };
+    let mut tot = [0f64; 4];
+    FeaturePyramid::for_each_level(&img, svm.hog(), &svm.pyramid, |l| {
+        let t = [
+            best(&mut || {
+                std::hint::black_box(PlanarGrid::new(&l.grid));
+            }),
+            best(&mut || {
+                std::hint::black_box(svm.score_map(&l.grid));
+            }),
+            best(&mut || {
+                if let Some(e) = &svm.early {
+                    std::hint::black_box(svm.score_map_early(&l.grid, e));
+                }
+            }),
+            best(&mut || {
+                std::hint::black_box(svm.level_detections(&l));
+            }),
+        ];
+        println!(
+            "level {:.3}: planar {:.1} ms, full map {:.1} ms, early map {:.1} ms, candidates {:.1} ms",
+            l.scale, t[0], t[1], t[2], t[3]
+        );
+        for k in 0..4 {
+            tot[k] += t[k];
+        }
+    });
+    println!(
+        "total: planar {:.1} ms, full map {:.1} ms, early map {:.1} ms, candidates {:.1} ms",
+        tot[0], tot[1], tot[2], tot[3]
+    );
+}
