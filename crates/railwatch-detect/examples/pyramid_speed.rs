@@ -244,7 +244,11 @@ fn parts() {
         let ms = best(&mut || {
             std::hint::black_box(FeaturePyramid::level(&img, &hog, s));
         });
-        println!("exact level {s:.3}: {ms:.1} ms");
+        let (lw, lh) = ((w as f32 * s).round() as u32, (h as f32 * s).round() as u32);
+        let rs = best(&mut || {
+            std::hint::black_box(railwatch_detect::pyramid::resize_rgb(&img, lw, lh).ok());
+        });
+        println!("exact level {s:.3}: {ms:.1} ms, of which the resize alone {rs:.1} ms");
     }
     let top = FeaturePyramid::level(&img, &hog, svm.pyramid.max_scale).expect("level");
     let next = svm.pyramid.scales()[1];
