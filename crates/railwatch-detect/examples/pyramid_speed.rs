@@ -34,6 +34,10 @@ fn main() {
         ),
         Some("parts") => parts(),
         Some("corr") => corr(),
+        Some("ablate") => ablate(
+            Path::new(args.get(1).map_or("/work/m-svm.json", String::as_str)),
+            Path::new(args.get(2).map_or("/work/d1080/test.json", String::as_str)),
+        ),
         Some("eval") => eval(
             Path::new(args.get(1).map_or("/work/m-svm.json", String::as_str)),
             Path::new(args.get(2).map_or("/work/d1080/test.json", String::as_str)),
@@ -315,4 +319,111 @@ fn corr() {
         "total: planar {:.1} ms, full map {:.1} ms, early map {:.1} ms, candidates {:.1} ms",
         tot[0], tot[1], tot[2], tot[3]
     );
+}
+
+/// Strict F1 at IoU 0.5 of per-image detections against the data set.
+fn strict_f1(ds: &railwatch_core::Dataset, dets: &[Vec<Detection>]) -> (f64, f64, f64) {
+    let cat = ds
+        .categories
+        .iter()
+        .find(|c| c.name == "guardrail_post")
+        .map(|c| c.id);
+    let evals: Vec<ImageEval> = ds
+        .images
+        .iter()
+        .zip(dets)
+        .map(|(r, d)| {
+            let mut e = ImageEval::default();
+            for an in ds.annotations.iter().filter(|an| an.image_id == r.id) {
+                if Some(an.category_id) != cat {
+                    continue;
+                }
+                if an.is_ignored() {
+                    e.ignored.push(an.bbox);
+                } else {
+                    e.gt.push(an.bbox);
+                }
+            }
+            e.dets = d.iter().map(|x| (x.bbox, x.score)).collect();
+            e
+        })
+        .collect();
+    let m = evaluate(&evals, 0.5);
+    (m.strict.precision, m.strict.recall, m.strict.f1)
+}
+
+/// Strict F1 when one level at a time is approximated from the exact level
+/// above it (all others exact): which levels the approximation hurts.
+fn ablate(model: &Path, test: &Path) {
+    let svm = load_svm(model);
+    let ds = coco::load(test, &LoadOptions::default())
+        .expect("test set")
+        .dataset;
+    let imgs: Vec<_> = ds
+        .images
+        .iter()
+        .map(|r| image::open(ds.image_path(r)).expect("image").to_rgb8())
+        .collect();
+    let hog = *svm.hog();
+    // Per image, the exact levels' candidates and the levels themselves.
+    let exact: Vec<Vec<_>> = imgs
+        .iter()
+        .map(|img| {
+            let (w, h) = img.dimensions();
+            FeaturePyramid::scales_for(w, h, &hog, &svm.pyramid)
+                .iter()
+                .map(|&s| FeaturePyramid::level(img, &hog, s).expect("level"))
+                .collect()
+        })
+        .collect();
+    let cands: Vec<Vec<Vec<Detection>>> = exact
+        .iter()
+        .map(|ls| ls.iter().map(|l| svm.level_detections(l)).collect())
+        .collect();
+    let all = |skip: Option<(usize, &[Vec<Detection>])>| -> Vec<Vec<Detection>> {
+        cands
+            .iter()
+            .enumerate()
+            .map(|(n, per)| {
+                let mut c = Vec::new();
+                for (i, d) in per.iter().enumerate() {
+                    match skip {
+                        Some((k, alt)) if k == i => c.extend(alt[n].iter().cloned()),
+                        _ => c.extend(d.iter().cloned()),
+                    }
+                }
+                nms(c, svm.nms_config())
+            })
+            .collect()
+    };
+    let (p, r, f) = strict_f1(&ds, &all(None));
+    println!("all exact: P {p:.3} R {r:.3} F1 {f:.3}");
+    for i in 1..exact[0].len() {
+        let alt: Vec<Vec<Detection>> = imgs
+            .iter()
+            .zip(&exact)
+            .map(|(img, ls)| {
+                let (w, h) = img.dimensions();
+                let src = &ls[i - 1];
+                let a = railwatch_detect::pyramid::approximate_level(
+                    &src.grid,
+                    src.scale_x,
+                    src.scale_y,
+                    w,
+                    h,
+                    &hog,
+                    ls[i].scale,
+                );
+                svm.level_detections(&a)
+            })
+            .collect();
+        let n_exact: usize = cands.iter().map(|c| c[i].len()).sum();
+        let n_alt: usize = alt.iter().map(Vec::len).sum();
+        let (p, r, f) = strict_f1(&ds, &all(Some((i, &alt))));
+        println!(
+            "level {i} ({:.3}) approximated from level {}: P {p:.3} R {r:.3} F1 {f:.3}; level candidates {n_exact} exact, {n_alt} approximated",
+            exact[0][i].scale,
+            i - 1
+        );
+    }
 }
