@@ -48,15 +48,14 @@ pub trait Detector: Send + Sync {
     /// Detections of `img` with the detector's own pyramid, the same as
     /// [`Self::detect_pyramid`] on [`FeaturePyramid::build`]'s pyramid, but
     /// built one level at a time and each level dropped once scored: peak
-    /// memory is one level, not the whole pyramid.
+    /// memory is one level, not the whole pyramid (plus, with
+    /// [`PyramidConfig::approx_levels`], the cell histograms the approximated
+    /// levels are resampled from).
     fn detect(&self, img: &RgbImage) -> Vec<Detection> {
-        let (w, h) = img.dimensions();
         let mut cands = Vec::new();
-        for s in FeaturePyramid::scales_for(w, h, self.hog(), self.pyramid_config()) {
-            if let Some(level) = FeaturePyramid::level(img, self.hog(), s) {
-                cands.extend(self.level_detections(&level));
-            }
-        }
+        FeaturePyramid::for_each_level(img, self.hog(), self.pyramid_config(), |level| {
+            cands.extend(self.level_detections(&level));
+        });
         nms(cands, self.nms_config())
     }
 }
