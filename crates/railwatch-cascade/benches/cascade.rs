@@ -1,7 +1,7 @@
 //! Speed of the cascade detector on a 1080p image, on one core.
 //!
 //! The cascade is read from the JSON model named by `RAILWATCH_CASCADE_MODEL`
-//! (e.g. written by `examples/train_eval.rs --model`), or else trained in the
+//! (e.g. written by `examples/cascade_eval.rs --model`), or else trained in the
 //! setup on small procedural scenes. The image is procedural: a textured
 //! facade with dark posts on bright rails.
 //!

@@ -87,7 +87,7 @@ impl Default for CascadeTrainConfig {
             // 4-px cells and a 12-cell window (10 cells of post): the window
             // grid steps a tenth of the post height, about one post width, so
             // thin posts are placed well enough for IoU 0.5. On synthetic
-            // scenes (train_eval --train 16 --test 8, 1080p) held-out strict
+            // scenes (cascade_eval --train 16 --test 8, 1080p) held-out strict
             // F1 rose from 0.25 (8-px cells, 8-cell window) to 0.34.
             hog: HogParams {
                 cell: 4,
@@ -95,7 +95,7 @@ impl Default for CascadeTrainConfig {
             },
             window_cells_h: 12,
             // One cell of context (a 10-cell post). Two (an 8-cell post, as
-            // the SVM's window) tied on train_eval --train 24 --test 10
+            // the SVM's window) tied on cascade_eval --train 24 --test 10
             // (strict F1 0.376 vs 0.378, detection 988 vs 827 ms) but lost on
             // `railwatch eval` with 30 training scenes (seed 11): 0.453 ->
             // 0.439 on the default style, 0.312 -> 0.268 on the hard style.
@@ -110,7 +110,7 @@ impl Default for CascadeTrainConfig {
             // Per-stage hit rate 0.99 instead of MATLAB's 0.995: stages need
             // fewer learners (training 216 -> 116 s, detection faster) and the
             // calibration-fold F1 rose 0.34 -> 0.36 (held-out test F1 0.34 ->
-            // 0.33, within the noise of 8 images) on train_eval --train 16 --test 8.
+            // 0.33, within the noise of 8 images) on cascade_eval --train 16 --test 8.
             stages: StageLoopConfig {
                 stage: StageConfig {
                     true_positive_rate: 0.99,

@@ -10,7 +10,7 @@
 //! Either way the gaps between neighbours are divided by that floor's median gap.
 //!
 //! **Rectified is the default.** On 80 synthetic training / 40 test views
-//! (`cargo run --release -p railwatch-spacing --example synth_eval -- 80 40`)
+//! (`cargo run --release -p railwatch-spacing --example spacing_eval -- 80 40`)
 //! the spread of normalised gaps in `0.75..1.25` (the one-module mode) is
 //! 0.045 rectified vs 0.123 median; DP selection F1 on test floors with 60 %
 //! random false positives is 0.93 vs 0.85 (tuned); missing-post boxes reach

@@ -124,7 +124,7 @@ impl Default for OpennessModel {
     /// 706 labelled floors of 80 synthetic training views (`railwatch-synth`,
     /// seed 1, 960x540), with the post height from [`storey_post_height`];
     /// reproduce with `cargo run --release -p railwatch-spacing --example
-    /// synth_eval -- 80 40`. Refit on your own labelled floors when you have them.
+    /// spacing_eval -- 80 40`. Refit on your own labelled floors when you have them.
     fn default() -> Self {
         Self {
             band_lo: 1.15,

@@ -2,7 +2,7 @@
 //! of another seed (and, optionally, style).
 //!
 //! ```text
-//! cargo run --release -p railwatch-cascade --example train_eval -- \
+//! cargo run --release -p railwatch-cascade --example cascade_eval -- \
 //!     [--train N] [--test N] [--train-seed S] [--test-seed S] \
 //!     [--train-style easy|default|hard] [--test-style ...] [--size WxH] [--model out.json]
 //! ```

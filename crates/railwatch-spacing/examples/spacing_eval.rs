@@ -3,7 +3,7 @@
 //! on synthetic labelled views from `railwatch-synth`.
 //!
 //! ```text
-//! CARGO_TARGET_DIR=... cargo run --release -p railwatch-spacing --example synth_eval -- [n_train] [n_test]
+//! CARGO_TARGET_DIR=... cargo run --release -p railwatch-spacing --example spacing_eval -- [n_train] [n_test]
 //! ```
 //!
 //! Per normalisation it prints the BIC-chosen mixture, the spread of the
