@@ -164,9 +164,11 @@ pub struct TrainArgs {
     pub seed: u64,
     /// Templates of the linear SVM's mixture: the posts are split by view (level rails,
     /// rails slanting either way on side facades) and each group gets its own template;
-    /// 1 trains a single template (the paper's detector). Scoring costs grow with N (3
-    /// templates: +0.015 strict F1 on synthetic 1080p scenes, 1.1-1.4x the detector time)
-    #[arg(long, default_value_t = 3, value_name = "N")]
+    /// 1 trains a single template (the paper's detector). With 3: +0.015 strict F1 when
+    /// trained on 30 1080p scenes (1.1-1.4x the detector time), but -0.07 on the demo's 16
+    /// small images: use it with large training sets and check the cross-validation F1
+    /// that training prints
+    #[arg(long, default_value_t = 1, value_name = "N")]
     pub svm_components: usize,
     /// Focal length in pixels of the camera, when known (helps the vanishing points).
     #[arg(long, value_name = "F")]

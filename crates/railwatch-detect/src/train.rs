@@ -140,16 +140,17 @@ impl Default for SvmTrainConfig {
             // positives it gives up are the jittered ones, which stand for the
             // misaligned windows detection actually sees.
             early_loss: 0.0,
-            // Three templates by view. Measured on 30 synthetic 1080p training
-            // scenes (README, detector figures): held-out strict F1 0.506 -> 0.521
-            // (default style) and 0.376 -> 0.384 (hard style) against one
-            // template, recall on posts between rails slanting 20-30 degrees
-            // 0.17 -> 0.29; the detector stage took 1.1-1.4x as long in
-            // alternated one-thread runs (each template has its own early
-            // rejection, and the pyramid is most of the time). A latent step
-            // (each positive moved to its best template, retrained) lowered F1
-            // to about 0.47 / 0.34.
-            components: 3,
+            // One template. Three templates by view (measured, README detector
+            // figures) raised held-out strict F1 on 30 synthetic 1080p training
+            // scenes from 0.506 to 0.521 (default style) and 0.376 to 0.384
+            // (hard style), recall on posts between rails slanting 20-30 degrees
+            // 0.17 -> 0.29, at 1.1-1.4x the detector time in alternated
+            // one-thread runs; but on the demo's 16 training images at 1280x720
+            // (982 posts) they lowered test F1 from 0.539 to 0.469 (CV F1 0.379
+            // -> 0.357): a third of a small training set per template is too
+            // little. A latent step (each positive moved to its best template,
+            // retrained) lowered F1 to about 0.47 / 0.34.
+            components: 1,
             min_component_positives: 200,
         }
     }
