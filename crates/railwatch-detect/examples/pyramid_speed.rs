@@ -4,10 +4,12 @@
 //!
 //! ```sh
 //! # fit LAMBDA_DOWN / LAMBDA_UP and print per-level errors (first N frames of a folder)
-//! cargo run --release -p railwatch-detect --example pyramid_speed -- fit /work/d1080/images 40
+//! cargo run --release -p railwatch-detect --example pyramid_speed -- fit m.json d1080/images 40
 //! # detector stage (streamed levels, one thread) and strict F1 at IoU 0.5, for approx_levels 0 and 3
 //! RAYON_NUM_THREADS=1 cargo run --release -p railwatch-detect --example pyramid_speed -- \
-//!     eval /work/m-svm.json /work/d1080/test.json 0,3
+//!     eval m.json d1080/test.json 0,3
+//! # single-thread times of the pyramid's parts / of the scoring, on one frame
+//! cargo run --release -p railwatch-detect --example pyramid_speed -- parts m.json d1080/images/test_000000.jpg
 //! ```
 //!
 //! `eval` runs the model's SVM detector the way `Detector::detect` does
@@ -27,25 +29,28 @@ use railwatch_detect::{nms, Detector, HogParams, SvmDetector};
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    let arg = |i: usize, default: &str| -> std::path::PathBuf {
+        Path::new(args.get(i).map_or(default, String::as_str)).to_path_buf()
+    };
+    let frame = "d1080/images/test_000000.jpg";
     match args.first().map(String::as_str) {
         Some("fit") => fit(
-            Path::new(args.get(1).map_or("/work/d1080/images", String::as_str)),
-            args.get(2).and_then(|a| a.parse().ok()).unwrap_or(40),
+            &arg(1, "m.json"),
+            &arg(2, "d1080/images"),
+            args.get(3).and_then(|a| a.parse().ok()).unwrap_or(40),
         ),
-        Some("parts") => parts(),
-        Some("corr") => corr(),
-        Some("ablate") => ablate(
-            Path::new(args.get(1).map_or("/work/m-svm.json", String::as_str)),
-            Path::new(args.get(2).map_or("/work/d1080/test.json", String::as_str)),
-        ),
+        Some("parts") => parts(&arg(1, "m.json"), &arg(2, frame)),
+        Some("corr") => corr(&arg(1, "m.json"), &arg(2, frame)),
+        Some("ablate") => ablate(&arg(1, "m.json"), &arg(2, "d1080/test.json")),
         Some("eval") => eval(
-            Path::new(args.get(1).map_or("/work/m-svm.json", String::as_str)),
-            Path::new(args.get(2).map_or("/work/d1080/test.json", String::as_str)),
+            &arg(1, "m.json"),
+            &arg(2, "d1080/test.json"),
             args.get(3).map_or("0,3", String::as_str),
             args.get(4).and_then(|a| a.parse().ok()).unwrap_or(2),
         ),
         _ => eprintln!(
-            "usage: pyramid_speed fit DIR [N] | eval MODEL.json TEST.json [A,B,..] [REPS]"
+            "usage: pyramid_speed fit MODEL DIR [N] | eval MODEL TEST.json [A,B,..] [REPS] \
+             | ablate MODEL TEST.json | parts MODEL IMAGE | corr MODEL IMAGE"
         ),
     }
 }
@@ -64,12 +69,12 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn fit(dir: &Path, n: usize) {
+fn fit(model: &Path, dir: &Path, n: usize) {
     let hog = HogParams {
         cell: 4,
         ..HogParams::default()
     };
-    let cfg = load_svm(Path::new("/work/m-svm.json")).pyramid;
+    let cfg = load_svm(model).pyramid;
     let mut files: Vec<_> = std::fs::read_dir(dir)
         .expect("image folder")
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -145,11 +150,6 @@ fn eval(model: &Path, test: &Path, approx: &str, reps: usize) {
         .iter()
         .map(|r| image::open(ds.image_path(r)).expect("image").to_rgb8())
         .collect();
-    let cat = ds
-        .categories
-        .iter()
-        .find(|c| c.name == "guardrail_post")
-        .map(|c| c.id);
     let settings: Vec<usize> = approx.split(',').filter_map(|a| a.parse().ok()).collect();
     // Interleave settings per rep so that load changes hit them alike.
     let mut times: Vec<Vec<f64>> = vec![Vec::new(); settings.len()];
@@ -194,45 +194,23 @@ fn eval(model: &Path, test: &Path, approx: &str, reps: usize) {
     println!("| approx_levels | stage median ms | pyramid only ms | P | R | strict F1 | dets |");
     println!("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |");
     for (k, &a) in settings.iter().enumerate() {
-        let evals: Vec<ImageEval> = ds
-            .images
-            .iter()
-            .zip(&dets[k])
-            .map(|(r, d)| {
-                let mut e = ImageEval::default();
-                for an in ds.annotations.iter().filter(|an| an.image_id == r.id) {
-                    if Some(an.category_id) != cat {
-                        continue;
-                    }
-                    if an.is_ignored() {
-                        e.ignored.push(an.bbox);
-                    } else {
-                        e.gt.push(an.bbox);
-                    }
-                }
-                e.dets = d.iter().map(|x| (x.bbox, x.score)).collect();
-                e
-            })
-            .collect();
-        let m = evaluate(&evals, 0.5);
+        let (p, r, f1) = strict_f1(&ds, &dets[k]);
         let n: usize = dets[k].iter().map(Vec::len).sum();
         println!(
             "| {a} | {:.1} | {:.1} | {:.3} | {:.3} | {:.3} | {n} |",
             median(times[k].clone()),
             median(pyr_times[k].clone()),
-            m.strict.precision,
-            m.strict.recall,
-            m.strict.f1
+            p,
+            r,
+            f1
         );
     }
 }
 
 /// Single-thread times of the pieces of an approximated pyramid of one frame.
-fn parts() {
-    let svm = load_svm(Path::new("/work/m-svm.json"));
-    let img = image::open("/work/d1080/images/test_000000.jpg")
-        .expect("image")
-        .to_rgb8();
+fn parts(model: &Path, frame: &Path) {
+    let svm = load_svm(model);
+    let img = image::open(frame).expect("image").to_rgb8();
     let (w, h) = img.dimensions();
     let hog = *svm.hog();
     let best = |f: &mut dyn FnMut()| {
@@ -274,12 +252,10 @@ fn parts() {
 /// Single-thread times of scoring the levels of one frame: the planar
 /// transpose, the full score map, the score map with early rejection and
 /// the level's candidates.
-fn corr() {
+fn corr(model: &Path, frame: &Path) {
     use railwatch_detect::template::PlanarGrid;
-    let svm = load_svm(Path::new("/work/m-svm.json"));
-    let img = image::open("/work/d1080/images/test_000000.jpg")
-        .expect("image")
-        .to_rgb8();
+    let svm = load_svm(model);
+    let img = image::open(frame).expect("image").to_rgb8();
     let best = |f: &mut dyn FnMut()| {
         (0..3)
             .map(|_| {

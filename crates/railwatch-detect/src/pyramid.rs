@@ -258,8 +258,9 @@ struct Group {
 /// pixel of an approximated level to that of the exact level it comes from,
 /// `q` being the ratio of their pixel sizes in image pixels (`> 1`).
 /// Fitted by least squares on `log(exact energy / resampled energy) =
-/// lambda log q` over the first 12 frames of `/work/d1080/images` (84 level
-/// pairs) by `examples/pyramid_speed.rs fit`. Since blocks are L2-Hys
+/// lambda log q` over the first 12 frames (84 level pairs) of the images
+/// of `railwatch synth --out d1080 --train 30 --test 10 --seed 11`, by
+/// `examples/pyramid_speed.rs fit`. Since blocks are L2-Hys
 /// normalised, it only matters where a block's energy is comparable to the
 /// normalisation's regulariser.
 pub const LAMBDA: f32 = 0.57;

@@ -640,21 +640,8 @@ mod tests {
         }
     }
 
-    #[test]
-    fn trains_a_detector_that_finds_bars() {
-        let train: Vec<LabelledImage> = (0..6).map(|s| scene(s, 240, 160)).collect();
-        let cfg = SvmTrainConfig {
-            c_grid: vec![0.01, 0.1],
-            window_cells_h: 6,
-            window_context: 1.0,
-            mining_rounds: 2,
-            scales_per_octave: 2,
-            ..SvmTrainConfig::default()
-        };
-        let (det, rep) = train_svm(&train, &cfg, &NoProgress).unwrap();
-        det.validate().unwrap();
-        assert_eq!(rep.cv.len(), 2);
-        assert!(rep.positives > 0 && rep.hard_negatives > 0);
+    /// Strict F1 of `det` on a scene it was not trained on.
+    fn held_out_f1(det: &SvmDetector) -> f64 {
         let test = scene(99, 240, 160);
         let dets = det.detect(&test.image);
         let m = evaluate(
@@ -665,7 +652,32 @@ mod tests {
             }],
             0.5,
         );
-        assert!(m.strict.f1 > 0.6, "{:?} / report {rep:?}", m.strict);
+        m.strict.f1
+    }
+
+    /// The training scenes and a small, fast configuration for them.
+    fn bars_setup(mining_rounds: usize) -> (Vec<LabelledImage>, SvmTrainConfig) {
+        let train: Vec<LabelledImage> = (0..6).map(|s| scene(s, 240, 160)).collect();
+        let cfg = SvmTrainConfig {
+            c_grid: vec![0.01, 0.1],
+            window_cells_h: 6,
+            window_context: 1.0,
+            mining_rounds,
+            scales_per_octave: 2,
+            ..SvmTrainConfig::default()
+        };
+        (train, cfg)
+    }
+
+    #[test]
+    fn trains_a_detector_that_finds_bars() {
+        let (train, cfg) = bars_setup(2);
+        let (det, rep) = train_svm(&train, &cfg, &NoProgress).unwrap();
+        det.validate().unwrap();
+        assert_eq!(rep.cv.len(), 2);
+        assert!(rep.positives > 0 && rep.hard_negatives > 0);
+        let f1 = held_out_f1(&det);
+        assert!(f1 > 0.6, "F1 {f1} / report {rep:?}");
         // Deterministic.
         let (det2, _) = train_svm(&train, &cfg, &NoProgress).unwrap();
         assert_eq!(det, det2);
@@ -673,16 +685,11 @@ mod tests {
 
     #[test]
     fn a_mixture_trains_one_template_per_view_group_and_finds_bars() {
-        let train: Vec<LabelledImage> = (0..6).map(|s| scene(s, 240, 160)).collect();
+        let (train, base) = bars_setup(1);
         let cfg = SvmTrainConfig {
-            c_grid: vec![0.01, 0.1],
-            window_cells_h: 6,
-            window_context: 1.0,
-            mining_rounds: 1,
-            scales_per_octave: 2,
             components: 3,
             min_component_positives: 20,
-            ..SvmTrainConfig::default()
+            ..base
         };
         let (det, rep) = train_svm(&train, &cfg, &NoProgress).unwrap();
         det.validate().unwrap();
@@ -690,17 +697,8 @@ mod tests {
         assert_eq!(rep.component_positives.len(), 3);
         assert_eq!(rep.component_positives.iter().sum::<usize>(), rep.positives);
         assert!(det.components.iter().all(|c| c.weights != det.weights));
-        let test = scene(99, 240, 160);
-        let dets = det.detect(&test.image);
-        let m = evaluate(
-            &[ImageEval {
-                gt: test.posts.clone(),
-                ignored: vec![],
-                dets: dets.iter().map(|d| (d.bbox, d.score)).collect(),
-            }],
-            0.5,
-        );
-        assert!(m.strict.f1 > 0.6, "{:?} / report {rep:?}", m.strict);
+        let f1 = held_out_f1(&det);
+        assert!(f1 > 0.6, "F1 {f1} / report {rep:?}");
         // Too few positives for three groups of the minimum size: one template.
         let one = SvmTrainConfig {
             min_component_positives: rep.positives,
