@@ -207,34 +207,36 @@ fn eval(model: &Path, test: &Path, approx: &str, reps: usize) {
     }
 }
 
+/// Fastest of three runs of `f`, in ms.
+fn best_ms(f: &mut dyn FnMut()) -> f64 {
+    (0..3)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .fold(f64::MAX, f64::min)
+}
+
 /// Single-thread times of the pieces of an approximated pyramid of one frame.
 fn parts(model: &Path, frame: &Path) {
     let svm = load_svm(model);
     let img = image::open(frame).expect("image").to_rgb8();
     let (w, h) = img.dimensions();
     let hog = *svm.hog();
-    let best = |f: &mut dyn FnMut()| {
-        (0..3)
-            .map(|_| {
-                let t = Instant::now();
-                f();
-                t.elapsed().as_secs_f64() * 1e3
-            })
-            .fold(f64::MAX, f64::min)
-    };
     for s in FeaturePyramid::scales_for(w, h, &hog, &svm.pyramid) {
-        let ms = best(&mut || {
+        let ms = best_ms(&mut || {
             std::hint::black_box(FeaturePyramid::level(&img, &hog, s));
         });
         let (lw, lh) = ((w as f32 * s).round() as u32, (h as f32 * s).round() as u32);
-        let rs = best(&mut || {
+        let rs = best_ms(&mut || {
             std::hint::black_box(railwatch_detect::pyramid::resize_rgb(&img, lw, lh).ok());
         });
         println!("exact level {s:.3}: {ms:.1} ms, of which the resize alone {rs:.1} ms");
     }
     let top = FeaturePyramid::level(&img, &hog, svm.pyramid.max_scale).expect("level");
     let next = svm.pyramid.scales()[1];
-    let ms = best(&mut || {
+    let ms = best_ms(&mut || {
         std::hint::black_box(approximate_level_with(
             &top.grid,
             top.scale_x,
@@ -256,30 +258,21 @@ fn corr(model: &Path, frame: &Path) {
     use railwatch_detect::template::PlanarGrid;
     let svm = load_svm(model);
     let img = image::open(frame).expect("image").to_rgb8();
-    let best = |f: &mut dyn FnMut()| {
-        (0..3)
-            .map(|_| {
-                let t = Instant::now();
-                f();
-                t.elapsed().as_secs_f64() * 1e3
-            })
-            .fold(f64::MAX, f64::min)
-    };
     let mut tot = [0f64; 4];
     FeaturePyramid::for_each_level(&img, svm.hog(), &svm.pyramid, |l| {
         let t = [
-            best(&mut || {
+            best_ms(&mut || {
                 std::hint::black_box(PlanarGrid::new(&l.grid));
             }),
-            best(&mut || {
+            best_ms(&mut || {
                 std::hint::black_box(svm.score_map(&l.grid));
             }),
-            best(&mut || {
+            best_ms(&mut || {
                 if let Some(e) = &svm.early {
                     std::hint::black_box(svm.score_map_early(&l.grid, e));
                 }
             }),
-            best(&mut || {
+            best_ms(&mut || {
                 std::hint::black_box(svm.level_detections(&l));
             }),
         ];

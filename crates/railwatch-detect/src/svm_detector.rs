@@ -26,8 +26,9 @@
 //! scores the largest of its templates' scores. Training gives each template
 //! the posts of one view (flat rails, or rails slanting one way or the other
 //! on a side facade, see [`crate::mixture`]); every template is correlated
-//! with the same HOG grid, each with its own early-rejection table, so a
-//! mixture of `k` templates costs about `k` times the scoring of one.
+//! with the same HOG grid, each with its own early-rejection table (three
+//! templates took 1.1-1.4x one template's detector stage at 1080p: the
+//! pyramid is most of it and most windows are rejected early).
 //!
 //! Training lives in [`crate::train`].
 

@@ -338,6 +338,17 @@ mod tests {
         s
     }
 
+    /// The template of `bw x bh` blocks of `l` values over `w`.
+    fn template(w: &[f32], bias: f32, bw: usize, bh: usize, l: usize) -> Template<'_> {
+        Template {
+            weights: w,
+            bias,
+            blocks_w: bw,
+            blocks_h: bh,
+            block_len: l,
+        }
+    }
+
     /// `n` fixed pseudo-random weights of both signs: `((i * mul) % m - m / 2) * scale`.
     fn weights(n: usize, mul: usize, m: usize, scale: f32) -> Vec<f32> {
         (0..n)
@@ -351,13 +362,7 @@ mod tests {
         let l = g.block_len();
         let (bw, bh) = (3, 5);
         let w = weights(bw * bh * l, 31, 19, 0.03);
-        let t = Template {
-            weights: &w,
-            bias: -0.25,
-            blocks_w: bw,
-            blocks_h: bh,
-            block_len: l,
-        };
+        let t = template(&w, -0.25, bw, bh, l);
         let pg = PlanarGrid::new(&g);
         let (nx, ny, s) = correlate(&pg, &t, None);
         assert_eq!((nx, ny), (g.blocks_x() - bw + 1, g.blocks_y() - bh + 1));
@@ -376,13 +381,7 @@ mod tests {
         let l = g.block_len();
         let (bw, bh) = (2, 4);
         let w = weights(bw * bh * l, 17, 23, 0.02);
-        let t = Template {
-            weights: &w,
-            bias: 0.1,
-            blocks_w: bw,
-            blocks_h: bh,
-            block_len: l,
-        };
+        let t = template(&w, 0.1, bw, bh, l);
         let order = [2usize, 0, 3, 1];
         let thresholds = [0.05f32, 0.0, 0.1];
         let pg = PlanarGrid::new(&g);
@@ -451,13 +450,7 @@ mod tests {
         let l = g.block_len();
         let (bw, bh) = (3, 3);
         let w = weights(bw * bh * l, 13, 29, 0.025);
-        let t = Template {
-            weights: &w,
-            bias: 0.05,
-            blocks_w: bw,
-            blocks_h: bh,
-            block_len: l,
-        };
+        let t = template(&w, 0.05, bw, bh, l);
         let pg = PlanarGrid::new(&g);
         let (nx, ny, s) = correlate(&pg, &t, None);
         assert!(ny > 8 * bh * 2, "the test must span several bands");
@@ -488,13 +481,7 @@ mod tests {
         let g = grid();
         let pg = PlanarGrid::new(&g);
         let w = vec![0.0; 3];
-        let t = Template {
-            weights: &w,
-            bias: 0.0,
-            blocks_w: 1,
-            blocks_h: 1,
-            block_len: g.block_len(),
-        };
+        let t = template(&w, 0.0, 1, 1, g.block_len());
         assert_eq!(correlate(&pg, &t, None), (0, 0, Vec::new()));
     }
 }
