@@ -97,7 +97,7 @@ fn cascade_on_pyramid_1080p(b: divan::Bencher) {
     let det = detector();
     let img = image_1080p();
     let pyr = one_core(|| FeaturePyramid::build(&img, det.hog(), det.pyramid_config()));
-    b.bench(|| one_core(|| det.detect_pyramid(divan::black_box(&pyr))));
+    b.bench(|| one_core(|| det.detect_pyramid(&img, divan::black_box(&pyr))));
 }
 
 /// Pyramid (HOG at every scale) plus cascade plus NMS.

@@ -6,11 +6,13 @@
 //!
 //! This module does not train; see [`crate::training`].
 
+use image::RgbImage;
 use railwatch_core::{Detection, DetectorKind};
 use railwatch_detect::hog::HogParams;
 use railwatch_detect::nms::{nms, NmsConfig};
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
 use railwatch_detect::regress::BoxRegressor;
+use railwatch_detect::rescore::Rescorer;
 use railwatch_detect::window::WindowShape;
 use railwatch_detect::Detector;
 use rayon::prelude::*;
@@ -50,6 +52,12 @@ pub struct CascadeDetector {
     /// refinement.
     #[serde(default)]
     pub regressor: Option<BoxRegressor>,
+    /// The second stage (`railwatch_detect::rescore`): when present, windows
+    /// scoring at least its candidate threshold are rescored by it and its
+    /// threshold decides; `score_threshold` is then only the cascade's own
+    /// operating point, kept for the record.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rescorer: Option<Rescorer>,
 }
 
 fn default_true() -> bool {
@@ -117,6 +125,11 @@ impl CascadeDetector {
                 "score threshold {} is not finite",
                 self.score_threshold
             )));
+        }
+        if self.rescorer.as_ref().is_some_and(|r| !r.is_valid()) {
+            return Err(CascadeError::Config(
+                "the second stage (rescorer) does not fit this version's candidate features".into(),
+            ));
         }
         if let Some(r) = &self.regressor {
             let want = self.window.descriptor_len(&self.hog);
@@ -205,7 +218,16 @@ impl CascadeDetector {
             .collect()
     }
 
-    /// Detections at `min_score` instead of the stored threshold (after NMS).
+    /// The cascade score a window needs to go on: the second stage's
+    /// candidate threshold when there is one, else the operating threshold.
+    pub fn candidate_threshold(&self) -> f32 {
+        self.rescorer
+            .as_ref()
+            .map_or(self.score_threshold, |r| r.candidate_threshold)
+    }
+
+    /// Cascade detections at `min_score` instead of the stored threshold
+    /// (after NMS, without the second stage).
     pub fn detect_at(&self, pyr: &FeaturePyramid, min_score: f32) -> Vec<Detection> {
         nms(self.raw_windows(pyr, min_score), &self.nms)
     }
@@ -226,15 +248,23 @@ impl Detector for CascadeDetector {
 
     /// Windows scoring at least [`CascadeDetector::score_threshold`], after NMS.
     /// A pyramid with other HOG parameters, or an invalid detector, gives none.
-    fn detect_pyramid(&self, pyr: &FeaturePyramid) -> Vec<Detection> {
-        self.detect_at(pyr, self.score_threshold)
+    fn detect_pyramid(&self, img: &RgbImage, pyr: &FeaturePyramid) -> Vec<Detection> {
+        self.finish(img, self.raw_windows(pyr, self.candidate_threshold()))
     }
 
     fn level_detections(&self, level: &PyramidLevel) -> Vec<Detection> {
         if !self.uses_level(level) || self.validate().is_err() {
             return Vec::new();
         }
-        self.level_windows(level, self.score_threshold)
+        self.level_windows(level, self.candidate_threshold())
+    }
+
+    fn finish(&self, img: &RgbImage, cands: Vec<Detection>) -> Vec<Detection> {
+        let kept = nms(cands, &self.nms);
+        match &self.rescorer {
+            Some(r) => r.apply(img, &kept),
+            None => kept,
+        }
     }
 
     fn nms_config(&self) -> &NmsConfig {
@@ -242,14 +272,18 @@ impl Detector for CascadeDetector {
     }
 
     fn threshold(&self) -> f32 {
-        self.score_threshold
+        self.rescorer
+            .as_ref()
+            .map_or(self.score_threshold, |r| r.threshold)
     }
 
     fn with_threshold(&self, threshold: f32) -> Box<dyn Detector> {
-        Box::new(CascadeDetector {
-            score_threshold: threshold,
-            ..self.clone()
-        })
+        let mut d = self.clone();
+        match &mut d.rescorer {
+            Some(r) => r.threshold = threshold,
+            None => d.score_threshold = threshold,
+        }
+        Box::new(d)
     }
 }
 

@@ -11,6 +11,9 @@
 //!    the calibration images (a held-out fold, or the training images when the
 //!    fold is empty) and the score threshold maximising strict F1 is kept
 //!    (`railwatch_data::eval::best_threshold`).
+//! 5. Unless switched off, the second stage (`railwatch_detect::rescore`)
+//!    is trained on those candidate windows of every image and kept when it
+//!    beats the cascade's own scores.
 //!
 //! This module does not read files; the caller decodes the images.
 
@@ -24,6 +27,7 @@ use railwatch_detect::mining::{positive_samples, SampleConfig};
 use railwatch_detect::nms::NmsConfig;
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig};
 use railwatch_detect::regress::{fit_box_regressor, RegressConfig};
+use railwatch_detect::rescore::{train_rescorer, RescoreConfig, RescoreReport};
 use railwatch_detect::window::WindowShape;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -79,6 +83,9 @@ pub struct CascadeTrainConfig {
     /// Bounding-box regression, fitted on the training images (not the
     /// calibration fold) before the threshold is chosen.
     pub regress: RegressConfig,
+    /// The second stage that rescores the cascade's candidates (windows
+    /// reaching the last `calibration_depth + 1` stages; the margin is not used).
+    pub rescore: RescoreConfig,
 }
 
 impl Default for CascadeTrainConfig {
@@ -124,6 +131,7 @@ impl Default for CascadeTrainConfig {
             calibration_depth: 2,
             cache_pyramids: true,
             regress: RegressConfig::default(),
+            rescore: RescoreConfig::default(),
         }
     }
 }
@@ -149,6 +157,9 @@ pub struct CascadeReport {
     pub calibration_f1: f64,
     /// Wall-clock seconds of the whole run.
     pub seconds: f64,
+    /// The second stage's training (`None` when it is switched off).
+    #[serde(default)]
+    pub rescore: Option<RescoreReport>,
 }
 
 /// Trains a boosted HOG cascade on labelled images and chooses its operating point.
@@ -265,6 +276,7 @@ pub fn train_cascade(
         cascade,
         subcell_refine: true,
         regressor: fit_box_regressor(&train, &cfg.hog, &window, &cfg.regress),
+        rescorer: None,
     };
 
     // Operating point.
@@ -293,6 +305,31 @@ pub fn train_cascade(
     if any_tp {
         det.score_threshold = threshold.max(min_score);
     }
+    let mut rescore = None;
+    if cfg.rescore.enabled {
+        progress.start("second stage", 0);
+        // Candidates: windows reaching the last few stages, on every image
+        // (the training images in-sample, see `CandidateSource`).
+        let cands: Vec<Vec<railwatch_core::Detection>> = images
+            .par_iter()
+            .map(|li| {
+                let pyr = FeaturePyramid::build(&li.image, &det.hog, &det.pyramid);
+                det.detect_at(&pyr, min_score)
+            })
+            .collect();
+        let (r, rep) = train_rescorer(images, &cands, min_score, &cfg.rescore, cfg.calibration_iou);
+        progress.finish();
+        progress.message(&format!(
+            "cascade second stage: {} candidates ({} posts), CV F1 {:.3} vs {:.3} for the cascade's scores: {}",
+            rep.candidates,
+            rep.positive_candidates,
+            rep.cv_f1,
+            rep.first_stage_f1,
+            if rep.used { "used" } else { "not used" }
+        ));
+        det.rescorer = r;
+        rescore = Some(rep);
+    }
     progress.message(&format!(
         "cascade: score threshold {:.4} ({}): strict IoU {} precision {:.3} recall {:.3} F1 {:.3} on {} {} images",
         det.score_threshold,
@@ -319,6 +356,7 @@ pub fn train_cascade(
         calibration_recall: metrics.strict.recall,
         calibration_f1: metrics.strict.f1,
         seconds: t0.elapsed().as_secs_f64(),
+        rescore,
     };
     Ok((det, report))
 }

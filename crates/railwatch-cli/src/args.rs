@@ -170,6 +170,12 @@ pub struct TrainArgs {
     /// that training prints
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub svm_components: usize,
+    /// Train the detectors alone, without their second stage: boosted trees that rescore each
+    /// detector's candidates from the post's contrast and colour against its surroundings, the
+    /// rails and slab edge around it and its neighbours in the row (kept only when it beats
+    /// the detector's own scores in cross-validation)
+    #[arg(long)]
+    pub no_second_stage: bool,
     /// Focal length in pixels of the camera, when known (helps the vanishing points).
     #[arg(long, value_name = "F")]
     pub focal_px: Option<f32>,

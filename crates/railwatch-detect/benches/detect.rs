@@ -71,6 +71,7 @@ fn model() -> SvmDetector {
         early: None,
         regressor: None,
         components: Vec::new(),
+        rescorer: None,
     }
 }
 
@@ -86,7 +87,7 @@ fn scoring_and_nms_1080p(bencher: divan::Bencher) {
     let img = frame(1920, 1080);
     let det = model();
     let pyr = FeaturePyramid::build(&img, det.hog(), det.pyramid_config());
-    bencher.bench(|| det.detect_pyramid(divan::black_box(&pyr)));
+    bencher.bench(|| det.detect_pyramid(&img, divan::black_box(&pyr)));
 }
 
 /// The model and the HOG grid of a 1080p frame at scale 1.
@@ -106,4 +107,53 @@ fn score_map_vectorised_1080p(bencher: divan::Bencher) {
 fn score_map_per_window_1080p(bencher: divan::Bencher) {
     let (det, grid) = scale1_grid();
     bencher.bench(|| det.score_map_per_window(divan::black_box(&grid)));
+}
+
+/// 500 candidates of a 1080p frame (about what the SVM passes to its second
+/// stage on the synthetic 1080p test scenes) in rows of posts.
+fn candidates() -> Vec<railwatch_core::Detection> {
+    (0..500)
+        .map(|i| {
+            let h = 24.0 + (i % 7) as f32 * 10.0;
+            let b = railwatch_core::BBox::new(
+                40.0 + (i * 37 % 1800) as f32,
+                60.0 + (i % 10) as f32 * 95.0,
+                h * 0.15,
+                h,
+            );
+            railwatch_core::Detection::new(
+                b,
+                (i % 13) as f32 * 0.1 - 0.3,
+                railwatch_core::DetectorKind::Svm,
+            )
+        })
+        .collect()
+}
+
+/// The second stage on those candidates: feature vectors (summed-area tables
+/// of the frame, bar, rail and row features) and 150 depth-4 trees, the
+/// default size.
+#[divan::bench]
+fn second_stage_1080p(bencher: divan::Bencher) {
+    use railwatch_detect::gbt::{Gbt, GbtConfig};
+    use railwatch_detect::rescore::{candidate_features, Rescorer};
+    let img = frame(1920, 1080);
+    let cands = candidates();
+    let rows = candidate_features(&img, &cands);
+    let labels: Vec<bool> = (0..rows.len()).map(|i| i % 3 == 0).collect();
+    let cfg = GbtConfig::default();
+    let r = Rescorer {
+        candidate_threshold: -1.0,
+        threshold: 0.0,
+        config: cfg,
+        model: Gbt::fit(&rows, &labels, &cfg),
+    };
+    bencher.bench(|| r.apply(divan::black_box(&img), divan::black_box(&cands)));
+}
+
+/// The summed-area tables alone (the part of the second stage that grows with the frame).
+#[divan::bench]
+fn second_stage_tables_1080p(bencher: divan::Bencher) {
+    let img = frame(1920, 1080);
+    bencher.bench(|| railwatch_detect::rescore::ColourIntegral::new(divan::black_box(&img)));
 }

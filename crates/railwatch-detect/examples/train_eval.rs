@@ -164,7 +164,7 @@ fn main() {
         for li in set {
             let t = Instant::now();
             let pyr = FeaturePyramid::build(&li.image, det.hog(), det.pyramid_config());
-            let d = det.detect_pyramid(&pyr);
+            let d = det.detect_pyramid(&li.image, &pyr);
             secs.push(t.elapsed().as_secs_f64());
             evals.push(ImageEval {
                 gt: li.posts.clone(),

@@ -24,20 +24,31 @@ pub trait Detector: Send + Sync {
     /// The scales the detector was trained for.
     fn pyramid_config(&self) -> &PyramidConfig;
 
-    /// Detections in image coordinates: windows scoring at or above the
-    /// stored operating threshold, after non-maximum suppression. A pyramid
-    /// built with other HOG parameters gives no detections.
-    fn detect_pyramid(&self, pyr: &FeaturePyramid) -> Vec<Detection>;
+    /// Detections of `img` in image coordinates from its pyramid `pyr`:
+    /// windows scoring at or above the stored operating threshold, after
+    /// non-maximum suppression (and, for a detector with a second stage,
+    /// rescored by it; see [`Self::finish`]). A pyramid built with other HOG
+    /// parameters gives no detections.
+    fn detect_pyramid(&self, img: &RgbImage, pyr: &FeaturePyramid) -> Vec<Detection>;
 
-    /// Windows of one level scoring at or above the operating threshold,
-    /// before non-maximum suppression (none for a level the detector does
-    /// not use or a grid of other HOG parameters).
+    /// Candidate windows of one level, before non-maximum suppression: those
+    /// scoring at or above the operating threshold, or for a detector with a
+    /// second stage at or above that stage's candidate threshold (none for a
+    /// level the detector does not use or a grid of other HOG parameters).
     fn level_detections(&self, level: &PyramidLevel) -> Vec<Detection>;
+
+    /// The detections of `img` from the candidates of all its levels:
+    /// non-maximum suppression, then whatever second stage the detector has.
+    fn finish(&self, img: &RgbImage, cands: Vec<Detection>) -> Vec<Detection> {
+        let _ = img;
+        nms(cands, self.nms_config())
+    }
 
     /// The non-maximum suppression [`Self::detect_pyramid`] applies.
     fn nms_config(&self) -> &NmsConfig;
 
-    /// The operating threshold: windows scoring at least this are detections.
+    /// The operating threshold: detections score at least this (on the
+    /// second stage's scale when the detector has one).
     fn threshold(&self) -> f32;
 
     /// A copy of this detector operating at `threshold` instead, lower or
@@ -56,6 +67,6 @@ pub trait Detector: Send + Sync {
         FeaturePyramid::for_each_level(img, self.hog(), self.pyramid_config(), |level| {
             cands.extend(self.level_detections(&level));
         });
-        nms(cands, self.nms_config())
+        self.finish(img, cands)
     }
 }

@@ -15,12 +15,14 @@
 
 pub mod detector;
 pub mod error;
+pub mod gbt;
 pub mod hog;
 pub mod mining;
 pub mod mixture;
 pub mod nms;
 pub mod pyramid;
 pub mod regress;
+pub mod rescore;
 pub mod rng;
 pub mod simd;
 pub mod svm;

@@ -43,10 +43,12 @@ use crate::mining::SampleConfig;
 use crate::nms::{nms, NmsConfig};
 use crate::pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
 use crate::regress::BoxRegressor;
+use crate::rescore::Rescorer;
 use crate::simd::dot;
 use crate::svm::SvmParams;
 use crate::template::{correlate, PlanarGrid, Rejection, Template};
 use crate::window::WindowShape;
+use image::RgbImage;
 
 /// Cross-validated detection quality of one value of C.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -93,6 +95,12 @@ pub struct SvmDetector {
     /// `early`); a window scores the largest of all. Empty for one template.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub components: Vec<SvmComponent>,
+    /// The second stage (see [`crate::rescore`]): when present, windows
+    /// scoring at least its candidate threshold are rescored by it and its
+    /// threshold decides; [`Self::threshold`] is then only the first stage's
+    /// own operating point, kept for the record.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rescorer: Option<Rescorer>,
 }
 
 /// One further template of a mixture [`SvmDetector`]. Stored in model files.
@@ -190,6 +198,14 @@ impl SvmDetector {
                     "box regressor for descriptors of {} values, the window descriptor has {want}",
                     r.dim
                 )));
+            }
+        }
+        if let Some(r) = &self.rescorer {
+            if !r.is_valid() {
+                return Err(DetectError::InvalidModel(
+                    "the second stage (rescorer) does not fit this version's candidate features"
+                        .into(),
+                ));
             }
         }
         let bh = self.window.blocks_h(&self.hog);
@@ -538,8 +554,17 @@ impl SvmDetector {
         out
     }
 
-    /// Detections of the whole pyramid at `threshold` instead of the stored
-    /// operating threshold, after NMS (used for threshold selection).
+    /// The first-stage score a window needs to go on: the second stage's
+    /// candidate threshold when there is one, else the operating threshold.
+    pub fn candidate_threshold(&self) -> f32 {
+        self.rescorer
+            .as_ref()
+            .map_or(self.threshold, |r| r.candidate_threshold)
+    }
+
+    /// First-stage detections of the whole pyramid at `threshold` instead of
+    /// the stored operating threshold, after NMS and without the second
+    /// stage (used for threshold selection).
     pub fn detect_with_threshold(&self, pyr: &FeaturePyramid, threshold: f32) -> Vec<Detection> {
         if pyr.hog != self.hog || !self.templates_fit() {
             return Vec::new();
@@ -598,15 +623,24 @@ impl Detector for SvmDetector {
         &self.pyramid
     }
 
-    fn detect_pyramid(&self, pyr: &FeaturePyramid) -> Vec<Detection> {
-        self.detect_with_threshold(pyr, self.threshold)
+    fn detect_pyramid(&self, img: &RgbImage, pyr: &FeaturePyramid) -> Vec<Detection> {
+        let cands = self.detect_with_threshold(pyr, self.candidate_threshold());
+        self.finish(img, cands)
     }
 
     fn level_detections(&self, level: &PyramidLevel) -> Vec<Detection> {
         if level.grid.params() != &self.hog || !self.templates_fit() {
             return Vec::new();
         }
-        self.level_candidates(level, self.threshold)
+        self.level_candidates(level, self.candidate_threshold())
+    }
+
+    fn finish(&self, img: &RgbImage, cands: Vec<Detection>) -> Vec<Detection> {
+        let kept = nms(cands, &self.nms);
+        match &self.rescorer {
+            Some(r) => r.apply(img, &kept),
+            None => kept,
+        }
     }
 
     fn nms_config(&self) -> &NmsConfig {
@@ -614,14 +648,18 @@ impl Detector for SvmDetector {
     }
 
     fn threshold(&self) -> f32 {
-        self.threshold
+        self.rescorer
+            .as_ref()
+            .map_or(self.threshold, |r| r.threshold)
     }
 
     fn with_threshold(&self, threshold: f32) -> Box<dyn Detector> {
-        Box::new(SvmDetector {
-            threshold,
-            ..self.clone()
-        })
+        let mut d = self.clone();
+        match &mut d.rescorer {
+            Some(r) => r.threshold = threshold,
+            None => d.threshold = threshold,
+        }
+        Box::new(d)
     }
 }
 
@@ -651,6 +689,7 @@ mod tests {
             early: None,
             regressor: None,
             components: Vec::new(),
+            rescorer: None,
         }
     }
 
@@ -772,9 +811,58 @@ mod tests {
         m.threshold = -0.3;
         let pyr = FeaturePyramid::build(&img, &hog, &m.pyramid);
         assert!(pyr.levels.len() >= 4);
-        let whole = m.detect_pyramid(&pyr);
+        let whole = m.detect_pyramid(&img, &pyr);
         assert!(!whole.is_empty());
         assert_eq!(m.detect(&img), whole);
+    }
+
+    #[test]
+    fn a_second_stage_decides_from_candidates_below_the_first_threshold() {
+        use crate::gbt::{Gbt, GbtConfig};
+        use crate::rescore::{Rescorer, N_FEATURES};
+        let img = RgbImage::from_fn(120, 90, |x, y| {
+            Rgb([((x * 11) ^ (y * 5)) as u8, ((x + y) * 3) as u8, 40])
+        });
+        let hog = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let w = WindowShape::default();
+        let weights: Vec<f32> = (0..w.descriptor_len(&hog))
+            .map(|i| ((i * 29 % 13) as f32 - 6.0) * 0.05)
+            .collect();
+        let mut m = model(hog, w, weights);
+        m.threshold = 1e9;
+        assert!(m.detect(&img).is_empty());
+        // A constant second stage scoring every candidate 1.0.
+        let constant = |base: f32| Rescorer {
+            candidate_threshold: -0.3,
+            threshold: 0.0,
+            config: GbtConfig::default(),
+            model: Gbt {
+                n_features: N_FEATURES,
+                base,
+                trees: Vec::new(),
+            },
+        };
+        m.rescorer = Some(constant(1.0));
+        m.validate().unwrap();
+        let first = SvmDetector {
+            threshold: -0.3,
+            rescorer: None,
+            ..m.clone()
+        };
+        let cands = first.detect(&img);
+        assert!(!cands.is_empty());
+        let dets = m.detect(&img);
+        assert_eq!(dets.len(), cands.len());
+        assert!(dets.iter().all(|d| d.score == 1.0));
+        assert_eq!(m.threshold(), 0.0);
+        // The operating threshold now applies to the second stage's scores.
+        assert!(m.with_threshold(1.5).detect(&img).is_empty());
+        m.rescorer = Some(constant(-1.0));
+        assert!(m.detect(&img).is_empty());
+        assert_eq!(m.with_threshold(-2.0).detect(&img).len(), cands.len());
     }
 
     #[test]

@@ -15,13 +15,16 @@
 //!    model detects posts on its held-out images (full pyramid, NMS) and C is
 //!    judged by strict-IoU F1 at the best score threshold over all held-out
 //!    images, the threshold being chosen the same way and stored;
-//! 5. trains the final model on everything with the chosen C.
+//! 5. trains the final model on everything with the chosen C;
+//! 6. unless [`SvmTrainConfig::rescore`] is off, trains the second stage
+//!    ([`crate::rescore`]) on the held-out detections of the chosen C's fold
+//!    models, and keeps it when it beats the first stage in cross-validation.
 //!
 //! Evaluation uses `railwatch_data::eval`. Deterministic for a seed.
 
 use std::collections::HashSet;
 
-use railwatch_core::{LabelledImage, Progress};
+use railwatch_core::{Detection, DetectorKind, LabelledImage, Progress};
 use railwatch_data::eval::{best_threshold, ImageEval};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -35,6 +38,7 @@ use crate::mixture::{assign_by_slant, slant};
 use crate::nms::NmsConfig;
 use crate::pyramid::{FeaturePyramid, PyramidConfig};
 use crate::regress::{fit_box_regressor, BoxRegressor, RegressConfig};
+use crate::rescore::{train_rescorer, CandidateSource, RescoreConfig, RescoreReport};
 use crate::rng::SplitMix64;
 use crate::svm::{train, LinearModel, SvmParams};
 use crate::svm_detector::{CvScore, SvmComponent, SvmDetector};
@@ -93,6 +97,8 @@ pub struct SvmTrainConfig {
     pub components: usize,
     /// Smallest number of positive windows a mixture component is trained on.
     pub min_component_positives: usize,
+    /// The second stage that rescores the SVM's candidates (see [`crate::rescore`]).
+    pub rescore: RescoreConfig,
 }
 
 impl Default for SvmTrainConfig {
@@ -152,6 +158,7 @@ impl Default for SvmTrainConfig {
             // retrained) lowered F1 to about 0.47 / 0.34.
             components: 1,
             min_component_positives: 200,
+            rescore: RescoreConfig::default(),
         }
     }
 }
@@ -190,6 +197,9 @@ pub struct TrainReport {
     /// Positive windows per template of the mixture (one entry for a single template).
     #[serde(default)]
     pub component_positives: Vec<usize>,
+    /// The second stage's training (`None` when it is switched off).
+    #[serde(default)]
+    pub rescore: Option<RescoreReport>,
 }
 
 /// Trains a linear-SVM detector on `images` (see the module documentation).
@@ -339,7 +349,7 @@ pub fn train_svm(
     }
 
     // Cross-validation over C, folds by image.
-    let cv = cross_validate(
+    let (cv, held_out) = cross_validate(
         images,
         &parts,
         &neg,
@@ -353,12 +363,13 @@ pub fn train_svm(
         },
         progress,
     );
-    let best = cv
+    let (best_index, best) = cv
         .iter()
         .copied()
-        .fold(None::<CvScore>, |b, s| match b {
-            Some(b) if b.f1 >= s.f1 => Some(b),
-            _ => Some(s),
+        .enumerate()
+        .fold(None::<(usize, CvScore)>, |b, (i, s)| match b {
+            Some(b) if b.1.f1 >= s.f1 => Some(b),
+            _ => Some((i, s)),
         })
         .ok_or_else(|| DetectError::InvalidConfig("empty C grid".into()))?;
     progress.message(&format!(
@@ -372,8 +383,48 @@ pub fn train_svm(
     let mut det = assemble(&hog, &window, &pyramid, cfg, &m, params, best.threshold);
     det.cv = cv.clone();
     det.regressor = regressor;
+    let mut rescore = None;
+    if cfg.rescore.enabled {
+        progress.start("second stage", 0);
+        let floor = (best.threshold - cfg.rescore.margin).max(cfg.cv_floor);
+        let cands: Vec<Vec<Detection>> = match cfg.rescore.source {
+            CandidateSource::HeldOut => held_out
+                .iter()
+                .map(|per_c| {
+                    per_c[best_index]
+                        .dets
+                        .iter()
+                        .map(|&(b, s)| Detection::new(b, s, DetectorKind::Svm))
+                        .collect()
+                })
+                .collect(),
+            CandidateSource::InSample => images
+                .par_iter()
+                .map(|li| {
+                    let pyr = FeaturePyramid::build(&li.image, &hog, &pyramid);
+                    det.detect_with_threshold(&pyr, floor)
+                })
+                .collect(),
+        };
+        let (r, rep) = train_rescorer(images, &cands, floor, &cfg.rescore, cfg.iou);
+        progress.finish();
+        progress.message(&format!(
+            "second stage: {} candidates ({} posts), CV F1 {:.3} vs {:.3} for the SVM's scores: {}",
+            rep.candidates,
+            rep.positive_candidates,
+            rep.cv_f1,
+            rep.first_stage_f1,
+            if rep.used { "used" } else { "not used" }
+        ));
+        det.rescorer = r;
+        rescore = Some(rep);
+    }
+    // Early rejection keeps every training positive the first stage passes on.
     let rows: Vec<&[f32]> = (0..pos.len()).map(|i| pos.row(i)).collect();
+    let operating = det.threshold;
+    det.threshold = det.candidate_threshold();
     det.fit_all_early_reject(&rows, cfg.early_loss);
+    det.threshold = operating;
     det.validate()?;
     let report = TrainReport {
         images: images.len(),
@@ -390,6 +441,7 @@ pub fn train_svm(
         threshold: best.threshold,
         final_passes: m.iter().map(|m| m.passes).max().unwrap_or(0),
         component_positives: parts.iter().map(WindowSamples::len).collect(),
+        rescore,
     };
     Ok((det, report))
 }
@@ -492,6 +544,7 @@ fn assemble(
         cv: Vec::new(),
         early: None,
         regressor: None,
+        rescorer: None,
         components: m[1..]
             .iter()
             .map(|m| SvmComponent {
@@ -511,7 +564,8 @@ struct Geometry<'a> {
     regressor: Option<&'a BoxRegressor>,
 }
 
-/// Strict-F1 cross-validation of every C in `grid`.
+/// Strict-F1 cross-validation of every C in `grid`, and the held-out
+/// detections it judged: `[image][C]`, down to [`SvmTrainConfig::cv_floor`].
 fn cross_validate(
     images: &[LabelledImage],
     parts: &[WindowSamples],
@@ -520,7 +574,7 @@ fn cross_validate(
     cfg: &SvmTrainConfig,
     geo: &Geometry,
     progress: &dyn Progress,
-) -> Vec<CvScore> {
+) -> (Vec<CvScore>, Vec<Vec<ImageEval>>) {
     let (hog, window, pyramid) = (geo.hog, geo.window, geo.pyramid);
     let n = images.len();
     let k = cfg.folds.clamp(1, n.max(1));
@@ -580,7 +634,7 @@ fn cross_validate(
         })
         .collect();
     progress.finish();
-    (0..grid.len())
+    let scores = (0..grid.len())
         .map(|c| {
             let per: Vec<ImageEval> = evals.iter().map(|e| e[c].clone()).collect();
             let (t, m) = best_threshold(&per, cfg.iou);
@@ -594,7 +648,8 @@ fn cross_validate(
                 threshold,
             }
         })
-        .collect()
+        .collect();
+    (scores, evals)
 }
 
 #[cfg(test)]

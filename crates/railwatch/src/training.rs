@@ -35,6 +35,8 @@ pub struct TrainOptions {
     pub seed: u64,
     /// Templates of the SVM's mixture by view (1: a single template).
     pub svm_components: usize,
+    /// Train the detectors' second stage (see `railwatch_detect::rescore`).
+    pub second_stage: bool,
     /// Camera focal length in pixels, when known.
     pub focal_px: Option<f32>,
     /// Image decoding limits.
@@ -48,6 +50,7 @@ impl Default for TrainOptions {
             folds: 3,
             seed: 1,
             svm_components: railwatch_detect::SvmTrainConfig::default().components,
+            second_stage: railwatch_detect::SvmTrainConfig::default().rescore.enabled,
             focal_px: None,
             limits: DecodeLimits::default(),
         }
@@ -191,6 +194,7 @@ pub fn train(
             ..Default::default()
         };
         cfg.samples.seed = opts.seed;
+        cfg.rescore.enabled = opts.second_stage;
         let (svm, report) = railwatch_detect::train_svm(&images, &cfg, progress)
             .map_err(|e| TrainError::Svm(e.to_string()))?;
         model
@@ -206,6 +210,7 @@ pub fn train(
     if opts.detectors.contains(&DetectorKind::Cascade) {
         let t = Instant::now();
         let mut cfg = railwatch_cascade::CascadeTrainConfig::default();
+        cfg.rescore.enabled = opts.second_stage;
         cfg.samples.seed = opts.seed;
         let (cascade, report) = railwatch_cascade::train_cascade(&images, &cfg, progress)
             .map_err(|e| TrainError::Cascade(e.to_string()))?;

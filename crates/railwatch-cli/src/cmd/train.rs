@@ -42,6 +42,7 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         folds: a.folds,
         seed: a.seed,
         svm_components: a.svm_components,
+        second_stage: !a.no_second_stage,
         focal_px: a.focal_px,
         ..Default::default()
     };

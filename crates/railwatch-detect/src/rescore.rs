@@ -1,0 +1,744 @@
+//! Second-stage rescoring of a detector's candidates with what a linear HOG
+//! template cannot see.
+//!
+//! A sliding-window detector run below its operating threshold finds nearly
+//! every post (the linear SVM's candidates at a low threshold overlap 99 % of
+//! the test posts) but among many false candidates. This module describes each
+//! candidate by
+//! - the detector's own score, the box's size and shape;
+//! - its appearance as a *bar*: contrast of the box's central column against
+//!   the columns beside it, band by band down its height, and in colour;
+//! - the guardrail around it: horizontal rails at its top and middle running
+//!   off to either side, the slab edge under its foot, and whether the bar
+//!   goes on above or below it (a scaffold tube or mullion does, a post does not);
+//! - the other candidates: posts stand in rows of similar height, so the
+//!   best-scoring neighbours left and right in its row, how many there are,
+//!   and how many candidates are stacked in its column;
+//!
+//! and [`Rescorer`] scores these vectors with gradient-boosted trees
+//! ([`crate::gbt`]) trained on the candidates of the training images.
+//!
+//! It does not find posts the first stage missed, and it does not move boxes.
+
+use image::RgbImage;
+use railwatch_core::{BBox, Detection, LabelledImage};
+use railwatch_data::eval::{best_threshold, ImageEval};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::gbt::{Gbt, GbtConfig};
+
+/// Length of the vectors [`candidate_features`] returns.
+pub const N_FEATURES: usize = 34;
+
+/// Names of the features, in order (for reports and debugging).
+pub const FEATURE_NAMES: [&str; N_FEATURES] = [
+    "score",
+    "ln_height",
+    "aspect",
+    "band0_left",
+    "band0_right",
+    "band1_left",
+    "band1_right",
+    "band2_left",
+    "band2_right",
+    "band3_left",
+    "band3_right",
+    "bar_left",
+    "bar_right",
+    "bar_min",
+    "bar_best",
+    "bar_best_offset",
+    "bar_best_width",
+    "colour_distance",
+    "saturation_difference",
+    "top_rail_left",
+    "top_rail_right",
+    "mid_rail_left",
+    "mid_rail_right",
+    "slab_edge",
+    "bar_above",
+    "bar_below",
+    "row_count",
+    "row_best_left",
+    "row_best_right",
+    "row_height_ratio",
+    "column_count",
+    "column_best",
+    "score_below_best",
+    "score_rank",
+];
+
+/// Summed-area tables of the three colour channels of an image,
+/// interleaved (one `[u32; 3]` per pixel corner).
+pub struct ColourIntegral {
+    w: usize,
+    h: usize,
+    sums: Vec<[u32; 3]>,
+}
+
+impl ColourIntegral {
+    /// The tables of `img` (`u32` sums hold images up to 16.8 Mpx).
+    pub fn new(img: &RgbImage) -> Self {
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        let stride = w + 1;
+        let mut sums = vec![[0u32; 3]; stride * (h + 1)];
+        let raw = img.as_raw();
+        for y in 0..h {
+            let (done, rest) = sums.split_at_mut((y + 1) * stride);
+            let prev = &done[y * stride..];
+            let cur = &mut rest[..stride];
+            let src = &raw[y * w * 3..(y + 1) * w * 3];
+            let mut row = [0u32; 3];
+            for ((out, up), px) in cur[1..].iter_mut().zip(&prev[1..]).zip(src.chunks_exact(3)) {
+                for c in 0..3 {
+                    row[c] = row[c].wrapping_add(px[c] as u32);
+                    out[c] = up[c].wrapping_add(row[c]);
+                }
+            }
+        }
+        Self { w, h, sums }
+    }
+
+    /// Mean colour of the pixels of `[x0, x1) x [y0, y1)` clipped to the
+    /// image (rounded outwards to whole pixels, at least one pixel), or
+    /// `None` when the rectangle lies outside the image.
+    pub fn mean(&self, x0: f32, y0: f32, x1: f32, y1: f32) -> Option<[f32; 3]> {
+        if x1 <= 0.0 || y1 <= 0.0 || x0 >= self.w as f32 || y0 >= self.h as f32 {
+            return None;
+        }
+        let clampx = |v: f32| (v.max(0.0) as usize).min(self.w);
+        let clampy = |v: f32| (v.max(0.0) as usize).min(self.h);
+        let (mut a, mut b) = (clampx(x0.floor()), clampx(x1.ceil()));
+        let (mut c, mut d) = (clampy(y0.floor()), clampy(y1.ceil()));
+        if b <= a {
+            (a, b) = (a.min(self.w - 1), a.min(self.w - 1) + 1);
+        }
+        if d <= c {
+            (c, d) = (c.min(self.h - 1), c.min(self.h - 1) + 1);
+        }
+        let stride = self.w + 1;
+        let n = ((b - a) * (d - c)) as f32;
+        let (p, q, r, t) = (
+            self.sums[d * stride + b],
+            self.sums[c * stride + b],
+            self.sums[d * stride + a],
+            self.sums[c * stride + a],
+        );
+        let mut out = [0f32; 3];
+        for (k, o) in out.iter_mut().enumerate() {
+            let s = p[k]
+                .wrapping_sub(q[k])
+                .wrapping_sub(r[k])
+                .wrapping_add(t[k]);
+            *o = s as f32 / n;
+        }
+        Some(out)
+    }
+
+    /// Mean luminance (channel average) of a rectangle, see [`Self::mean`].
+    pub fn lum(&self, x0: f32, y0: f32, x1: f32, y1: f32) -> Option<f32> {
+        self.mean(x0, y0, x1, y1)
+            .map(|c| (c[0] + c[1] + c[2]) / 3.0)
+    }
+}
+
+/// Weber-like contrast of `a` against `b`, in (-1, 1); 0 when either is missing.
+fn contrast(a: Option<f32>, b: Option<f32>) -> f32 {
+    match (a, b) {
+        (Some(a), Some(b)) => (a - b) / (a + b + 10.0),
+        _ => 0.0,
+    }
+}
+
+/// The strongest (by magnitude) of a few signed responses.
+fn strongest(v: impl IntoIterator<Item = f32>) -> f32 {
+    v.into_iter()
+        .fold(0.0f32, |acc, x| if x.abs() > acc.abs() { x } else { acc })
+}
+
+/// Response of a horizontal bar of half-thickness `t` around row `yc`,
+/// spanning `[x0, x1)`: its mean against the mean of the strips above and below.
+fn rail(ci: &ColourIntegral, x0: f32, x1: f32, yc: f32, t: f32) -> f32 {
+    let bar = ci.lum(x0, yc - t, x1, yc + t);
+    let above = ci.lum(x0, yc - 3.0 * t, x1, yc - t);
+    let below = ci.lum(x0, yc + t, x1, yc + 3.0 * t);
+    let side = match (above, below) {
+        (Some(a), Some(b)) => Some((a + b) / 2.0),
+        (a, b) => a.or(b),
+    };
+    contrast(bar, side)
+}
+
+/// Bar contrast of the central column of `[x, x + w) x [y0, y1)` against the
+/// left and the right flank, each as wide as the box.
+fn bar(ci: &ColourIntegral, x: f32, w: f32, y0: f32, y1: f32) -> (f32, f32) {
+    let wc = w.max(2.0);
+    let cx = x + w / 2.0;
+    let half = (w / 4.0).max(0.5);
+    let core = ci.lum(cx - half, y0, cx + half, y1);
+    let left = ci.lum(x - wc, y0, x, y1);
+    let right = ci.lum(x + w, y0, x + w + wc, y1);
+    (contrast(core, left), contrast(core, right))
+}
+
+/// One feature vector per detection (see [`FEATURE_NAMES`]), computed on
+/// `img` and on the other detections of the same image.
+pub fn candidate_features(img: &RgbImage, dets: &[Detection]) -> Vec<Vec<f32>> {
+    let ci = ColourIntegral::new(img);
+    let best = dets
+        .iter()
+        .map(|d| d.score)
+        .fold(f32::NEG_INFINITY, f32::max);
+    let mut by_score: Vec<f32> = dets.iter().map(|d| d.score).collect();
+    by_score.sort_by(|a, b| b.total_cmp(a));
+    // Candidates ordered by centre x, to find row neighbours quickly.
+    let mut order: Vec<usize> = (0..dets.len()).collect();
+    let cx = |b: &BBox| b.x + b.w / 2.0;
+    order.sort_by(|&a, &b| cx(&dets[a].bbox).total_cmp(&cx(&dets[b].bbox)));
+    let xs: Vec<f32> = order.iter().map(|&i| cx(&dets[i].bbox)).collect();
+    dets.iter()
+        .map(|d| {
+            let mut f = Vec::with_capacity(N_FEATURES);
+            let b = d.bbox;
+            let h = b.h.max(1.0);
+            f.push(d.score);
+            f.push(h.ln());
+            f.push(b.w / h);
+            // Bar contrast band by band and over the whole height.
+            let mut bands = [0f32; 8];
+            for k in 0..4 {
+                let y0 = b.y + h * k as f32 / 4.0;
+                let (l, r) = bar(&ci, b.x, b.w, y0, y0 + h / 4.0);
+                bands[2 * k] = l;
+                bands[2 * k + 1] = r;
+            }
+            f.extend_from_slice(&bands);
+            let (bl, br) = bar(&ci, b.x, b.w, b.y, b.y + h);
+            f.push(bl);
+            f.push(br);
+            let sign = if bl + br >= 0.0 { 1.0 } else { -1.0 };
+            f.push(bands.iter().map(|v| v * sign).fold(f32::INFINITY, f32::min));
+            // Where across the box the bar is strongest, and how wide it is:
+            // a bar contrasts with both flanks (an edge with one), and a box
+            // off the post's axis is a poor match at IoU 0.5.
+            let (mut bar_best, mut bar_off, mut bar_width) = (f32::NEG_INFINITY, 0.0, 1.0);
+            for wr in [0.5f32, 1.0, 1.5] {
+                let bw = (b.w * wr).max(1.0);
+                for k in -2..=2 {
+                    let off = k as f32 / 4.0;
+                    let x = b.x + b.w * (0.5 + off) - bw / 2.0;
+                    let (l, r) = bar(&ci, x, bw, b.y, b.y + h);
+                    let c = (sign * l).min(sign * r);
+                    if c > bar_best {
+                        (bar_best, bar_off, bar_width) = (c, off, wr);
+                    }
+                }
+            }
+            f.push(bar_best);
+            f.push(bar_off);
+            f.push(bar_width);
+            // Colour of the column against its flanks (opponent channels).
+            let wc = b.w.max(2.0);
+            let (ccx, half) = (b.x + b.w / 2.0, (b.w / 4.0).max(0.5));
+            let core = ci.mean(ccx - half, b.y, ccx + half, b.y + h);
+            let flank = match (
+                ci.mean(b.x - wc, b.y, b.x, b.y + h),
+                ci.mean(b.x + b.w, b.y, b.x + b.w + wc, b.y + h),
+            ) {
+                (Some(l), Some(r)) => Some([
+                    (l[0] + r[0]) / 2.0,
+                    (l[1] + r[1]) / 2.0,
+                    (l[2] + r[2]) / 2.0,
+                ]),
+                (l, r) => l.or(r),
+            };
+            let opp = |c: [f32; 3]| {
+                let lum = (c[0] + c[1] + c[2]) / 3.0 + 10.0;
+                ((c[0] - c[1]) / lum, ((c[0] + c[1]) / 2.0 - c[2]) / lum)
+            };
+            match (core, flank) {
+                (Some(c), Some(fl)) => {
+                    // Magnitudes only: which colour a post is painted is the
+                    // site's choice, that it differs from its background is not.
+                    let (a, bb) = (opp(c), opp(fl));
+                    f.push((a.0 - bb.0).hypot(a.1 - bb.1));
+                    f.push(a.0.hypot(a.1) - bb.0.hypot(bb.1));
+                }
+                _ => f.extend_from_slice(&[0.0, 0.0]),
+            }
+            // Rails at the top and the middle, to either side.
+            let t = (0.06 * h).max(1.0);
+            let span = 2.0 * h;
+            for yr in [b.y, b.y + h / 2.0] {
+                let offs = [-0.1 * h, 0.0, 0.1 * h];
+                f.push(strongest(
+                    offs.iter().map(|o| rail(&ci, b.x - span, b.x, yr + o, t)),
+                ));
+                f.push(strongest(
+                    offs.iter()
+                        .map(|o| rail(&ci, b.x + b.w, b.x + b.w + span, yr + o, t)),
+                ));
+            }
+            // The slab edge under the foot: a step in brightness across the bottom.
+            let yb = b.y + h;
+            let step = 0.2 * h;
+            f.push(strongest([-0.1 * h, 0.0, 0.1 * h].iter().map(|o| {
+                contrast(
+                    ci.lum(b.x - span, yb + o - step, b.x + b.w + span, yb + o),
+                    ci.lum(b.x - span, yb + o, b.x + b.w + span, yb + o + step),
+                )
+            })));
+            // Does the bar go on above or below the box?
+            let (al, ar) = bar(&ci, b.x, b.w, b.y - h / 2.0, b.y);
+            let (bl2, br2) = bar(&ci, b.x, b.w, yb, yb + h / 2.0);
+            f.push(sign * (al + ar) / 2.0);
+            f.push(sign * (bl2 + br2) / 2.0);
+            // Row and column context among the candidates.
+            let c0 = cx(&b);
+            let (lo, hi) = (
+                xs.partition_point(|&x| x < c0 - 8.0 * h),
+                xs.partition_point(|&x| x <= c0 + 8.0 * h),
+            );
+            let (mut n_row, mut best_l, mut best_r) = (0f32, -2f32, -2f32);
+            let mut ratio_sum = 0f32;
+            let (mut n_col, mut best_col) = (0f32, -2f32);
+            for &j in &order[lo..hi] {
+                let o = &dets[j];
+                if std::ptr::eq(o, d) {
+                    continue;
+                }
+                let dx = cx(&o.bbox) - c0;
+                let rel = (o.bbox.h.max(1.0) / h).ln();
+                let dbottom = (o.bbox.y2() - yb).abs();
+                if dx.abs() > 0.4 * h && rel.abs() < 0.35 && dbottom < 0.25 * h + 0.6 * dx.abs() {
+                    n_row += 1.0;
+                    ratio_sum += rel;
+                    let rs = o.score - d.score;
+                    if dx < 0.0 {
+                        best_l = best_l.max(rs);
+                    } else {
+                        best_r = best_r.max(rs);
+                    }
+                }
+                if b.x_overlap_ratio(&o.bbox) > 0.5
+                    && !b.intersects(&o.bbox)
+                    && (o.bbox.center().y - b.center().y).abs() < 3.0 * h
+                {
+                    n_col += 1.0;
+                    best_col = best_col.max(o.score - d.score);
+                }
+            }
+            f.push(n_row.ln_1p());
+            f.push(best_l);
+            f.push(best_r);
+            f.push(if n_row > 0.0 { ratio_sum / n_row } else { 0.0 });
+            f.push(n_col.ln_1p());
+            f.push(best_col);
+            f.push(d.score - best);
+            let rank = by_score.partition_point(|&s| s > d.score);
+            f.push((rank as f32 + 1.0).ln());
+            debug_assert_eq!(f.len(), N_FEATURES);
+            f
+        })
+        .collect()
+}
+
+/// The trained second stage: candidates the detector finds at `candidate_threshold`
+/// are rescored by `model`; those scoring at least `threshold` are kept.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Rescorer {
+    /// The first stage's threshold for candidates (below its own operating threshold).
+    pub candidate_threshold: f32,
+    /// The rescored operating threshold (log-odds).
+    pub threshold: f32,
+    /// Training settings, kept for the record.
+    pub config: GbtConfig,
+    pub model: Gbt,
+}
+
+impl Rescorer {
+    /// True when the model scores vectors of this module's length.
+    pub fn is_valid(&self) -> bool {
+        self.model.is_valid_for(N_FEATURES)
+            && self.threshold.is_finite()
+            && self.candidate_threshold.is_finite()
+    }
+
+    /// The detections among `dets` whose rescored log-odds reach the
+    /// threshold, with those scores, best first.
+    pub fn apply(&self, img: &RgbImage, dets: &[Detection]) -> Vec<Detection> {
+        let mut out = self.rescore(img, dets);
+        out.retain(|d| d.score >= self.threshold);
+        out.sort_by(|a, b| b.score.total_cmp(&a.score));
+        out
+    }
+
+    /// `dets` with their scores replaced by the rescored log-odds, all of them
+    /// (the caller applies the threshold).
+    pub fn rescore(&self, img: &RgbImage, dets: &[Detection]) -> Vec<Detection> {
+        let feats = candidate_features(img, dets);
+        dets.iter()
+            .zip(&feats)
+            .map(|(d, f)| {
+                let mut d = *d;
+                d.score = self.model.predict(f);
+                d
+            })
+            .collect()
+    }
+}
+
+/// Which first-stage detections of the training images the second stage learns from.
+///
+/// Measured on 30 synthetic 1080p training scenes, held-out strict F1 on 10
+/// default-style / 10 hard-style test scenes: in-sample 0.577 / 0.433,
+/// held-out 0.545 / 0.406, both sets together 0.559 / 0.433 (the SVM alone:
+/// 0.505 / 0.375). The held-out detections are lower-scored than the final
+/// model's on new images, and trees fitted to them choose a threshold that
+/// is too high on test images.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CandidateSource {
+    /// The final model's detections of its own training images.
+    InSample,
+    /// The cross-validation fold models' detections of the images they did not see.
+    HeldOut,
+}
+
+/// Settings of [`train_rescorer`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct RescoreConfig {
+    /// Train a second stage at all.
+    pub enabled: bool,
+    /// The training candidates.
+    pub source: CandidateSource,
+    /// Candidates are the first stage's windows scoring at least its
+    /// operating threshold minus this margin.
+    pub margin: f32,
+    /// Cross-validation folds (by image) that choose the threshold.
+    pub folds: usize,
+    /// The boosted trees.
+    pub gbt: GbtConfig,
+}
+
+impl Default for RescoreConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            source: CandidateSource::InSample,
+            // Measured (examples/rescore_eval.rs, SVM trained on 30 synthetic
+            // 1080p scenes): margin 0.5 gave held-out F1 0.576, margin 0.8
+            // 0.559 (six times the candidates, few more posts among them).
+            margin: 0.5,
+            folds: 3,
+            gbt: GbtConfig::default(),
+        }
+    }
+}
+
+/// What [`train_rescorer`] measured.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RescoreReport {
+    /// Training candidates (out-of-fold first-stage detections above the candidate threshold).
+    pub candidates: usize,
+    /// Of them, those matching a post at the strict IoU.
+    pub positive_candidates: usize,
+    /// Cross-validated strict F1 of the rescored candidates at the chosen threshold.
+    pub cv_f1: f64,
+    pub cv_precision: f64,
+    pub cv_recall: f64,
+    /// Strict F1 of the same candidates ranked by the first stage's own
+    /// scores at their best threshold, for comparison.
+    pub first_stage_f1: f64,
+    /// The chosen threshold on the rescored log-odds.
+    pub threshold: f32,
+    /// Whether the second stage is used: only when it beats the first stage in cross-validation.
+    pub used: bool,
+}
+
+/// Training rows of one image's candidates: the features, and whether the
+/// candidate overlaps a counted post at IoU >= `iou`. Candidates on
+/// don't-care boxes (and nowhere near a counted one) are left out.
+fn labelled(li: &LabelledImage, cands: &[Detection], iou: f32) -> (Vec<Vec<f32>>, Vec<bool>) {
+    let feats = candidate_features(&li.image, cands);
+    let mut rows = Vec::with_capacity(cands.len());
+    let mut labels = Vec::with_capacity(cands.len());
+    for (c, f) in cands.iter().zip(feats) {
+        let best = li.posts.iter().map(|g| g.iou(&c.bbox)).fold(0.0, f32::max);
+        if best < iou && li.ignored.iter().any(|g| g.iou(&c.bbox) >= iou) {
+            continue;
+        }
+        rows.push(f);
+        labels.push(best >= iou);
+    }
+    (rows, labels)
+}
+
+/// Trains the second stage on first-stage candidates of the training images.
+///
+/// `candidates[i]` are the first-stage detections of `images[i]` (after
+/// NMS), see [`CandidateSource`]; those scoring at least
+/// `candidate_threshold` are kept. The threshold on the rescored log-odds is
+/// chosen by k-fold cross-validation over the images (strict F1 at `iou`);
+/// the second stage is returned only when that F1 beats the first stage's
+/// own scores on the same candidates (at their best threshold).
+/// Deterministic.
+pub fn train_rescorer(
+    images: &[LabelledImage],
+    candidates: &[Vec<Detection>],
+    candidate_threshold: f32,
+    cfg: &RescoreConfig,
+    iou: f32,
+) -> (Option<Rescorer>, RescoreReport) {
+    let cands: Vec<Vec<Detection>> = candidates
+        .iter()
+        .map(|c| {
+            c.iter()
+                .filter(|d| d.score >= candidate_threshold)
+                .copied()
+                .collect()
+        })
+        .collect();
+    let per_image: Vec<(Vec<Vec<f32>>, Vec<bool>)> = images
+        .par_iter()
+        .zip(&cands)
+        .map(|(li, c)| labelled(li, c, iou))
+        .collect();
+    let rows_of = |keep: &dyn Fn(usize) -> bool| {
+        let mut rows = Vec::new();
+        let mut labels = Vec::new();
+        for (i, (r, l)) in per_image.iter().enumerate() {
+            if keep(i) {
+                rows.extend(r.iter().cloned());
+                labels.extend_from_slice(l);
+            }
+        }
+        (rows, labels)
+    };
+    let (rows, labels) = rows_of(&|_| true);
+    let mut report = RescoreReport {
+        candidates: rows.len(),
+        positive_candidates: labels.iter().filter(|&&l| l).count(),
+        cv_f1: 0.0,
+        cv_precision: 0.0,
+        cv_recall: 0.0,
+        first_stage_f1: 0.0,
+        threshold: f32::MAX,
+        used: false,
+    };
+    let n = images.len();
+    let k = cfg.folds.clamp(2, n.max(2));
+    if n < 2 || report.positive_candidates == 0 {
+        return (None, report);
+    }
+    // Out-of-fold rescored candidates of every image.
+    let mut scored: Vec<Vec<f32>> = vec![Vec::new(); n];
+    for fold in 0..k {
+        let (r, l) = rows_of(&|i| i % k != fold);
+        let m = Gbt::fit(&r, &l, &cfg.gbt);
+        for i in (0..n).filter(|i| i % k == fold) {
+            scored[i] = candidate_features(&images[i].image, &cands[i])
+                .iter()
+                .map(|f| m.predict(f))
+                .collect();
+        }
+    }
+    let evals: Vec<ImageEval> = images
+        .iter()
+        .zip(&cands)
+        .zip(&scored)
+        .map(|((li, c), s)| ImageEval {
+            gt: li.posts.clone(),
+            ignored: li.ignored.clone(),
+            dets: c.iter().zip(s).map(|(d, &s)| (d.bbox, s)).collect(),
+        })
+        .collect();
+    let (threshold, m) = best_threshold(&evals, iou);
+    let first: Vec<ImageEval> = evals
+        .iter()
+        .zip(&cands)
+        .map(|(e, c)| ImageEval {
+            dets: c.iter().map(|d| (d.bbox, d.score)).collect(),
+            ..e.clone()
+        })
+        .collect();
+    report.first_stage_f1 = best_threshold(&first, iou).1.strict.f1;
+    report.cv_f1 = m.strict.f1;
+    report.cv_precision = m.strict.precision;
+    report.cv_recall = m.strict.recall;
+    report.threshold = threshold;
+    report.used = m.strict.tp > 0 && m.strict.f1 > report.first_stage_f1;
+    if !report.used {
+        return (None, report);
+    }
+    let model = Gbt::fit(&rows, &labels, &cfg.gbt);
+    (
+        Some(Rescorer {
+            candidate_threshold,
+            threshold,
+            config: cfg.gbt,
+            model,
+        }),
+        report,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use image::Rgb;
+    use railwatch_core::DetectorKind;
+
+    /// A light facade with dark vertical bars (posts) every 40 px standing on a
+    /// dark slab, 30 px tall.
+    fn posts_image() -> (RgbImage, Vec<BBox>) {
+        let mut img = RgbImage::from_pixel(400, 200, Rgb([200, 200, 190]));
+        let mut posts = Vec::new();
+        for k in 0..8u32 {
+            let x0 = 20 + 40 * k;
+            for y in 60..90 {
+                for x in x0..x0 + 4 {
+                    img.put_pixel(x, y, Rgb([60, 60, 50]));
+                }
+            }
+            posts.push(BBox::new(x0 as f32, 60.0, 4.0, 30.0));
+        }
+        for y in 90..100 {
+            for x in 0..400 {
+                img.put_pixel(x, y, Rgb([90, 90, 90]));
+            }
+        }
+        (img, posts)
+    }
+
+    #[test]
+    fn box_means_match_a_direct_sum() {
+        let img = RgbImage::from_fn(37, 23, |x, y| Rgb([(x * 7) as u8, (y * 11) as u8, 3]));
+        let ci = ColourIntegral::new(&img);
+        for &(x0, y0, x1, y1) in &[(0u32, 0u32, 37u32, 23u32), (3, 4, 10, 9), (36, 22, 37, 23)] {
+            let m = ci.mean(x0 as f32, y0 as f32, x1 as f32, y1 as f32).unwrap();
+            let n = ((x1 - x0) * (y1 - y0)) as f32;
+            for (c, mean) in m.iter().enumerate() {
+                let s: u32 = (y0..y1)
+                    .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+                    .map(|(x, y)| img.get_pixel(x, y)[c] as u32)
+                    .sum();
+                assert!((mean - s as f32 / n).abs() < 1e-3);
+            }
+        }
+        assert!(ci.mean(40.0, 0.0, 50.0, 5.0).is_none());
+        // Clipped to the image, at least one pixel.
+        assert!(ci.mean(-5.0, -5.0, 0.2, 0.2).is_some());
+    }
+
+    #[test]
+    fn a_post_reads_as_a_bar_in_a_row_and_blank_wall_does_not() {
+        let (img, posts) = posts_image();
+        let mut dets: Vec<Detection> = posts
+            .iter()
+            .map(|&b| Detection::new(b, 1.0, DetectorKind::Svm))
+            .collect();
+        dets.push(Detection::new(
+            BBox::new(350.0, 120.0, 4.0, 30.0),
+            1.0,
+            DetectorKind::Svm,
+        ));
+        let f = candidate_features(&img, &dets);
+        assert!(f.iter().all(|v| v.len() == N_FEATURES));
+        let idx = |name: &str| FEATURE_NAMES.iter().position(|&n| n == name).unwrap();
+        let post = &f[3];
+        let blank = &f[8];
+        assert!(post[idx("bar_min")] > 0.3, "{}", post[idx("bar_min")]);
+        assert!(blank[idx("bar_min")].abs() < 0.01);
+        assert!(post[idx("row_count")] > blank[idx("row_count")]);
+        // The slab under the post's foot is darker: a step across the bottom.
+        assert!(post[idx("slab_edge")] > 0.1);
+        // Nothing goes on above the post.
+        assert!(post[idx("bar_above")].abs() < 0.05);
+    }
+
+    /// Images with posts; candidates on every post and as many on blank wall,
+    /// all with the same first-stage score, so only the image tells them apart.
+    fn scenes(n: usize) -> (Vec<LabelledImage>, Vec<Vec<Detection>>) {
+        let (img, posts) = posts_image();
+        let mut images = Vec::new();
+        let mut cands = Vec::new();
+        for i in 0..n {
+            let mut c: Vec<Detection> = posts
+                .iter()
+                .map(|&b| Detection::new(b, 0.5, DetectorKind::Svm))
+                .collect();
+            for k in 0..8 {
+                let b = BBox::new(30.0 + 45.0 * k as f32 + i as f32, 130.0, 4.0, 30.0);
+                c.push(Detection::new(b, 0.5, DetectorKind::Svm));
+            }
+            images.push(LabelledImage {
+                image_id: i as u64,
+                image: img.clone(),
+                posts: posts.clone(),
+                ignored: Vec::new(),
+            });
+            cands.push(c);
+        }
+        (images, cands)
+    }
+
+    #[test]
+    fn the_second_stage_learns_what_the_score_cannot_tell() {
+        let (images, cands) = scenes(6);
+        let cfg = RescoreConfig {
+            gbt: GbtConfig {
+                trees: 20,
+                min_child_hessian: 0.5,
+                ..GbtConfig::default()
+            },
+            ..RescoreConfig::default()
+        };
+        // The first stage alone: every candidate kept, precision 0.5.
+        let (r, rep) = train_rescorer(&images, &cands, 0.0, &cfg, 0.5);
+        assert!((rep.first_stage_f1 - 2.0 / 3.0).abs() < 1e-9);
+        assert_eq!(rep.candidates, 96);
+        assert_eq!(rep.positive_candidates, 48);
+        assert!(rep.used && rep.cv_f1 > 0.95, "{rep:?}");
+        let r = r.unwrap();
+        assert!(r.is_valid());
+        let out = r.rescore(&images[0].image, &cands[0]);
+        let kept: Vec<_> = out.iter().filter(|d| d.score >= r.threshold).collect();
+        assert_eq!(kept.len(), 8);
+        assert!(kept.iter().all(|d| d.bbox.y == 60.0));
+    }
+
+    #[test]
+    fn a_second_stage_that_does_not_beat_the_first_is_not_used() {
+        // The first-stage scores already rank posts first: nothing to gain.
+        let (images, mut cands) = scenes(4);
+        for c in &mut cands {
+            for d in c.iter_mut() {
+                d.score = if d.bbox.y == 60.0 { 0.9 } else { 0.1 };
+            }
+        }
+        let (r, rep) = train_rescorer(&images, &cands, 0.0, &RescoreConfig::default(), 0.5);
+        assert_eq!(rep.first_stage_f1, 1.0);
+        assert!(r.is_none() && !rep.used, "{rep:?}");
+        // Candidates below the candidate threshold are not used at all.
+        let (r, rep) = train_rescorer(&images, &cands, 0.95, &RescoreConfig::default(), 0.5);
+        assert!(r.is_none() && rep.candidates == 0);
+    }
+
+    #[test]
+    fn a_rescorer_for_another_feature_set_is_invalid() {
+        let r = Rescorer {
+            candidate_threshold: 0.0,
+            threshold: 0.0,
+            config: GbtConfig::default(),
+            model: Gbt {
+                n_features: N_FEATURES + 1,
+                base: 0.0,
+                trees: Vec::new(),
+            },
+        };
+        assert!(!r.is_valid());
+    }
+}
