@@ -1,15 +1,52 @@
 //! Quick one-shot HOG timing (best of N) for profiling; the benches are the reference.
-//! `RAYON_NUM_THREADS=1 cargo run --release -p railwatch-detect --example hog_time`
+//! `RAYON_NUM_THREADS=1 cargo run --release -p railwatch-detect --example hog_time [N] [WIDTH CELL]`
+//! (`WIDTH CELL`, e.g. `3840 4`, times only that 16:9 size and cell side).
+//! Prints the best wall time and, on Linux, the best process CPU time, which
+//! other processes on a loaded machine disturb less.
 use image::{Rgb, RgbImage};
 use railwatch_detect::hog::{HogGrid, HogParams};
 use std::time::Instant;
+
+/// CPU time of the whole process in seconds (Linux), `None` elsewhere.
+fn process_cpu_seconds() -> Option<f64> {
+    #[cfg(target_os = "linux")]
+    {
+        #[repr(C)]
+        struct Timespec {
+            tv_sec: i64,
+            tv_nsec: i64,
+        }
+        extern "C" {
+            fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+        }
+        const CLOCK_PROCESS_CPUTIME_ID: i32 = 2;
+        let mut ts = Timespec {
+            tv_sec: 0,
+            tv_nsec: 0,
+        };
+        // SAFETY: `ts` is a valid, writable timespec for the call.
+        let rc = unsafe { clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+        if rc == 0 {
+            return Some(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9);
+        }
+    }
+    None
+}
 
 fn main() {
     let n: usize = std::env::args()
         .nth(1)
         .and_then(|a| a.parse().ok())
         .unwrap_or(10);
-    for (w, h) in [(1920u32, 1080u32), (3840, 2160)] {
+    let args: Vec<usize> = std::env::args()
+        .skip(2)
+        .filter_map(|a| a.parse().ok())
+        .collect();
+    let (sizes, cells) = match args[..] {
+        [w, c, ..] => (vec![(w as u32, (w * 9 / 16) as u32)], vec![c]),
+        _ => (vec![(1920u32, 1080u32), (3840, 2160)], vec![8usize, 4]),
+    };
+    for (w, h) in sizes {
         let img = RgbImage::from_fn(w, h, |x, y| {
             let v = x
                 .wrapping_mul(2_654_435_761)
@@ -23,19 +60,27 @@ fn main() {
                 (120 + 2 * v) as u8,
             ])
         });
-        for cell in [8usize, 4] {
+        for &cell in &cells {
             let p = HogParams {
                 cell,
                 ..HogParams::default()
             };
-            let mut best = f64::MAX;
+            let (mut best, mut best_cpu) = (f64::MAX, f64::MAX);
             for _ in 0..n {
+                let c0 = process_cpu_seconds();
                 let t = Instant::now();
                 let g = HogGrid::compute(&img, &p);
                 std::hint::black_box(&g);
                 best = best.min(t.elapsed().as_secs_f64());
+                if let (Some(a), Some(b)) = (c0, process_cpu_seconds()) {
+                    best_cpu = best_cpu.min(b - a);
+                }
             }
-            println!("{w}x{h} cell {cell}: best {:.1} ms", best * 1e3);
+            print!("{w}x{h} cell {cell}: best {:.1} ms", best * 1e3);
+            if best_cpu < f64::MAX {
+                print!(" (cpu {:.1} ms)", best_cpu * 1e3);
+            }
+            println!();
         }
     }
 }

@@ -20,7 +20,15 @@
 //! Pixels right of / below the last whole cell are ignored. The work is split
 //! into horizontal bands of cell rows run in parallel with rayon; one band is
 //! a handful of cache-friendly row passes (deinterleave, gradient, angle,
-//! vote), written so that the compiler vectorises the first three.
+//! vote). Two implementations give the same grid up to float rounding
+//! (tested to 1e-5 of the largest value):
+//! - on x86-64 with AVX2 and FMA (checked at run time), the `fast` module:
+//!   16-bit integer gradients, the votes of every possible 8-bit gradient
+//!   read from a table computed once per (bins, signed), one 8-float
+//!   read-modify-write per pixel, and register-only block normalisation
+//!   (for the default 9 bins and 2x2 blocks);
+//! - elsewhere a portable path, written so that the compiler vectorises the
+//!   deinterleave, gradient and angle passes.
 //!
 //! This module knows nothing of windows, pyramids or classifiers.
 
@@ -87,6 +95,29 @@ const ROUND_MAGIC: f32 = 8_388_608.0;
 /// Lower bound on a denominator that may be zero (zero gradients, empty blocks).
 const TINY: f32 = 1e-12;
 
+/// Asks Linux to back the 2 MiB-aligned part of `[ptr, ptr + len)` (memory
+/// of one not yet touched allocation) with transparent huge pages, so that
+/// filling tens of megabytes of grid does not take one page fault per
+/// 4 KiB. Advisory only: failures are ignored; a no-op elsewhere.
+#[allow(unused_variables)]
+fn advise_huge_pages(ptr: *mut u8, len: usize) {
+    #[cfg(target_os = "linux")]
+    {
+        extern "C" {
+            fn madvise(addr: *mut std::ffi::c_void, len: usize, advice: i32) -> i32;
+        }
+        const MADV_HUGEPAGE: i32 = 14;
+        const HUGE: usize = 2 << 20;
+        let start = (ptr as usize).div_ceil(HUGE) * HUGE;
+        let end = (ptr as usize + len) / HUGE * HUGE;
+        if end > start {
+            // SAFETY: the range lies inside one live allocation of ours;
+            // MADV_HUGEPAGE changes neither its contents nor its validity.
+            unsafe { madvise(start as *mut std::ffi::c_void, end - start, MADV_HUGEPAGE) };
+        }
+    }
+}
+
 /// A dense grid of HOG cells and L2-Hys normalised blocks of one image.
 ///
 /// Layout: block `(bx, by)` occupies `block_len` consecutive `f32` starting
@@ -127,7 +158,7 @@ impl HogGrid {
         let valid = p.is_valid();
         let cells_x = if valid { w / p.cell } else { 0 };
         let cells_y = if valid { h / p.cell } else { 0 };
-        let cells = compute_cells(img, p, cells_x, cells_y);
+        let cells = compute_cells(img, p, cells_x, cells_y, false);
         Self::from_cells(p, cells_x, cells_y, cells)
     }
 
@@ -260,7 +291,38 @@ impl HogGrid {
         let eps2 = eps * eps;
         let cells = &self.cells;
         let cells_x = self.cells_x;
-        let mut blocks = vec![0f32; bx_n * by_n * l];
+        let n = bx_n * by_n * l;
+        #[cfg(target_arch = "x86_64")]
+        {
+            if p.bins == 9 && p.block == 2 && crate::simd::has_avx2() {
+                let mut blocks: Vec<f32> = Vec::with_capacity(n);
+                advise_huge_pages(blocks.as_mut_ptr() as *mut u8, n * 4);
+                blocks.spare_capacity_mut()[..n]
+                    .par_chunks_mut(bx_n * l)
+                    .enumerate()
+                    .for_each(|(by, row)| {
+                        // SAFETY: AVX2 and FMA are present (checked above); `row`
+                        // holds the `bx_n * 36` floats of block row `by` < `by_n`,
+                        // whose cells rows `by`, `by + 1` exist.
+                        unsafe {
+                            fast::block_row_9x2(
+                                cells,
+                                cells_x,
+                                by,
+                                eps2,
+                                p.clip,
+                                row.as_mut_ptr() as *mut f32,
+                                bx_n,
+                            )
+                        }
+                    });
+                // SAFETY: every row chunk was written in full above.
+                unsafe { blocks.set_len(n) };
+                self.blocks = blocks;
+                return;
+            }
+        }
+        let mut blocks = vec![0f32; n];
         blocks
             .par_chunks_mut(bx_n * l)
             .enumerate()
@@ -383,8 +445,15 @@ struct Orient {
     per_rad: f32,
 }
 
-/// Computes all cell histograms (`cells_y * cells_x * bins`).
-fn compute_cells(img: &RgbImage, p: &HogParams, cells_x: usize, cells_y: usize) -> Vec<f32> {
+/// Computes all cell histograms (`cells_y * cells_x * bins`); `portable`
+/// forces the portable path (tests compare the two).
+fn compute_cells(
+    img: &RgbImage,
+    p: &HogParams,
+    cells_x: usize,
+    cells_y: usize,
+    portable: bool,
+) -> Vec<f32> {
     let bins = p.bins;
     let mut out = vec![0f32; cells_x * cells_y * bins];
     if cells_x == 0 || cells_y == 0 {
@@ -407,7 +476,9 @@ fn compute_cells(img: &RgbImage, p: &HogParams, cells_x: usize, cells_y: usize) 
         .for_each(|(band, chunk)| {
             let r0 = band * BAND_CELL_ROWS;
             let rows = chunk.len() / (cells_x * bins);
-            compute_band(img, p, &cols, o, cells_x, cells_y, r0, rows, chunk);
+            compute_band(
+                portable, img, p, &cols, o, cells_x, cells_y, r0, rows, chunk,
+            );
         });
     out
 }
@@ -427,9 +498,11 @@ struct Scratch {
     acc: Vec<f32>,
 }
 
-/// Runs [`band_impl`] compiled for AVX2+FMA when the CPU has them.
+/// Runs [`fast::band`] when the CPU has AVX2 and FMA and `portable` is
+/// false, else the portable [`band_impl`].
 #[allow(clippy::too_many_arguments)]
 fn compute_band(
+    portable: bool,
     img: &RgbImage,
     p: &HogParams,
     cols: &ColumnTable,
@@ -442,29 +515,12 @@ fn compute_band(
 ) {
     #[cfg(target_arch = "x86_64")]
     {
-        if crate::simd::has_avx2() {
+        if crate::simd::has_avx2() && !portable && p.bins <= 255 {
             // SAFETY: the CPU supports AVX2 and FMA (checked above).
-            unsafe { band_avx2(img, p, cols, o, cells_x, cells_y, r0, rows, out) };
+            unsafe { fast::band(img, p, cols, o, cells_x, cells_y, r0, rows, out) };
             return;
         }
     }
-    band_impl(img, p, cols, o, cells_x, cells_y, r0, rows, out);
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn band_avx2(
-    img: &RgbImage,
-    p: &HogParams,
-    cols: &ColumnTable,
-    o: Orient,
-    cells_x: usize,
-    cells_y: usize,
-    r0: usize,
-    rows: usize,
-    out: &mut [f32],
-) {
     band_impl(img, p, cols, o, cells_x, cells_y, r0, rows, out);
 }
 
@@ -570,7 +626,6 @@ fn gradient_orient_row(
     o: Orient,
     s: &mut Scratch,
 ) {
-    use std::f32::consts::{FRAC_PI_2, PI, TAU};
     let ym = y.saturating_sub(1);
     let yp = (y + 1).min(img_h - 1);
     let kc = load_row(img, y, width, s);
@@ -590,8 +645,6 @@ fn gradient_orient_row(
     let b1 = &mut s.bin1[..width];
     let w0 = &mut s.w0[..width];
     let w1 = &mut s.w1[..width];
-    let nb = o.bins as f32;
-    let nbi = o.bins as i32;
     for x in 0..width {
         let (mut dx, mut dy) = (r0[x] - l0[x], d0[x] - u0[x]);
         let mut m2 = dx * dx + dy * dy;
@@ -607,32 +660,45 @@ fn gradient_orient_row(
         dx = if better { ex } else { dx };
         dy = if better { ey } else { dy };
         m2 = if better { e2 } else { m2 };
-        let mag = m2.sqrt();
-        let ax = dx.abs();
-        let ay = dy.abs();
-        let mn = ax.min(ay);
-        let mx = ax.max(ay).max(TINY);
-        let mut a = atan01(mn / mx);
-        a = if ay > ax { FRAC_PI_2 - a } else { a };
-        a = if dx < 0.0 { PI - a } else { a }; // [0, pi] on the half plane dy >= 0
-                                               // Signed: reflect to (pi, 2 pi) below the x axis. Unsigned: (dx, dy)
-                                               // and (-dx, -dy) are one orientation, fold to [0, pi].
-        let below = if o.signed { TAU - a } else { PI - a };
-        let theta = if dy < 0.0 { below } else { a };
-        // pos lies in [nb - 0.5, 2 nb - 0.5]. Rounding pos - 0.5 to an
-        // integer by the 2^23 trick (a plain bit cast, unlike a saturating
-        // `as i32`) gives floor(pos), or at exact integers pos - 1 with f = 1,
-        // which votes the same.
-        let pos = theta * o.per_rad - 0.5 + nb;
-        let fi = ((pos - 0.5 + ROUND_MAGIC).to_bits() as i32) - ROUND_MAGIC.to_bits() as i32;
-        let f = pos - fi as f32;
-        let i0 = if fi >= nbi { fi - nbi } else { fi };
-        let i1 = if i0 + 1 >= nbi { i0 + 1 - nbi } else { i0 + 1 };
-        b0[x] = i0 as u32;
-        b1[x] = i1 as u32;
-        w0[x] = mag * (1.0 - f);
-        w1[x] = mag * f;
+        let (i0, i1, v0, v1) = orient_votes(dx, dy, m2, o);
+        b0[x] = i0;
+        b1[x] = i1;
+        w0[x] = v0;
+        w1[x] = v1;
     }
+}
+
+/// The votes of one gradient `(dx, dy)` with `m2 = dx^2 + dy^2`: the two
+/// orientation bins and their weighted magnitudes. Branch-free so loops
+/// over it vectorise; also fills the AVX2 path's table, so both paths vote
+/// identically.
+#[inline(always)]
+fn orient_votes(dx: f32, dy: f32, m2: f32, o: Orient) -> (u32, u32, f32, f32) {
+    use std::f32::consts::{FRAC_PI_2, PI, TAU};
+    let nb = o.bins as f32;
+    let nbi = o.bins as i32;
+    let mag = m2.sqrt();
+    let ax = dx.abs();
+    let ay = dy.abs();
+    let mn = ax.min(ay);
+    let mx = ax.max(ay).max(TINY);
+    let mut a = atan01(mn / mx);
+    a = if ay > ax { FRAC_PI_2 - a } else { a };
+    a = if dx < 0.0 { PI - a } else { a }; // [0, pi] on the half plane dy >= 0
+                                           // Signed: reflect to (pi, 2 pi) below the x axis. Unsigned: (dx, dy)
+                                           // and (-dx, -dy) are one orientation, fold to [0, pi].
+    let below = if o.signed { TAU - a } else { PI - a };
+    let theta = if dy < 0.0 { below } else { a };
+    // pos lies in [nb - 0.5, 2 nb - 0.5]. Rounding pos - 0.5 to an
+    // integer by the 2^23 trick (a plain bit cast, unlike a saturating
+    // `as i32`) gives floor(pos), or at exact integers pos - 1 with f = 1,
+    // which votes the same.
+    let pos = theta * o.per_rad - 0.5 + nb;
+    let fi = ((pos - 0.5 + ROUND_MAGIC).to_bits() as i32) - ROUND_MAGIC.to_bits() as i32;
+    let f = pos - fi as f32;
+    let i0 = if fi >= nbi { fi - nbi } else { fi };
+    let i1 = if i0 + 1 >= nbi { i0 + 1 - nbi } else { i0 + 1 };
+    (i0 as u32, i1 as u32, mag * (1.0 - f), mag * f)
 }
 
 /// `atan` on `[0, 1]`, max error about 1e-5 rad (odd minimax polynomial).
@@ -657,6 +723,535 @@ fn vote_row(cols: &ColumnTable, bins: usize, s: &mut Scratch) {
         acc[base + i1] += v1 * wl;
         acc[base + bins + i0] += v0 * wr;
         acc[base + bins + i1] += v1 * wr;
+    }
+}
+
+/// The AVX2+FMA cell pass. Per image row: deinterleave the RGB bytes into
+/// three `u8` planes (`pshufb`, once per row), take the centred differences
+/// of 16 pixels at a time in 16-bit integers with `dx^2 + dy^2` by `pmaddwd`,
+/// keep the channel of largest magnitude, and turn angle and magnitude into
+/// one bin `i0` and two votes `(v0, v1)` per pixel in `f32` (the same
+/// polynomial atan as the portable path). The votes are then scattered with
+/// one 8-float read-modify-write per pixel into an accumulator `q` of the
+/// current pair of cell rows: entry `c` (left cell, padded) has `bins + 1`
+/// slots (slot `bins` aliases bin 0, so bins `i0` and `i0 + 1` are always
+/// adjacent) of four weights (up-left, up-right, down-left, down-right).
+/// Pixels are scattered in an order where consecutive ones fall in
+/// different cells, so the read-modify-writes do not wait on each other.
+/// When the pixel rows move to the next pair of cell rows, `q` is added
+/// into the two histogram rows and cleared.
+#[cfg(target_arch = "x86_64")]
+mod fast {
+    use super::{ColumnTable, HogParams, Orient, RgbImage};
+    use std::arch::x86_64::*;
+    use std::sync::{Arc, Mutex};
+
+    /// Cell periods scattered in an interleaved order (see the module).
+    const GROUPS: usize = 16;
+
+    /// `pshufb` masks picking channel `ch` of 16 RGB pixels out of the
+    /// 16-byte load `src` (0, 1, 2) of 48 bytes; `0x80` zeroes a byte.
+    const fn deinterleave_masks() -> [[[u8; 16]; 3]; 3] {
+        let mut m = [[[0x80u8; 16]; 3]; 3];
+        let mut ch = 0;
+        while ch < 3 {
+            let mut j = 0;
+            while j < 16 {
+                let pos = 3 * j + ch;
+                m[ch][pos / 16][j] = (pos % 16) as u8;
+                j += 1;
+            }
+            ch += 1;
+        }
+        m
+    }
+    const MASKS: [[[u8; 16]; 3]; 3] = deinterleave_masks();
+
+    /// Per-band scratch.
+    struct Rows {
+        /// Three rows (slots) of three `u8` planes, `(slot * 3 + ch) * stride + x + 1`.
+        planes: Vec<u8>,
+        stride: usize,
+        slot_row: [usize; 3],
+    }
+
+    /// Deinterleaves image row `y` into its slot unless it is there already.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn load_row(img: &RgbImage, y: usize, width: usize, r: &mut Rows) -> usize {
+        let k = y % 3;
+        if r.slot_row[k] == y {
+            return k;
+        }
+        let img_w = img.width() as usize;
+        let raw = img.as_raw();
+        let row = &raw[y * img_w * 3..(y + 1) * img_w * 3];
+        let stride = r.stride;
+        let base = k * 3 * stride;
+        let n = (width + 1).min(img_w);
+        let pl = &mut r.planes[base..base + 3 * stride];
+        let masks: [[__m128i; 3]; 3] = [0, 1, 2]
+            .map(|ch| [0, 1, 2].map(|s| _mm_loadu_si128(MASKS[ch][s].as_ptr() as *const __m128i)));
+        let mut j = 0;
+        // 16 pixels (48 bytes) per step; `j + 16 <= n` keeps the loads in the row.
+        while j + 16 <= n {
+            let src = row.as_ptr().add(3 * j);
+            let a = _mm_loadu_si128(src as *const __m128i);
+            let b = _mm_loadu_si128(src.add(16) as *const __m128i);
+            let c = _mm_loadu_si128(src.add(32) as *const __m128i);
+            for (ch, m) in masks.iter().enumerate() {
+                let v = _mm_or_si128(
+                    _mm_or_si128(_mm_shuffle_epi8(a, m[0]), _mm_shuffle_epi8(b, m[1])),
+                    _mm_shuffle_epi8(c, m[2]),
+                );
+                // Plane `ch` index `j + 1 .. j + 17` lies inside `stride`.
+                _mm_storeu_si128(pl.as_mut_ptr().add(ch * stride + j + 1) as *mut __m128i, v);
+            }
+            j += 16;
+        }
+        for x in j..n {
+            for ch in 0..3 {
+                pl[ch * stride + x + 1] = row[3 * x + ch];
+            }
+        }
+        for ch in 0..3 {
+            let p = &mut pl[ch * stride..(ch + 1) * stride];
+            p[0] = p[1];
+            if n < width + 1 {
+                p[width + 1] = p[width];
+            }
+        }
+        r.slot_row[k] = y;
+        k
+    }
+
+    /// Offset of gradient `(dx, dy)` in a [`VoteTable`] row-major over
+    /// `dx` in `-255..=255` and `dy` in `0..=255` (unsigned, `(dx, dy)`
+    /// folded to `(-dx, -dy)` when `dy < 0`) or `-255..=255` (signed).
+    const SPAN: usize = 511;
+
+    /// The votes of every possible gradient of 8-bit images, computed once
+    /// per (bins, signed) by the portable [`super::orient_votes`].
+    pub(super) struct VoteTable {
+        bins: usize,
+        signed: bool,
+        /// `(v0, v1)` per gradient.
+        pairs: Vec<[f32; 2]>,
+        /// Lower bin `i0` per gradient.
+        bin: Vec<u8>,
+    }
+
+    impl VoteTable {
+        fn build(o: Orient) -> Self {
+            let dy_min: i32 = if o.signed { -255 } else { 0 };
+            let n = SPAN * (256 - dy_min) as usize;
+            let mut pairs = Vec::with_capacity(n);
+            let mut bin = Vec::with_capacity(n);
+            for dy in dy_min..=255 {
+                for dx in -255i32..=255 {
+                    let (fx, fy) = (dx as f32, dy as f32);
+                    let (i0, _, v0, v1) = super::orient_votes(fx, fy, fx * fx + fy * fy, o);
+                    pairs.push([v0, v1]);
+                    bin.push(i0 as u8);
+                }
+            }
+            Self {
+                bins: o.bins,
+                signed: o.signed,
+                pairs,
+                bin,
+            }
+        }
+
+        /// The cached table of `o` (built on first use).
+        pub(super) fn get(o: Orient) -> Arc<VoteTable> {
+            static CACHE: Mutex<Vec<Arc<VoteTable>>> = Mutex::new(Vec::new());
+            let mut cache = CACHE.lock().unwrap_or_else(|e| e.into_inner());
+            if let Some(t) = cache
+                .iter()
+                .find(|t| t.bins == o.bins && t.signed == o.signed)
+            {
+                return t.clone();
+            }
+            let t = Arc::new(Self::build(o));
+            cache.push(t.clone());
+            t
+        }
+    }
+
+    /// Gradients of one row: `tix[x]` = the [`VoteTable`] offset of pixel
+    /// `x`'s gradient on its channel of largest magnitude. Writes `wpad`
+    /// (a multiple of 16) pixels; those at `x >= width` read padding and are
+    /// not used.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn gradient_row(
+        r: &Rows,
+        (kc, km, kp): (usize, usize, usize),
+        wpad: usize,
+        signed: bool,
+        tix: &mut [i32],
+    ) {
+        assert!(tix.len() >= wpad);
+        assert!(r.stride >= wpad + 18 && r.planes.len() >= 9 * r.stride);
+        let pl = |k: usize, ch: usize| r.planes.as_ptr().add((k * 3 + ch) * r.stride);
+        let ld = |p: *const u8| _mm256_cvtepu8_epi16(_mm_loadu_si128(p as *const __m128i));
+        let dy_off = _mm256_set1_epi32(if signed { 255 } else { 0 });
+        let mut x = 0;
+        while x < wpad {
+            let mut best_m: [__m256i; 2] = [_mm256_setzero_si256(); 2];
+            let mut best_p: [__m256i; 2] = [_mm256_setzero_si256(); 2];
+            for ch in 0..3 {
+                let (c, u, d) = (pl(kc, ch), pl(km, ch), pl(kp, ch));
+                let dx = _mm256_sub_epi16(ld(c.add(x + 2)), ld(c.add(x)));
+                let dy = _mm256_sub_epi16(ld(d.add(x + 1)), ld(u.add(x + 1)));
+                // (dx, dy) as the low / high halves of 32-bit lanes.
+                let pr = [_mm256_unpacklo_epi16(dx, dy), _mm256_unpackhi_epi16(dx, dy)];
+                for h in 0..2 {
+                    let m = _mm256_madd_epi16(pr[h], pr[h]);
+                    if ch == 0 {
+                        best_m[h] = m;
+                        best_p[h] = pr[h];
+                    } else {
+                        // Strictly larger wins, as in the portable path.
+                        let better = _mm256_cmpgt_epi32(m, best_m[h]);
+                        best_m[h] = _mm256_max_epi32(m, best_m[h]);
+                        best_p[h] = _mm256_blendv_epi8(best_p[h], pr[h], better);
+                    }
+                }
+            }
+            // unpacklo/hi hold pixels 0-3, 8-11 / 4-7, 12-15: restore the order.
+            let ps = [
+                _mm256_permute2x128_si256(best_p[0], best_p[1], 0x20),
+                _mm256_permute2x128_si256(best_p[0], best_p[1], 0x31),
+            ];
+            for (h, pr) in ps.into_iter().enumerate() {
+                let mut dx = _mm256_srai_epi32(_mm256_slli_epi32(pr, 16), 16);
+                let mut dy = _mm256_srai_epi32(pr, 16);
+                if !signed {
+                    // All ones where dy < 0: negate both.
+                    let neg = _mm256_srai_epi32(dy, 31);
+                    dx = _mm256_sub_epi32(_mm256_xor_si256(dx, neg), neg);
+                    dy = _mm256_sub_epi32(_mm256_xor_si256(dy, neg), neg);
+                }
+                let dy = _mm256_add_epi32(dy, dy_off);
+                // dy * 511 + dx + 255
+                let t = _mm256_add_epi32(
+                    _mm256_sub_epi32(_mm256_slli_epi32(dy, 9), dy),
+                    _mm256_add_epi32(dx, _mm256_set1_epi32(255)),
+                );
+                _mm256_storeu_si256(tix.as_mut_ptr().add(x + 8 * h) as *mut __m256i, t);
+            }
+            x += 16;
+        }
+    }
+
+    /// One pixel's read-modify-write of its 8 floats.
+    #[inline(always)]
+    unsafe fn vote(
+        q: *mut f32,
+        tab: &VoteTable,
+        tix: &[i32],
+        colbase: &[i32],
+        x: usize,
+        w: __m256,
+    ) {
+        let spread = _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1);
+        let t = *tix.get_unchecked(x) as usize;
+        let i = *colbase.get_unchecked(x) as usize + 4 * *tab.bin.get_unchecked(t) as usize;
+        let pr = _mm256_castpd_ps(_mm256_broadcast_sd(
+            &*(tab.pairs.as_ptr().add(t) as *const f64),
+        ));
+        let v = _mm256_permutevar8x32_ps(pr, spread);
+        let dst = q.add(i);
+        _mm256_storeu_ps(dst, _mm256_fmadd_ps(v, w, _mm256_loadu_ps(dst)));
+    }
+
+    /// Scatters the row's votes into `q`; `w8[k]` = the 8 weights of column phase `k`.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn scatter(
+        q: &mut [f32],
+        tab: &VoteTable,
+        tix: &[i32],
+        colbase: &[i32],
+        w8: &[[f32; 8]],
+        cell: usize,
+        width: usize,
+        bins: usize,
+    ) {
+        // Offsets: colbase[x] <= cells_x * entry, bins i0 < bins, 8 floats
+        // written: all inside q of (cells_x + 1) entries of (bins + 1) * 4.
+        let entry = (bins + 1) * 4;
+        assert!(q.len() % entry == 0 && tab.bins == bins);
+        assert!(tix.len() >= width && colbase.len() >= width);
+        assert!(colbase[..width]
+            .iter()
+            .all(|&c| (c as usize) + entry <= q.len()));
+        let qp = q.as_mut_ptr();
+        let span = GROUPS * cell;
+        let full = width / span;
+        for blk in 0..full {
+            let x0 = blk * span;
+            for (k, wk) in w8.iter().enumerate() {
+                let w = _mm256_loadu_ps(wk.as_ptr());
+                for g in 0..GROUPS {
+                    vote(qp, tab, tix, colbase, x0 + g * cell + k, w);
+                }
+            }
+        }
+        for x in full * span..width {
+            vote(
+                qp,
+                tab,
+                tix,
+                colbase,
+                x,
+                _mm256_loadu_ps(w8[x % cell].as_ptr()),
+            );
+        }
+    }
+
+    /// L2-Hys blocks of 2x2 cells of 9 bins along block row `by`: writes
+    /// `nbx * 36` floats at `dst`. The same steps as [`super::l2_hys`] on
+    /// registers (the sums of squares are added in another order).
+    ///
+    /// Safety: AVX2 and FMA present; `dst` valid for `nbx * 36` writes;
+    /// cell rows `by` and `by + 1` of `cells` (width `cells_x > nbx`) exist.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn block_row_9x2(
+        cells: &[f32],
+        cells_x: usize,
+        by: usize,
+        eps2: f32,
+        clip: f32,
+        dst: *mut f32,
+        nbx: usize,
+    ) {
+        assert!(nbx < cells_x && (by + 2) * cells_x * 9 <= cells.len());
+        let clipv = _mm256_set1_ps(clip);
+        let clipx = _mm_set1_ps(clip);
+        let hsum = |a: __m256, b: __m128| {
+            let s = _mm_add_ps(
+                _mm_add_ps(_mm256_castps256_ps128(a), _mm256_extractf128_ps(a, 1)),
+                b,
+            );
+            let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+            _mm_cvtss_f32(_mm_add_ss(s, _mm_shuffle_ps(s, s, 1)))
+        };
+        for bx in 0..nbx {
+            let s0 = cells.as_ptr().add((by * cells_x + bx) * 9);
+            let s1 = s0.add(cells_x * 9);
+            let ld2 = |p: *const f32| _mm_castpd_ps(_mm_load_sd(p as *const f64));
+            let mut v = [
+                _mm256_loadu_ps(s0),
+                _mm256_loadu_ps(s0.add(8)),
+                _mm256_loadu_ps(s1),
+                _mm256_loadu_ps(s1.add(8)),
+            ];
+            let mut t = [ld2(s0.add(16)), ld2(s1.add(16))];
+            let sq = |v: &[__m256; 4], t: &[__m128; 2]| {
+                let a = _mm256_fmadd_ps(
+                    v[1],
+                    v[1],
+                    _mm256_fmadd_ps(v[2], v[2], _mm256_mul_ps(v[0], v[0])),
+                );
+                let a = _mm256_fmadd_ps(v[3], v[3], a);
+                let b = _mm_fmadd_ps(t[1], t[1], _mm_mul_ps(t[0], t[0]));
+                hsum(a, b)
+            };
+            let n2 = sq(&v, &t);
+            let s = 1.0 / (n2 + eps2).sqrt();
+            let sv = _mm256_set1_ps(s);
+            for a in v.iter_mut() {
+                *a = _mm256_min_ps(_mm256_mul_ps(*a, sv), clipv);
+            }
+            for a in t.iter_mut() {
+                *a = _mm_min_ps(_mm_mul_ps(*a, _mm256_castps256_ps128(sv)), clipx);
+            }
+            let m2 = sq(&v, &t);
+            if m2 > super::TINY {
+                let s2 = _mm256_set1_ps(1.0 / m2.sqrt());
+                for a in v.iter_mut() {
+                    *a = _mm256_mul_ps(*a, s2);
+                }
+                for a in t.iter_mut() {
+                    *a = _mm_mul_ps(*a, _mm256_castps256_ps128(s2));
+                }
+            }
+            let d = dst.add(bx * 36);
+            _mm256_storeu_ps(d, v[0]);
+            _mm256_storeu_ps(d.add(8), v[1]);
+            _mm_store_sd(d.add(16) as *mut f64, _mm_castps_pd(t[0]));
+            _mm256_storeu_ps(d.add(18), v[2]);
+            _mm256_storeu_ps(d.add(26), v[3]);
+            _mm_store_sd(d.add(34) as *mut f64, _mm_castps_pd(t[1]));
+        }
+    }
+
+    /// Adds `q` into histogram rows `up` and `down` (padded, `(cells_x + 2) * bins`)
+    /// and clears it.
+    fn fold(q: &mut [f32], up: &mut [f32], down: &mut [f32], cells_x: usize, bins: usize) {
+        let entry = (bins + 1) * 4;
+        for (c, e) in q.chunks_exact_mut(entry).take(cells_x + 1).enumerate() {
+            let (main, wrap) = e.split_at_mut(bins * 4);
+            for k in 0..4 {
+                main[k] += wrap[k];
+            }
+            let u = &mut up[c * bins..(c + 2) * bins];
+            let d = &mut down[c * bins..(c + 2) * bins];
+            for (b, s) in main.chunks_exact(4).enumerate() {
+                u[b] += s[0];
+                u[bins + b] += s[1];
+                d[b] += s[2];
+                d[bins + b] += s[3];
+            }
+            for v in e.iter_mut() {
+                *v = 0.0;
+            }
+        }
+    }
+
+    /// [`fold`] for 9 bins: each entry's 9 x 4 weights are transposed in
+    /// registers into the four 9-bin rows they add to, and a cell's share
+    /// from entries `c - 1` (right) and `c` (left) is added in one pass.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn fold9(q: &mut [f32], up: &mut [f32], down: &mut [f32], cells_x: usize) {
+        assert!(q.len() >= (cells_x + 1) * 40);
+        assert!(up.len() >= (cells_x + 2) * 9 && down.len() >= (cells_x + 2) * 9);
+        let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+        let (mut carry_u, mut carry_d) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+        let (mut carry_u8, mut carry_d8) = (0f32, 0f32);
+        let (qp, up_p, dn_p) = (q.as_mut_ptr(), up.as_mut_ptr(), down.as_mut_ptr());
+        for c in 0..=cells_x {
+            let e = qp.add(c * 40);
+            let y = [0, 8, 16, 24, 32].map(|o| _mm256_loadu_ps(e.add(o)));
+            // Slot 9 is bin 0 again.
+            let y0 = _mm256_add_ps(y[0], _mm256_permute2f128_ps(y[4], y[4], 0x81));
+            let t0 = _mm256_unpacklo_ps(y0, y[1]);
+            let t1 = _mm256_unpackhi_ps(y0, y[1]);
+            let t2 = _mm256_unpacklo_ps(y[2], y[3]);
+            let t3 = _mm256_unpackhi_ps(y[2], y[3]);
+            let pd = _mm256_castps_pd;
+            let fix = |v: __m256d| _mm256_permutevar8x32_ps(_mm256_castpd_ps(v), order);
+            // Bins 0..8 of the four weights: up-left, up-right, down-left, down-right.
+            let ul = fix(_mm256_unpacklo_pd(pd(t0), pd(t2)));
+            let ur = fix(_mm256_unpackhi_pd(pd(t0), pd(t2)));
+            let dl = fix(_mm256_unpacklo_pd(pd(t1), pd(t3)));
+            let dr = fix(_mm256_unpackhi_pd(pd(t1), pd(t3)));
+            let mut b8 = [0f32; 4];
+            _mm_storeu_ps(b8.as_mut_ptr(), _mm256_castps256_ps128(y[4]));
+            let (u, d) = (up_p.add(c * 9), dn_p.add(c * 9));
+            _mm256_storeu_ps(
+                u,
+                _mm256_add_ps(_mm256_loadu_ps(u), _mm256_add_ps(ul, carry_u)),
+            );
+            _mm256_storeu_ps(
+                d,
+                _mm256_add_ps(_mm256_loadu_ps(d), _mm256_add_ps(dl, carry_d)),
+            );
+            *u.add(8) += b8[0] + carry_u8;
+            *d.add(8) += b8[2] + carry_d8;
+            (carry_u, carry_d, carry_u8, carry_d8) = (ur, dr, b8[1], b8[3]);
+            for o in [0, 8, 16, 24, 32] {
+                _mm256_storeu_ps(e.add(o), _mm256_setzero_ps());
+            }
+        }
+        let (u, d) = (up_p.add((cells_x + 1) * 9), dn_p.add((cells_x + 1) * 9));
+        _mm256_storeu_ps(u, _mm256_add_ps(_mm256_loadu_ps(u), carry_u));
+        _mm256_storeu_ps(d, _mm256_add_ps(_mm256_loadu_ps(d), carry_d));
+        *u.add(8) += carry_u8;
+        *d.add(8) += carry_d8;
+    }
+
+    /// The AVX2 counterpart of [`super::band_impl`] (same arguments and output).
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn band(
+        img: &RgbImage,
+        p: &HogParams,
+        cols: &ColumnTable,
+        o: Orient,
+        cells_x: usize,
+        cells_y: usize,
+        r0: usize,
+        rows: usize,
+        out: &mut [f32],
+    ) {
+        let cell = p.cell;
+        let bins = p.bins;
+        let width = cells_x * cell;
+        let img_h = img.height() as usize;
+        let wpad = width.div_ceil(16) * 16;
+        let entry = (bins + 1) * 4;
+        let mut q = vec![0f32; (cells_x + 1) * entry];
+        let colbase: Vec<i32> = (0..wpad)
+            .map(|x| {
+                if x < width {
+                    (cols.cell[x] as usize * entry) as i32
+                } else {
+                    0
+                }
+            })
+            .collect();
+        let mut rows_buf = Rows {
+            planes: vec![0u8; 9 * (wpad + 32)],
+            stride: wpad + 32,
+            slot_row: [usize::MAX; 3],
+        };
+        let mut tix = vec![0i32; wpad];
+        let tab = VoteTable::get(o);
+        let padded_row = (cells_x + 2) * bins;
+        let mut hist = vec![0f32; (rows + 2) * padded_row];
+        let mut w8 = vec![[0f32; 8]; cell];
+        let half = cell / 2;
+        let y_begin = (r0 * cell).saturating_sub(half);
+        let y_end = ((r0 + rows) * cell + half).min(cells_y * cell);
+        let mut pair: Option<usize> = None;
+        let flush = |q: &mut [f32], hist: &mut [f32], local: usize| {
+            let (up, down) =
+                hist[local * padded_row..(local + 2) * padded_row].split_at_mut(padded_row);
+            if bins == 9 {
+                // SAFETY: AVX2 and FMA are present (this function requires them);
+                // q has cells_x + 1 entries of 40 floats, up / down are padded rows.
+                unsafe { fold9(q, up, down, cells_x) };
+            } else {
+                fold(q, up, down, cells_x, bins);
+            }
+        };
+        for y in y_begin..y_end {
+            let v = (y as f32 + 0.5) / cell as f32 - 0.5;
+            let vf = v.floor();
+            let w_down = v - vf;
+            let local = (vf as i64 - r0 as i64 + 1) as usize;
+            if pair != Some(local) {
+                if let Some(l) = pair {
+                    flush(&mut q, &mut hist, l);
+                }
+                pair = Some(local);
+            }
+            let ym = y.saturating_sub(1);
+            let yp = (y + 1).min(img_h - 1);
+            let kc = load_row(img, y, width, &mut rows_buf);
+            let km = load_row(img, ym, width, &mut rows_buf);
+            let kp = load_row(img, yp, width, &mut rows_buf);
+            gradient_row(&rows_buf, (kc, km, kp), wpad, o.signed, &mut tix);
+            let w_up = 1.0 - w_down;
+            for (k, w) in w8.iter_mut().enumerate() {
+                let wr = cols.w_right[k];
+                let wl = 1.0 - wr;
+                let four = [wl * w_up, wr * w_up, wl * w_down, wr * w_down];
+                w[..4].copy_from_slice(&four);
+                w[4..].copy_from_slice(&four);
+            }
+            scatter(&mut q, &tab, &tix, &colbase, &w8, cell, width, bins);
+        }
+        if let Some(l) = pair {
+            flush(&mut q, &mut hist, l);
+        }
+        for r in 0..rows {
+            let src =
+                &hist[(r + 1) * padded_row + bins..(r + 1) * padded_row + bins + cells_x * bins];
+            out[r * cells_x * bins..(r + 1) * cells_x * bins].copy_from_slice(src);
+        }
     }
 }
 
@@ -765,6 +1360,76 @@ mod tests {
                     "cell value {i}: {a} vs {b} (cell {cell})"
                 );
             }
+        }
+    }
+
+    /// Largest difference between two histogram sets relative to the
+    /// largest value of `b` (at least 1).
+    fn max_rel_diff(a: &[f32], b: &[f32]) -> f32 {
+        assert_eq!(a.len(), b.len());
+        let scale = b.iter().fold(1f32, |m, v| m.max(v.abs()));
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0f32, f32::max)
+            / scale
+    }
+
+    #[test]
+    fn simd_cells_and_blocks_match_the_portable_path() {
+        // The AVX2 path adds the same votes in another order: equal up to
+        // float rounding. On CPUs without AVX2 both runs take the portable path.
+        for (cell, signed, bins, w, h) in [
+            (8, false, 9, 203, 131),
+            (4, false, 9, 160, 90),
+            (4, false, 9, 17, 9),
+            (6, true, 18, 97, 61),
+            (5, false, 7, 61, 40),
+            (3, false, 9, 50, 29),
+        ] {
+            let p = HogParams {
+                cell,
+                signed,
+                bins,
+                ..HogParams::default()
+            };
+            for seed in [1u32, 9] {
+                let img = textured(w, h, seed);
+                let (cx, cy) = (w as usize / cell, h as usize / cell);
+                let fast = compute_cells(&img, &p, cx, cy, false);
+                let portable = compute_cells(&img, &p, cx, cy, true);
+                let d = max_rel_diff(&fast, &portable);
+                assert!(d < 1e-5, "cells differ by {d} (cell {cell}, bins {bins})");
+                // Blocks: the fast block pass against the portable L2-Hys.
+                let g = HogGrid::from_cells(&p, cx, cy, fast.clone());
+                let eps = EPS_PER_PIXEL * (p.block * p.block * p.cell * p.cell) as f32;
+                let mut want = Vec::new();
+                for by in 0..g.blocks_y() {
+                    let mut row = vec![0f32; g.blocks_x() * p.block_len()];
+                    block_row_impl(&fast, cx, &p, by, eps * eps, &mut row);
+                    want.extend(row);
+                }
+                let d = max_rel_diff(g.blocks(), &want);
+                assert!(d < 1e-5, "blocks differ by {d} (cell {cell}, bins {bins})");
+            }
+        }
+    }
+
+    #[test]
+    fn smooth_and_flat_regions_match_the_portable_path() {
+        // Large areas of equal gradients: the case where consecutive votes
+        // hit the same accumulator entry.
+        let img = RgbImage::from_fn(300, 70, |x, y| {
+            let v = if x < 150 { (x + 2 * y) / 3 } else { 77 };
+            Rgb([v as u8, (v / 2) as u8, 200 - v.min(200) as u8])
+        });
+        for cell in [4, 8] {
+            let p = params(cell);
+            let (cx, cy) = (300 / cell, 70 / cell);
+            let fast = compute_cells(&img, &p, cx, cy, false);
+            let portable = compute_cells(&img, &p, cx, cy, true);
+            let d = max_rel_diff(&fast, &portable);
+            assert!(d < 1e-5, "cells differ by {d} (cell {cell})");
         }
     }
 
