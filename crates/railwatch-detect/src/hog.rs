@@ -966,6 +966,9 @@ mod fast {
     }
 
     /// Scatters the row's votes into `q`; `w8[k]` = the 8 weights of column phase `k`.
+    ///
+    /// Safety: AVX2 and FMA present; `colbase[x] + (bins + 1) * 4 <= q.len()`
+    /// for `x < width` (checked once per band by the caller).
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     unsafe fn scatter(
@@ -983,9 +986,6 @@ mod fast {
         let entry = (bins + 1) * 4;
         assert!(q.len() % entry == 0 && tab.bins == bins);
         assert!(tix.len() >= width && colbase.len() >= width);
-        assert!(colbase[..width]
-            .iter()
-            .all(|&c| (c as usize) + entry <= q.len()));
         let qp = q.as_mut_ptr();
         let span = GROUPS * cell;
         let full = width / span;
@@ -1197,6 +1197,10 @@ mod fast {
             stride: wpad + 32,
             slot_row: [usize::MAX; 3],
         };
+        // What `scatter` relies on to stay inside `q`.
+        assert!(colbase
+            .iter()
+            .all(|&c| c >= 0 && c as usize + entry <= q.len()));
         let mut tix = vec![0i32; wpad];
         let tab = VoteTable::get(o);
         let padded_row = (cells_x + 2) * bins;
