@@ -946,22 +946,14 @@ mod fast {
 
     /// One pixel's read-modify-write of its 8 floats.
     #[inline(always)]
-    unsafe fn vote(
-        q: *mut f32,
-        tab: &VoteTable,
-        tix: &[i32],
-        colbase: &[i32],
-        x: usize,
-        w: __m256,
-    ) {
+    unsafe fn vote(dst: *mut f32, tab: &VoteTable, tix: &[i32], x: usize, w: __m256) {
         let spread = _mm256_setr_epi32(0, 0, 0, 0, 1, 1, 1, 1);
         let t = *tix.get_unchecked(x) as usize;
-        let i = *colbase.get_unchecked(x) as usize + 4 * *tab.bin.get_unchecked(t) as usize;
         let pr = _mm256_castpd_ps(_mm256_broadcast_sd(
             &*(tab.pairs.as_ptr().add(t) as *const f64),
         ));
         let v = _mm256_permutevar8x32_ps(pr, spread);
-        let dst = q.add(i);
+        let dst = dst.add(4 * *tab.bin.get_unchecked(t) as usize);
         _mm256_storeu_ps(dst, _mm256_fmadd_ps(v, w, _mm256_loadu_ps(dst)));
     }
 
@@ -989,24 +981,22 @@ mod fast {
         let qp = q.as_mut_ptr();
         let span = GROUPS * cell;
         let full = width / span;
+        // colbase[x + cell] = colbase[x] + entry (see `band`): pixel
+        // x0 + g * cell + k writes from colbase[x0 + k] + g * entry.
         for blk in 0..full {
             let x0 = blk * span;
             for (k, wk) in w8.iter().enumerate() {
                 let w = _mm256_loadu_ps(wk.as_ptr());
+                let mut dst = qp.add(*colbase.get_unchecked(x0 + k) as usize);
                 for g in 0..GROUPS {
-                    vote(qp, tab, tix, colbase, x0 + g * cell + k, w);
+                    vote(dst, tab, tix, x0 + g * cell + k, w);
+                    dst = dst.add(entry);
                 }
             }
         }
         for x in full * span..width {
-            vote(
-                qp,
-                tab,
-                tix,
-                colbase,
-                x,
-                _mm256_loadu_ps(w8[x % cell].as_ptr()),
-            );
+            let dst = qp.add(*colbase.get_unchecked(x) as usize);
+            vote(dst, tab, tix, x, _mm256_loadu_ps(w8[x % cell].as_ptr()));
         }
     }
 
@@ -1183,10 +1173,15 @@ mod fast {
         let wpad = width.div_ceil(16) * 16;
         let entry = (bins + 1) * 4;
         let mut q = vec![0f32; (cells_x + 1) * entry];
+        // Offset in q of pixel x's entry from its column phase k = x % cell
+        // (whose weights `w8[k]` it uses): exactly periodic in x, which
+        // `scatter` relies on. Equal to `cols.cell[x]` up to float rounding,
+        // which for odd cells may move a vote of weight 0 to the next entry.
         let colbase: Vec<i32> = (0..wpad)
             .map(|x| {
+                let (k, n) = (x % cell, x / cell);
                 if x < width {
-                    (cols.cell[x] as usize * entry) as i32
+                    ((cols.cell[k] as usize + n) * entry) as i32
                 } else {
                     0
                 }
