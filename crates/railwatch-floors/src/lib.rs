@@ -26,6 +26,7 @@
 
 pub mod filter;
 pub mod floors;
+mod lsd;
 pub mod refine;
 pub mod segments;
 pub mod vp;
@@ -50,7 +51,9 @@ pub enum FloorError {
     /// The image could not be resized to the working resolution.
     #[error("cannot downscale the image for line detection: {0}")]
     Resize(String),
-    /// The line segment detector rejected its input.
+    /// The line segment detector rejected its input (no longer produced: the
+    /// crate's own detector takes any well-formed image; kept for the
+    /// callers that match on it).
     #[error("line segment detector failed: {0}")]
     Lsd(String),
     /// A data file (e.g. the York Urban ground truth) could not be read.

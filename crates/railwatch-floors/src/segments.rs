@@ -1,12 +1,14 @@
 //! Line segments of an image: the LSD detector (Grompone von Gioi et al., IPOL 2012)
 //! run on a grey, possibly downscaled copy, with results in full-resolution pixels.
 //!
-//! The detector itself is the `lsdetect` crate (a pure-Rust implementation of the
-//! article, MIT/Apache); it was measured against the York Urban ground-truth
-//! segments before being adopted (see the crate README section and
-//! `examples/lsd_eval.rs`). This module only prepares the input (grey conversion,
-//! downscale of big frames), converts the output to the project's pixel convention
-//! (origin at the top-left *corner* of the top-left pixel) and drops short segments.
+//! The detector itself is [`crate::lsd`], written from the article for 8-bit
+//! images and one core; it replaced the `lsdetect` crate (an implementation of
+//! the same article) with the same segments on the York Urban images (same
+//! count, recall and VP errors: `examples/lsd_eval.rs` runs both) at about 60 %
+//! of its time. This module only prepares the input (grey conversion,
+//! downscale of big frames, contrast stretch, the article's Gaussian
+//! sub-sampling), converts the output to the project's pixel convention (origin
+//! at the top-left *corner* of the top-left pixel) and drops short segments.
 //!
 //! It does not group segments by vanishing point: see [`crate::vp`].
 
@@ -201,34 +203,40 @@ fn resize(
     Ok((out, w as f32 / nw as f32))
 }
 
+/// The copy LSD runs on: `gray` Gaussian-sub-sampled by
+/// [`SegmentParams::lsd_scale`] (the article's `S`; done on 8-bit data by the
+/// SIMD resizer), or `None` when the scale is 1 (LSD runs on `gray` itself);
+/// with the factor `gray / copy` of the coordinates.
+///
+/// # Errors
+/// [`FloorError::Resize`] when the resizer rejects the buffer.
+pub fn lsd_working_copy(
+    gray: &GrayImage,
+    params: &SegmentParams,
+) -> Result<(Option<GrayImage>, f32), FloorError> {
+    if params.lsd_scale > 0.0 && params.lsd_scale < 1.0 {
+        let (img, f) = resize(gray, params.lsd_scale, fr::FilterType::Gaussian)?;
+        Ok((Some(img), f))
+    } else {
+        Ok((None, 1.0))
+    }
+}
+
 /// Detects line segments in a grey image, in its own pixel coordinates.
 ///
 /// Coordinates follow the project convention: `(0, 0)` is the top-left corner of
 /// the top-left pixel, so a step edge between columns 47 and 48 lies at `x = 48`.
 ///
 /// # Errors
-/// [`FloorError::Lsd`] if the detector rejects the buffer (cannot happen for a
+/// [`FloorError::Resize`] if the sub-sampled copy cannot be made (not for a
 /// well-formed `GrayImage`).
 pub fn detect_gray(gray: &GrayImage, params: &SegmentParams) -> Result<Vec<Segment>, FloorError> {
     let (w, h) = gray.dimensions();
-    // The article's Gaussian sub-sampling, done here on 8-bit data by the SIMD
-    // resizer (the detector's own f64 filter at full size took most of its time).
-    let (work, back) = if params.lsd_scale > 0.0 && params.lsd_scale < 1.0 {
-        let (img, f) = resize(gray, params.lsd_scale, fr::FilterType::Gaussian)?;
-        (Some(img), f)
-    } else {
-        (None, 1.0)
-    };
+    let (work, back) = lsd_working_copy(gray, params)?;
     let work = work.as_ref().unwrap_or(gray);
-    let raw = lsdetect::detect(
-        work.as_raw(),
-        work.width() as usize,
-        work.height() as usize,
-        1.0,
-    )
-    .map_err(|e| FloorError::Lsd(e.to_string()))?;
+    let raw = crate::lsd::detect(work.as_raw(), work.width() as usize, work.height() as usize);
     let min_len = params.min_length_frac * w.max(h) as f32;
-    // lsdetect reports pixel centres at integer coordinates; ours are at +0.5
+    // The detector reports pixel centres at integer coordinates; ours are at +0.5
     // (then scaled from the working copy's pixels to the input's).
     const CENTRE: f32 = 0.5;
     let map = |v: f64| (v as f32 + CENTRE) * back;
@@ -239,8 +247,6 @@ pub fn detect_gray(gray: &GrayImage, params: &SegmentParams) -> Result<Vec<Segme
                 Point::new(map(s.x1), map(s.y1)),
                 Point::new(map(s.x2), map(s.y2)),
                 s.width as f32 * back,
-                // lsdetect's `log_nfa` is already -log10(NFA) (its own
-                // `log_nfa` function; its field doc says "natural log").
                 s.log_nfa as f32,
             )
         })

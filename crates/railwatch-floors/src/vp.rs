@@ -229,7 +229,12 @@ impl PolarGrid {
             lon += 360.0;
         }
         let i = ((lat / self.cell) as usize).min(self.n_lat - 1);
-        let j = ((lon / self.cell) as usize) % self.n_lon;
+        // `lon < 360`, so the cell is at most `n_lon` (a rounding at 360): wrap
+        // it without an integer division.
+        let mut j = (lon / self.cell) as usize;
+        if j >= self.n_lon {
+            j %= self.n_lon;
+        }
         i * self.n_lon + j
     }
 
@@ -241,21 +246,27 @@ impl PolarGrid {
     /// Sums each cell with its 8 neighbours (longitude wraps), so that a
     /// direction near a cell border is not penalised.
     fn smooth(&mut self) {
+        let n_lon = self.n_lon;
         let mut out = vec![0.0; self.acc.len()];
         for i in 0..self.n_lat {
-            for j in 0..self.n_lon {
+            let rows = [
+                i.checked_sub(1),
+                Some(i),
+                Some(i + 1).filter(|&r| r < self.n_lat),
+            ];
+            for j in 0..n_lon {
+                let jm = if j == 0 { n_lon - 1 } else { j - 1 };
+                let jp = if j + 1 == n_lon { 0 } else { j + 1 };
+                // Same order of summation as cell by cell (previous row first,
+                // then west, centre, east), without divisions.
                 let mut s = 0.0;
-                for di in [-1i64, 0, 1] {
-                    let ii = i as i64 + di;
-                    if ii < 0 || ii >= self.n_lat as i64 {
-                        continue;
-                    }
-                    for dj in [self.n_lon - 1, 0, 1] {
-                        let jj = (j + dj) % self.n_lon;
-                        s += self.acc[ii as usize * self.n_lon + jj];
-                    }
+                for ii in rows.into_iter().flatten() {
+                    let row = &self.acc[ii * n_lon..(ii + 1) * n_lon];
+                    s += row[jm];
+                    s += row[j];
+                    s += row[jp];
                 }
-                out[i * self.n_lon + j] = s;
+                out[i * n_lon + j] = s;
             }
         }
         self.acc = out;
@@ -328,6 +339,9 @@ pub fn estimate_vps(segments: &mut [Segment], cam: &Camera, params: &VpParams) -
     let pick_pool: Vec<usize> = order.clone();
     let mut best: Option<(f64, [[f64; 3]; 3])> = None;
     let steps = (180.0 / params.search_step_deg.clamp(0.05, 30.0)).ceil() as usize;
+    let sweep: Vec<(f64, f64)> = (0..steps)
+        .map(|k| (k as f64 * params.search_step_deg).to_radians().sin_cos())
+        .collect();
     for _ in 0..params.hypotheses.max(1) {
         let i = pick_pool[rng.below(pick_pool.len())];
         let j = pick_pool[rng.below(pick_pool.len())];
@@ -348,9 +362,7 @@ pub fn estimate_vps(segments: &mut [Segment], cam: &Camera, params: &VpParams) -
         };
         let b = cross(v1, a);
         let s1 = grid.score(v1);
-        for k in 0..steps {
-            let t = (k as f64 * params.search_step_deg).to_radians();
-            let (st, ct) = t.sin_cos();
+        for &(st, ct) in &sweep {
             let v2 = [
                 ct * a[0] + st * b[0],
                 ct * a[1] + st * b[1],
