@@ -24,6 +24,7 @@
 //! values are pixel centres (the 2x2 gradient of pixel `(x, y)` is placed at
 //! `(x + 0.5, y + 0.5)`).
 
+use std::cell::Cell;
 use std::f64::consts::PI;
 use std::sync::OnceLock;
 
@@ -37,6 +38,21 @@ const DENSITY_THRESHOLD: f64 = 0.7;
 const NORM_BINS: usize = 1024;
 /// Segments with `-log10(NFA)` above this are kept (epsilon = 1).
 const LOG_EPSILON: f64 = 0.0;
+
+/// Per-thread scratch memory of [`detect`].
+#[derive(Default)]
+struct Buffers {
+    dir: Vec<[f32; 2]>,
+    norm: Vec<f32>,
+    slots: Vec<u16>,
+    used: Vec<u8>,
+    seeds: Vec<u32>,
+    region: Vec<RegionPx>,
+}
+
+thread_local! {
+    static BUFFERS: Cell<Buffers> = Cell::new(Buffers::default());
+}
 
 /// One detected segment in the working image's pixels (integer = pixel centre).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -83,7 +99,8 @@ struct Rect {
 
 impl Rect {
     fn length(&self) -> f64 {
-        (self.x2 - self.x1).hypot(self.y2 - self.y1)
+        let (dx, dy) = (self.x2 - self.x1, self.y2 - self.y1);
+        (dx * dx + dy * dy).sqrt()
     }
 }
 
@@ -100,30 +117,51 @@ struct Field {
 }
 
 impl Field {
-    fn new(img: &[u8], w: usize, h: usize, rho: f32) -> Self {
+    fn new(img: &[u8], w: usize, h: usize, rho: f32, bufs: &mut Buffers) -> Self {
         let pw = w + 2;
         let size = pw * (h + 2);
-        let mut dir = vec![[0.0f32; 2]; size];
-        let mut norm = vec![0.0f32; size];
+        let mut dir = std::mem::take(&mut bufs.dir);
+        let mut norm = std::mem::take(&mut bufs.norm);
+        if dir.len() == size && norm.len() == size {
+            // A buffer of the same size: the loop below rewrites every pixel
+            // with a gradient; zero the rest (the border, the last row and
+            // column, which have none).
+            for y in [0, h, h + 1] {
+                dir[y * pw..(y + 1) * pw].fill([0.0; 2]);
+                norm[y * pw..(y + 1) * pw].fill(0.0);
+            }
+            for y in 1..h {
+                for x in [0, w, w + 1] {
+                    dir[y * pw + x] = [0.0; 2];
+                    norm[y * pw + x] = 0.0;
+                }
+            }
+        } else {
+            dir.clear();
+            dir.resize(size, [0.0f32; 2]);
+            norm.clear();
+            norm.resize(size, 0.0f32);
+        }
         for y in 0..h - 1 {
             let row = &img[y * w..(y + 1) * w];
             let below = &img[(y + 1) * w..(y + 2) * w];
             let base = (y + 1) * pw + 1;
             let drow = &mut dir[base..base + w - 1];
             let nrow = &mut norm[base..base + w - 1];
-            for x in 0..w - 1 {
-                let (a, b) = (row[x] as i32, row[x + 1] as i32);
-                let (c, d) = (below[x] as i32, below[x + 1] as i32);
+            // Branch-free over zipped rows, so that the loop vectorises.
+            let quads = row.iter().zip(&row[1..]).zip(below.iter().zip(&below[1..]));
+            for ((dv, nv), ((&a, &b), (&c, &d))) in drow.iter_mut().zip(nrow.iter_mut()).zip(quads)
+            {
+                let (a, b, c, d) = (a as i32, b as i32, c as i32, d as i32);
                 // Twice the article's gx and gy.
                 let gx2 = (b + d - a - c) as f32;
                 let gy2 = (c + d - a - b) as f32;
                 let n2 = (gx2 * gx2 + gy2 * gy2).sqrt();
                 let n = 0.5 * n2;
-                nrow[x] = n;
-                if n > rho {
-                    // Level-line direction: the gradient turned by +90 degrees.
-                    drow[x] = [-gy2 / n2, gx2 / n2];
-                }
+                *nv = n;
+                // Level-line direction: the gradient turned by +90 degrees.
+                let (ux, uy) = (-gy2 / n2, gx2 / n2);
+                *dv = if n > rho { [ux, uy] } else { [0.0, 0.0] };
             }
         }
         Self {
@@ -137,28 +175,33 @@ impl Field {
 
     /// Padded indices of the pixels with a direction, strongest first (bins of
     /// equal norm in raster order).
-    fn seeds(&self, rho: f32) -> Vec<u32> {
+    fn seeds(&self, rho: f32, slots: &mut Vec<u16>, out: &mut Vec<u32>) {
+        out.clear();
         let max = self.norm.iter().copied().fold(0.0f32, f32::max);
         if max <= rho {
-            return Vec::new();
+            return;
         }
         let k = (NORM_BINS as f32 - 1.0) / max;
-        let bin = |n: f32| ((n * k) as usize).min(NORM_BINS - 1);
         // Counting sort by bin, strongest bin first (bin b goes to slot
-        // NORM_BINS - 1 - b), raster order within a bin.
-        let mut slots = vec![NORM_BINS as u16; self.norm.len()];
-        let mut counts = vec![0u32; NORM_BINS + 1];
-        for (slot, &n) in slots.iter_mut().zip(&self.norm) {
+        // NORM_BINS - 1 - b), raster order within a bin; NORM_BINS marks
+        // pixels without a direction.
+        slots.clear();
+        slots.extend(self.norm.iter().map(|&n| {
+            let b = ((n * k) as usize).min(NORM_BINS - 1);
             if n > rho {
-                let b = (NORM_BINS - 1 - bin(n)) as u16;
-                *slot = b;
-                counts[b as usize + 1] += 1;
+                (NORM_BINS - 1 - b) as u16
+            } else {
+                NORM_BINS as u16
             }
+        }));
+        let mut counts = vec![0u32; NORM_BINS + 2];
+        for &b in slots.iter() {
+            counts[b as usize + 1] += 1;
         }
         for b in 1..=NORM_BINS {
             counts[b] += counts[b - 1];
         }
-        let mut out = vec![0u32; counts[NORM_BINS] as usize];
+        out.resize(counts[NORM_BINS] as usize, 0);
         for (i, &b) in slots.iter().enumerate() {
             if (b as usize) < NORM_BINS {
                 let c = &mut counts[b as usize];
@@ -166,7 +209,6 @@ impl Field {
                 *c += 1;
             }
         }
-        out
     }
 
     fn pixel(&self, p: u32) -> RegionPx {
@@ -290,58 +332,28 @@ impl Field {
         let cy = 0.5 * (r.y1 + r.y2);
         let hl = 0.5 * r.length();
         let hw = 0.5 * r.width;
-        let (dx, dy) = (r.dx, r.dy);
-        let inside = |x: f64, y: f64| {
-            let (rx, ry) = (x - cx, y - cy);
-            (rx * dx + ry * dy).abs() <= hl && (-rx * dy + ry * dx).abs() <= hw
-        };
-        let reach_y = hl * dy.abs() + hw * dx.abs();
-        let y_lo = floor_fast(cy - reach_y).max(0.0) as usize;
-        let y_hi = (ceil_fast(cy + reach_y).max(0.0) as usize).min(self.h - 1);
         let cos_prec = r.prec.cos() as f32;
-        let (dxf, dyf) = (dx as f32, dy as f32);
-        let x_max = (self.w - 1) as f64;
-        let (mut total, mut aligned) = (0usize, 0usize);
-        const EPS: f64 = 1e-9;
-        for y in y_lo..=y_hi {
-            let ry = y as f64 - cy;
-            // |rx dx + ry dy| <= hl and |-rx dy + ry dx| <= hw, as an rx interval.
-            let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
-            if dx.abs() > EPS {
-                let (a, b) = ((-hl - ry * dy) / dx, (hl - ry * dy) / dx);
-                lo = lo.max(a.min(b));
-                hi = hi.min(a.max(b));
-            } else if (ry * dy).abs() > hl {
-                continue;
-            }
-            if dy.abs() > EPS {
-                let (a, b) = ((ry * dx - hw) / dy, (ry * dx + hw) / dy);
-                lo = lo.max(a.min(b));
-                hi = hi.min(a.max(b));
-            } else if (ry * dx).abs() > hw {
-                continue;
-            }
-            let mut xa = ceil_fast((cx + lo - 1e-7).max(-1.0)).max(0.0);
-            let mut xb = floor_fast((cx + hi + 1e-7).min(x_max + 1.0)).min(x_max);
-            // The interval ends are rounded generously: settle them exactly.
-            while xa <= xb && !inside(xa, y as f64) {
-                xa += 1.0;
-            }
-            while xb >= xa && !inside(xb, y as f64) {
-                xb -= 1.0;
-            }
-            if xb < xa {
-                continue;
-            }
-            let (xa, xb) = (xa as usize, xb as usize);
-            let base = (y + 1) * self.pw + 1;
-            total += xb - xa + 1;
-            aligned += self.dir[base + xa..=base + xb]
-                .iter()
-                .filter(|v| v[0] * dxf + v[1] * dyf >= cos_prec)
-                .count();
+        let (dxf, dyf) = (r.dx as f32, r.dy as f32);
+        let aligned = |v: &[f32; 2]| v[0] * dxf + v[1] * dyf >= cos_prec;
+        let (w, h, pw) = (self.w, self.h, self.pw);
+        // Thin rectangles are scanned along their length: rows for the
+        // horizontal-ish, columns for the vertical-ish (the membership test is
+        // symmetric in the two axes, so one scan serves both).
+        if r.dy.abs() <= r.dx.abs() {
+            scan_spans([cx, cy], [r.dx, r.dy], hl, hw, [w, h], |y, xa, xb| {
+                let base = (y + 1) * pw + 1;
+                self.dir[base + xa..=base + xb]
+                    .iter()
+                    .filter(|v| aligned(v))
+                    .count()
+            })
+        } else {
+            scan_spans([cy, cx], [r.dy, r.dx], hl, hw, [h, w], |x, ya, yb| {
+                (ya..=yb)
+                    .filter(|&y| aligned(&self.dir[(y + 1) * pw + x + 1]))
+                    .count()
+            })
         }
-        (total, aligned)
     }
 
     fn log_nfa(&self, r: &Rect, log_nt: f64) -> f64 {
@@ -431,8 +443,10 @@ impl Field {
         let sd = self.dir[seed.p as usize];
         let (sx, sy) = (seed.x as f64, seed.y as f64);
         let (mut sum, mut sq, mut n) = (0.0f64, 0.0f64, 0.0f64);
+        let width2 = rect.width * rect.width;
         for r in region.iter() {
-            if (r.x as f64 - sx).hypot(r.y as f64 - sy) < rect.width {
+            let (ex, ey) = (r.x as f64 - sx, r.y as f64 - sy);
+            if ex * ex + ey * ey < width2 {
                 let v = self.dir[r.p as usize];
                 let cross = (sd[0] * v[1] - sd[1] * v[0]) as f64;
                 let dot = (sd[0] * v[0] + sd[1] * v[1]) as f64;
@@ -482,6 +496,68 @@ impl Field {
             *rect = self.rect(region, *mean_dir, rect.prec, rect.p);
         }
     }
+}
+
+/// Visits the pixels `(x, y)` of `[0, size[0]) x [0, size[1])` whose offset
+/// `(rx, ry)` from `c` has `|rx d0 + ry d1| <= hl` and `|-rx d1 + ry d0| <= hw`,
+/// row by row as spans `count(y, x_first, x_last)`; returns the number of
+/// pixels visited and the sum of `count`.
+fn scan_spans(
+    c: [f64; 2],
+    d: [f64; 2],
+    hl: f64,
+    hw: f64,
+    size: [usize; 2],
+    mut count: impl FnMut(usize, usize, usize) -> usize,
+) -> (usize, usize) {
+    let ([cx, cy], [dx, dy]) = (c, d);
+    let inside = |x: f64, y: f64| {
+        let (rx, ry) = (x - cx, y - cy);
+        (rx * dx + ry * dy).abs() <= hl && (-rx * dy + ry * dx).abs() <= hw
+    };
+    let reach_y = hl * dy.abs() + hw * dx.abs();
+    let y_lo = floor_fast(cy - reach_y).max(0.0) as usize;
+    let y_hi = (ceil_fast(cy + reach_y).max(0.0) as usize).min(size[1] - 1);
+    let x_max = (size[0] - 1) as f64;
+    let (mut total, mut hits) = (0usize, 0usize);
+    const EPS: f64 = 1e-9;
+    // The interval ends are settled exactly below: reciprocals suffice.
+    let (inv_dx, inv_dy) = (1.0 / dx, 1.0 / dy);
+    for y in y_lo..=y_hi {
+        let ry = y as f64 - cy;
+        // Both conditions as an rx interval.
+        let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+        if dx.abs() > EPS {
+            let (a, b) = ((-hl - ry * dy) * inv_dx, (hl - ry * dy) * inv_dx);
+            lo = lo.max(a.min(b));
+            hi = hi.min(a.max(b));
+        } else if (ry * dy).abs() > hl {
+            continue;
+        }
+        if dy.abs() > EPS {
+            let (a, b) = ((ry * dx - hw) * inv_dy, (ry * dx + hw) * inv_dy);
+            lo = lo.max(a.min(b));
+            hi = hi.min(a.max(b));
+        } else if (ry * dx).abs() > hw {
+            continue;
+        }
+        let mut xa = ceil_fast((cx + lo - 1e-7).max(-1.0)).max(0.0);
+        let mut xb = floor_fast((cx + hi + 1e-7).min(x_max + 1.0)).min(x_max);
+        // The interval ends are rounded generously: settle them exactly.
+        while xa <= xb && !inside(xa, y as f64) {
+            xa += 1.0;
+        }
+        while xb >= xa && !inside(xb, y as f64) {
+            xb -= 1.0;
+        }
+        if xb < xa {
+            continue;
+        }
+        let (xa, xb) = (xa as usize, xb as usize);
+        total += xb - xa + 1;
+        hits += count(y, xa, xb);
+    }
+    (total, hits)
 }
 
 /// `x.floor()` for `|x| < 2^52` without a libm call (the baseline x86-64
@@ -572,18 +648,21 @@ pub(crate) fn detect(img: &[u8], width: usize, height: usize) -> Vec<RawSegment>
     let prec = ANGLE_TOLERANCE_DEG.to_radians();
     let p = ANGLE_TOLERANCE_DEG / 180.0;
     let rho = (QUANTIZATION / prec.sin()) as f32;
-    let field = Field::new(img, width, height, rho);
+    // Scratch buffers are reused across calls on one thread: fresh ones cost
+    // page faults of the same order as the gradient itself.
+    let mut bufs = BUFFERS.with(Cell::take);
+    let field = Field::new(img, width, height, rho, &mut bufs);
     let log_nt = 2.5 * ((width as f64).log10() + (height as f64).log10()) + 11f64.log10();
     let min_size = (-log_nt / p.log10()).ceil() as usize;
-    let mut used: Vec<u8> = field
-        .dir
-        .iter()
-        .map(|d| u8::from(*d == [0.0, 0.0]))
-        .collect();
+    let mut used = std::mem::take(&mut bufs.used);
+    used.clear();
+    used.extend(field.dir.iter().map(|d| u8::from(*d == [0.0, 0.0])));
+    let mut seeds = std::mem::take(&mut bufs.seeds);
+    field.seeds(rho, &mut bufs.slots, &mut seeds);
     let cos_prec = prec.cos() as f32;
-    let mut region = Vec::with_capacity(1024);
+    let mut region = std::mem::take(&mut bufs.region);
     let mut out = Vec::new();
-    for seed in field.seeds(rho) {
+    for &seed in &seeds {
         if used[seed as usize] != 0 {
             continue;
         }
@@ -609,6 +688,12 @@ pub(crate) fn detect(img: &[u8], width: usize, height: usize) -> Vec<RawSegment>
             log_nfa: v,
         });
     }
+    bufs.dir = field.dir;
+    bufs.norm = field.norm;
+    bufs.used = used;
+    bufs.seeds = seeds;
+    bufs.region = region;
+    BUFFERS.with(|b| b.set(bufs));
     out.sort_by(|a, b| b.length().total_cmp(&a.length()));
     out
 }
@@ -649,7 +734,7 @@ mod tests {
         let img: Vec<u8> = (0..w * h)
             .map(|i| (((i % w) + (i / w)) * 255 / (w + h)) as u8)
             .collect();
-        let f = Field::new(&img, w, h, 0.1);
+        let f = Field::new(&img, w, h, 0.1, &mut Buffers::default());
         let s = std::f64::consts::FRAC_1_SQRT_2;
         let r = Rect {
             x1: 50.0,

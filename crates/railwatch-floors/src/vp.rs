@@ -342,6 +342,9 @@ pub fn estimate_vps(segments: &mut [Segment], cam: &Camera, params: &VpParams) -
     let sweep: Vec<(f64, f64)> = (0..steps)
         .map(|k| (k as f64 * params.search_step_deg).to_radians().sin_cos())
         .collect();
+    let quarter = ((steps as f64 * params.search_step_deg - 180.0).abs() < 1e-9 && steps % 2 == 0)
+        .then_some(steps / 2);
+    let mut s2 = vec![0.0f64; steps];
     for _ in 0..params.hypotheses.max(1) {
         let i = pick_pool[rng.below(pick_pool.len())];
         let j = pick_pool[rng.below(pick_pool.len())];
@@ -362,16 +365,29 @@ pub fn estimate_vps(segments: &mut [Segment], cam: &Camera, params: &VpParams) -
         };
         let b = cross(v1, a);
         let s1 = grid.score(v1);
-        for &(st, ct) in &sweep {
-            let v2 = [
+        let v2_at = |k: usize| {
+            let (st, ct) = sweep[k];
+            [
                 ct * a[0] + st * b[0],
                 ct * a[1] + st * b[1],
                 ct * a[2] + st * b[2],
-            ];
-            let v3 = cross(v1, v2);
-            let score = s1 + grid.score(v2) + grid.score(v3);
+            ]
+        };
+        for (k, s) in s2.iter_mut().enumerate() {
+            *s = grid.score(v2_at(k));
+        }
+        for k in 0..steps {
+            // v1 x v2(t) = v2(t + 90 deg) (b = v1 x a, v1 x b = -a), and a
+            // direction and its opposite share a cell: when the sweep holds
+            // t + 90, its score is already known.
+            let s3 = match quarter {
+                Some(q) => s2[(k + q) % steps],
+                None => grid.score(cross(v1, v2_at(k))),
+            };
+            let score = s1 + s2[k] + s3;
             if best.as_ref().is_none_or(|(bs, _)| score > *bs) {
-                best = Some((score, [v1, v2, v3]));
+                let v2 = v2_at(k);
+                best = Some((score, [v1, v2, cross(v1, v2)]));
             }
         }
     }
