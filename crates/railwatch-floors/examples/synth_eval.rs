@@ -6,7 +6,9 @@
 //! the typical drone camera is assumed) and reports
 //! - the share of labelled floor lines found: a GT line counts as found when some
 //!   detected floor lies within 3 px on average along the GT line's visible part
-//!   (vertical distance, sampled every 8 px);
+//!   (vertical distance, sampled every 8 px in x); next to it a variant with the
+//!   perpendicular distance (sampled every 8 px along the line), which does not
+//!   count a steep line's vertical offset `1 / cos(angle)` times;
 //! - the floor filter's tolerance fitted on the training posts and the share of
 //!   test posts it drops.
 
@@ -201,6 +203,30 @@ fn mean_distance(
     Some(sum / (n + 1) as f32)
 }
 
+/// Mean perpendicular distance from points every [`SAMPLE_STEP_PX`] along the GT
+/// line (by arc length) to the detected line (extended): the variant of
+/// [`mean_distance`] that does not inflate the distance of steep lines (a
+/// side facade seen nearly edge-on) by `1 / cos(angle)`.
+fn mean_perp_distance(
+    gt: (railwatch_core::Point, railwatch_core::Point),
+    det: &FloorLine,
+) -> Option<f32> {
+    let (a, b) = gt;
+    let (dx, dy) = (det.p2.x - det.p1.x, det.p2.y - det.p1.y);
+    let len = (dx * dx + dy * dy).sqrt();
+    if len < 1e-6 {
+        return None;
+    }
+    let n = (a.distance(b) / SAMPLE_STEP_PX).ceil().max(1.0) as usize;
+    let mut sum = 0.0;
+    for i in 0..=n {
+        let t = i as f32 / n as f32;
+        let (x, y) = (a.x + t * (b.x - a.x), a.y + t * (b.y - a.y));
+        sum += ((x - det.p1.x) * dy - (y - det.p1.y) * dx).abs() / len;
+    }
+    Some(sum / (n + 1) as f32)
+}
+
 /// Signed vertical offset (detected minus labelled) at the middle of the GT line.
 fn mid_offset(gt: (railwatch_core::Point, railwatch_core::Point), det: &FloorLine) -> Option<f32> {
     let x = 0.5 * (gt.0.x + gt.1.x);
@@ -212,9 +238,9 @@ fn run(
     n: u64,
     cfg: &SynthConfig,
     params: &FloorParams,
-) -> (usize, usize, Vec<FitSample>, Vec<FitSample>, f64) {
+) -> (usize, usize, usize, Vec<FitSample>, Vec<FitSample>, f64) {
     let mut decoy_samples = Vec::new();
-    let (mut found, mut total) = (0usize, 0usize);
+    let (mut found, mut total, mut found_perp) = (0usize, 0usize, 0usize);
     let mut samples = Vec::new();
     let mut ms = 0.0;
     let mut causes: std::collections::BTreeMap<Miss, usize> = Default::default();
@@ -238,6 +264,12 @@ fn run(
                 .filter_map(|d| mean_distance((g.p1, g.p2), d))
                 .any(|m| m <= FOUND_MEAN_PX);
             found_flags.push(ok);
+            found_perp += usize::from(
+                a.floors
+                    .iter()
+                    .filter_map(|d| mean_perp_distance((g.p1, g.p2), d))
+                    .any(|m| m <= FOUND_MEAN_PX),
+            );
             if std::env::var_os("VERBOSE").is_some() {
                 let best = a
                     .floors
@@ -376,7 +408,14 @@ fn run(
     if !causes.is_empty() {
         println!("{split}: missed GT floor lines by first cause: {causes:?}");
     }
-    (found, total, samples, decoy_samples, ms / n.max(1) as f64)
+    (
+        found,
+        total,
+        found_perp,
+        samples,
+        decoy_samples,
+        ms / n.max(1) as f64,
+    )
 }
 
 fn main() {
@@ -390,14 +429,19 @@ fn main() {
         .ok()
         .and_then(|j| serde_json::from_str(&j).ok())
         .unwrap_or_default();
-    let (f1, t1, train, _, ms1) = run(Split::Train, n_train, &cfg, &params);
-    let (f2, t2, test, test_decoys, ms2) = run(Split::Test, n_test, &cfg, &params);
+    let (f1, t1, p1, train, _, ms1) = run(Split::Train, n_train, &cfg, &params);
+    let (f2, t2, p2, test, test_decoys, ms2) = run(Split::Test, n_test, &cfg, &params);
     println!(
         "synthetic {}x{}: GT floor lines found (mean dist <= {FOUND_MEAN_PX} px): train {f1}/{t1} = {:.1}%, test {f2}/{t2} = {:.1}%; analyze {:.0} / {:.0} ms per image",
         cfg.width, cfg.height,
         100.0 * f1 as f64 / t1.max(1) as f64,
         100.0 * f2 as f64 / t2.max(1) as f64,
         ms1, ms2
+    );
+    println!(
+        "  variant, mean perpendicular distance <= {FOUND_MEAN_PX} px (sampled along the GT line): train {p1}/{t1} = {:.1}%, test {p2}/{t2} = {:.1}%",
+        100.0 * p1 as f64 / t1.max(1) as f64,
+        100.0 * p2 as f64 / t2.max(1) as f64,
     );
     let posts = |s: &[FitSample]| s.iter().map(|x| x.1.len()).sum::<usize>();
     println!(
