@@ -763,6 +763,83 @@ mod tests {
         assert_eq!(n, brute);
     }
 
+    /// A deterministic test picture: tilted bright bars and boxes on a noisy
+    /// background.
+    fn picture(w: usize, h: usize, seed: u64) -> Vec<u8> {
+        let mut state = seed | 1;
+        let mut noise = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % 9) as i32 - 4
+        };
+        (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as f32, (i / w) as f32);
+                let mut v = 90;
+                if ((y - 0.3 * x) / 23.0).rem_euclid(1.0) < 0.3 {
+                    v = 170;
+                }
+                if (40.0..120.0).contains(&x) && (30.0..90.0).contains(&y) {
+                    v = 30;
+                }
+                if ((x + 0.8 * y) / 41.0).rem_euclid(1.0) < 0.15 {
+                    v += 40;
+                }
+                (v + noise()).clamp(0, 255) as u8
+            })
+            .collect()
+    }
+
+    /// The detector finds what the `lsdetect` crate (another implementation of
+    /// the article) finds: every segment of either longer than 10 px has one in
+    /// the other with both endpoints within 1 px, and the counts agree closely.
+    #[test]
+    fn agrees_with_an_independent_implementation() {
+        for seed in [3u64, 11] {
+            let (w, h) = (240usize, 180usize);
+            let img = picture(w, h, seed);
+            let ours = detect(&img, w, h);
+            let theirs = lsdetect::detect(&img, w, h, 1.0).unwrap();
+            assert!(ours.len() > 10, "{}", ours.len());
+            let diff = (ours.len() as i64 - theirs.len() as i64).abs();
+            assert!(
+                diff * 20 <= ours.len() as i64,
+                "{} vs {}",
+                ours.len(),
+                theirs.len()
+            );
+            let close = |a: (f64, f64, f64, f64), b: (f64, f64, f64, f64)| {
+                let d = |p: (f64, f64), q: (f64, f64)| (p.0 - q.0).hypot(p.1 - q.1);
+                let same = d((a.0, a.1), (b.0, b.1)).max(d((a.2, a.3), (b.2, b.3)));
+                let flip = d((a.0, a.1), (b.2, b.3)).max(d((a.2, a.3), (b.0, b.1)));
+                same.min(flip) <= 1.0
+            };
+            let o: Vec<_> = ours.iter().map(|s| (s.x1, s.y1, s.x2, s.y2)).collect();
+            let t: Vec<_> = theirs.iter().map(|s| (s.x1, s.y1, s.x2, s.y2)).collect();
+            let len = |a: &(f64, f64, f64, f64)| (a.2 - a.0).hypot(a.3 - a.1);
+            for a in o.iter().filter(|a| len(a) > 10.0) {
+                assert!(
+                    t.iter().any(|b| close(*a, *b)),
+                    "ours {a:?} not in lsdetect's"
+                );
+            }
+            for b in t.iter().filter(|b| len(b) > 10.0) {
+                assert!(
+                    o.iter().any(|a| close(*a, *b)),
+                    "lsdetect's {b:?} not in ours"
+                );
+            }
+            for s in &ours {
+                for (x, y) in [(s.x1, s.y1), (s.x2, s.y2)] {
+                    assert!((-1.0..=w as f64 + 1.0).contains(&x), "{s:?}");
+                    assert!((-1.0..=h as f64 + 1.0).contains(&y), "{s:?}");
+                }
+                assert!(s.log_nfa > 0.0 && s.width >= 0.5, "{s:?}");
+            }
+        }
+    }
+
     #[test]
     fn a_step_edge_is_one_segment_on_the_edge() {
         let (w, h) = (120usize, 90usize);
