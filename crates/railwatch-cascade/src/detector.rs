@@ -260,11 +260,7 @@ impl Detector for CascadeDetector {
     }
 
     fn finish(&self, img: &RgbImage, cands: Vec<Detection>) -> Vec<Detection> {
-        let kept = nms(cands, &self.nms);
-        match &self.rescorer {
-            Some(r) => r.apply(img, &kept),
-            None => kept,
-        }
+        railwatch_detect::rescore::finish(self.rescorer.as_ref(), img, cands, &self.nms)
     }
 
     fn nms_config(&self) -> &NmsConfig {

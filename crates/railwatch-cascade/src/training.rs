@@ -319,14 +319,7 @@ pub fn train_cascade(
             .collect();
         let (r, rep) = train_rescorer(images, &cands, min_score, &cfg.rescore, cfg.calibration_iou);
         progress.finish();
-        progress.message(&format!(
-            "cascade second stage: {} candidates ({} posts), CV F1 {:.3} vs {:.3} for the cascade's scores: {}",
-            rep.candidates,
-            rep.positive_candidates,
-            rep.cv_f1,
-            rep.first_stage_f1,
-            if rep.used { "used" } else { "not used" }
-        ));
+        progress.message(&rep.summary("cascade"));
         det.rescorer = r;
         rescore = Some(rep);
     }

@@ -27,6 +27,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::gbt::{Gbt, GbtConfig};
+use crate::nms::{nms, NmsConfig};
 
 /// Length of the vectors [`candidate_features`] returns.
 pub const N_FEATURES: usize = 34;
@@ -456,6 +457,36 @@ pub struct RescoreReport {
     pub threshold: f32,
     /// Whether the second stage is used: only when it beats the first stage in cross-validation.
     pub used: bool,
+}
+
+impl RescoreReport {
+    /// One line for the training log; `first` names the first stage ("SVM", "cascade").
+    pub fn summary(&self, first: &str) -> String {
+        format!(
+            "{first} second stage: {} candidates ({} posts), CV F1 {:.3} vs {:.3} for the {first}'s scores: {}",
+            self.candidates,
+            self.positive_candidates,
+            self.cv_f1,
+            self.first_stage_f1,
+            if self.used { "used" } else { "not used" }
+        )
+    }
+}
+
+/// A detector's detections from the candidates of all its levels: NMS, then
+/// the second stage `second` when it has one (what [`crate::Detector::finish`]
+/// does for both detectors).
+pub fn finish(
+    second: Option<&Rescorer>,
+    img: &RgbImage,
+    cands: Vec<Detection>,
+    nms_cfg: &NmsConfig,
+) -> Vec<Detection> {
+    let kept = nms(cands, nms_cfg);
+    match second {
+        Some(r) => r.apply(img, &kept),
+        None => kept,
+    }
 }
 
 /// Training rows of one image's candidates: the features, and whether the

@@ -636,11 +636,7 @@ impl Detector for SvmDetector {
     }
 
     fn finish(&self, img: &RgbImage, cands: Vec<Detection>) -> Vec<Detection> {
-        let kept = nms(cands, &self.nms);
-        match &self.rescorer {
-            Some(r) => r.apply(img, &kept),
-            None => kept,
-        }
+        crate::rescore::finish(self.rescorer.as_ref(), img, cands, &self.nms)
     }
 
     fn nms_config(&self) -> &NmsConfig {

@@ -408,14 +408,7 @@ pub fn train_svm(
         };
         let (r, rep) = train_rescorer(images, &cands, floor, &cfg.rescore, cfg.iou);
         progress.finish();
-        progress.message(&format!(
-            "second stage: {} candidates ({} posts), CV F1 {:.3} vs {:.3} for the SVM's scores: {}",
-            rep.candidates,
-            rep.positive_candidates,
-            rep.cv_f1,
-            rep.first_stage_f1,
-            if rep.used { "used" } else { "not used" }
-        ));
+        progress.message(&rep.summary("SVM"));
         det.rescorer = r;
         rescore = Some(rep);
     }
