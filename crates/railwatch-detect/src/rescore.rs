@@ -1,10 +1,11 @@
 //! Second-stage rescoring of a detector's candidates with what a linear HOG
 //! template cannot see.
 //!
-//! A sliding-window detector run below its operating threshold finds nearly
-//! every post (the linear SVM's candidates at a low threshold overlap 99 % of
-//! the test posts) but among many false candidates. This module describes each
-//! candidate by
+//! A sliding-window detector run below its operating threshold finds many
+//! more posts, among many more false candidates: on synthetic 1080p test
+//! scenes the linear SVM's candidates 0.5 below its threshold cover 66 % of
+//! the posts at strict IoU 0.5 (87 % loosely), against 39 % at its threshold.
+//! This module describes each candidate by
 //! - the detector's own score, the box's size and shape;
 //! - its appearance as a *bar*: contrast of the box's central column against
 //!   the columns beside it, band by band down its height, and in colour;

@@ -17,8 +17,10 @@
 //!    images, the threshold being chosen the same way and stored;
 //! 5. trains the final model on everything with the chosen C;
 //! 6. unless [`SvmTrainConfig::rescore`] is off, trains the second stage
-//!    ([`crate::rescore`]) on the held-out detections of the chosen C's fold
-//!    models, and keeps it when it beats the first stage in cross-validation.
+//!    ([`crate::rescore`]) on the final model's candidates on the training
+//!    images (or, with [`crate::rescore::CandidateSource::HeldOut`], the
+//!    chosen C's fold models' held-out detections), and keeps it when it
+//!    beats the SVM's own scores on those candidates.
 //!
 //! Evaluation uses `railwatch_data::eval`. Deterministic for a seed.
 
