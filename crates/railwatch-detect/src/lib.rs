@@ -3,13 +3,16 @@
 //! - [`hog`]: the dense HOG cell/block grid of one image;
 //! - [`pyramid`]: HOG grids of an image at several scales;
 //! - [`window`]: sliding-window geometry (window <-> image box at a level);
-//! - [`nms`]: non-maximum suppression suited to thin vertical posts;
+//! - [`mod@nms`]: non-maximum suppression suited to thin vertical posts;
 //! - [`regress`]: bounding-box regression from the window descriptor;
 //! - [`template`]: a linear template correlated with a block grid, vectorised
 //!   across windows (the SVM's score maps);
 //! - [`detector`]: the [`Detector`] trait both detectors implement;
 //! - [`mining`]: positive, random negative and hard negative training windows;
-//! - [`mixture`]: which template of a mixture SVM learns which post (by view).
+//! - [`mixture`]: which template of a mixture SVM learns which post (by view);
+//! - [`rescore`]: the second stage both detectors share, rescoring their
+//!   candidates with context a template cannot weigh, on [`gbt`], gradient-
+//!   boosted trees.
 //!
 //! The boosted cascade lives in `railwatch-cascade` and builds on these.
 
