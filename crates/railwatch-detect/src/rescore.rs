@@ -431,8 +431,9 @@ impl Default for RescoreConfig {
             enabled: true,
             source: CandidateSource::InSample,
             // Measured (examples/rescore_eval.rs, SVM trained on 30 synthetic
-            // 1080p scenes): margin 0.5 gave held-out F1 0.576, margin 0.8
-            // 0.559 (six times the candidates, few more posts among them).
+            // 1080p scenes): margins 0.3 / 0.5 / 0.65 / 0.8 gave held-out F1
+            // 0.560 / 0.575 / 0.579 / 0.566; 0.5 has a third of 0.65's
+            // candidates (13 386 vs 32 336 on the training images).
             margin: 0.5,
             folds: 3,
             gbt: GbtConfig::default(),
