@@ -246,8 +246,10 @@ impl Detector for CascadeDetector {
         &self.pyramid
     }
 
-    /// Windows scoring at least [`CascadeDetector::score_threshold`], after NMS.
-    /// A pyramid with other HOG parameters, or an invalid detector, gives none.
+    /// Windows scoring at least [`CascadeDetector::score_threshold`], after
+    /// NMS, or with a second stage its candidates rescored and kept at its
+    /// threshold. A pyramid with other HOG parameters, or an invalid
+    /// detector, gives none.
     fn detect_pyramid(&self, img: &RgbImage, pyr: &FeaturePyramid) -> Vec<Detection> {
         self.finish(img, self.raw_windows(pyr, self.candidate_threshold()))
     }

@@ -491,23 +491,28 @@ pub fn finish(
     }
 }
 
-/// Training rows of one image's candidates: the features, and whether the
-/// candidate overlaps a counted post at IoU >= `iou`. Candidates on
-/// don't-care boxes (and nowhere near a counted one) are left out.
-fn labelled(li: &LabelledImage, cands: &[Detection], iou: f32) -> (Vec<Vec<f32>>, Vec<bool>) {
+/// Features of one image's candidates and their training labels: whether
+/// the candidate overlaps a counted post at IoU >= `iou`, `None` for a
+/// candidate on a don't-care box and nowhere near a counted one (left out of
+/// training, still scored in cross-validation).
+fn labelled(li: &LabelledImage, cands: &[Detection], iou: f32) -> Labelled {
     let feats = candidate_features(&li.image, cands);
-    let mut rows = Vec::with_capacity(cands.len());
-    let mut labels = Vec::with_capacity(cands.len());
-    for (c, f) in cands.iter().zip(feats) {
-        let best = li.posts.iter().map(|g| g.iou(&c.bbox)).fold(0.0, f32::max);
-        if best < iou && li.ignored.iter().any(|g| g.iou(&c.bbox) >= iou) {
-            continue;
-        }
-        rows.push(f);
-        labels.push(best >= iou);
-    }
-    (rows, labels)
+    let labels = cands
+        .iter()
+        .map(|c| {
+            let best = li.posts.iter().map(|g| g.iou(&c.bbox)).fold(0.0, f32::max);
+            if best < iou && li.ignored.iter().any(|g| g.iou(&c.bbox) >= iou) {
+                None
+            } else {
+                Some(best >= iou)
+            }
+        })
+        .collect();
+    (feats, labels)
 }
+
+/// One feature vector per candidate and its label (see [`labelled`]).
+type Labelled = (Vec<Vec<f32>>, Vec<Option<bool>>);
 
 /// Trains the second stage on first-stage candidates of the training images.
 ///
@@ -534,7 +539,7 @@ pub fn train_rescorer(
                 .collect()
         })
         .collect();
-    let per_image: Vec<(Vec<Vec<f32>>, Vec<bool>)> = images
+    let per_image: Vec<Labelled> = images
         .par_iter()
         .zip(&cands)
         .map(|(li, c)| labelled(li, c, iou))
@@ -544,8 +549,12 @@ pub fn train_rescorer(
         let mut labels = Vec::new();
         for (i, (r, l)) in per_image.iter().enumerate() {
             if keep(i) {
-                rows.extend(r.iter().cloned());
-                labels.extend_from_slice(l);
+                for (row, label) in r.iter().zip(l) {
+                    if let Some(label) = label {
+                        rows.push(row.clone());
+                        labels.push(*label);
+                    }
+                }
             }
         }
         (rows, labels)
@@ -572,10 +581,7 @@ pub fn train_rescorer(
         let (r, l) = rows_of(&|i| i % k != fold);
         let m = Gbt::fit(&r, &l, &cfg.gbt);
         for i in (0..n).filter(|i| i % k == fold) {
-            scored[i] = candidate_features(&images[i].image, &cands[i])
-                .iter()
-                .map(|f| m.predict(f))
-                .collect();
+            scored[i] = per_image[i].0.iter().map(|f| m.predict(f)).collect();
         }
     }
     let evals: Vec<ImageEval> = images

@@ -162,31 +162,32 @@ fn tune_case(f: &Floor, rng: &mut SplitMix64) -> Option<TuneCase> {
     })
 }
 
+/// The spacing selection over a floor's labelled posts (all scored alike):
+/// the module it found in pixels and the posts it kept.
+fn select_labelled(model: &SpacingModel, f: &Floor) -> (f32, Vec<BBox>) {
+    let dets: Vec<Detection> = f
+        .posts
+        .posts
+        .iter()
+        .map(|b| Detection::new(*b, 1.0, DetectorKind::Cascade))
+        .collect();
+    let sel = select(model, &f.posts.line, f.posts.vp.as_ref(), &dets);
+    let kept = sel.kept.iter().map(|&k| f.posts.posts[k]).collect();
+    (sel.module_px, kept)
+}
+
 fn missing_pr(model: &SpacingModel, floors: &[Floor]) -> (usize, usize, usize) {
     let (mut tp, mut n_pred, mut n_gt) = (0, 0, 0);
     for f in floors.iter().filter(|f| f.posts.posts.len() >= 3) {
-        let dets: Vec<Detection> = f
-            .posts
-            .posts
-            .iter()
-            .map(|b| Detection::new(*b, 1.0, DetectorKind::Cascade))
-            .collect();
-        let sel = select(model, &f.posts.line, f.posts.vp.as_ref(), &dets);
-        let kept: Vec<BBox> = sel.kept.iter().map(|&k| f.posts.posts[k]).collect();
-        let pred = missing_posts(
-            model,
-            &f.posts.line,
-            f.posts.vp.as_ref(),
-            &kept,
-            sel.module_px,
-        );
+        let (module_px, kept) = select_labelled(model, f);
+        let pred = missing_posts(model, &f.posts.line, f.posts.vp.as_ref(), &kept, module_px);
         n_pred += pred.len();
         n_gt += f.missing.len();
         let mut used = vec![false; f.missing.len()];
         for p in &pred {
             let c = p.bbox.bottom_center();
             let hit = f.missing.iter().enumerate().position(|(i, m)| {
-                !used[i] && (m.bottom_center().x - c.x).abs() < 0.35 * sel.module_px
+                !used[i] && (m.bottom_center().x - c.x).abs() < 0.35 * module_px
             });
             if let Some(i) = hit {
                 used[i] = true;
@@ -204,21 +205,8 @@ fn floor_hazards(model: &SpacingModel, floors: &[Floor]) {
     let mut conf = [[0usize; 2]; 2]; // [truth hazard][flagged]
     let mut enclosed_flagged = (0, 0);
     for f in floors {
-        let dets: Vec<Detection> = f
-            .posts
-            .posts
-            .iter()
-            .map(|b| Detection::new(*b, 1.0, DetectorKind::Cascade))
-            .collect();
-        let sel = select(model, &f.posts.line, f.posts.vp.as_ref(), &dets);
-        let kept: Vec<BBox> = sel.kept.iter().map(|&k| f.posts.posts[k]).collect();
-        let spans = open_spans(
-            model,
-            &f.posts.line,
-            f.posts.vp.as_ref(),
-            &kept,
-            sel.module_px,
-        );
+        let (module_px, kept) = select_labelled(model, f);
+        let spans = open_spans(model, &f.posts.line, f.posts.vp.as_ref(), &kept, module_px);
         let flagged =
             !spans.is_empty() && model.openness.p_open(&f.features) >= model.openness.threshold;
         let truth = matches!(f.state, EdgeState::Partial | EdgeState::Unprotected);
