@@ -39,6 +39,10 @@ pub struct Inspection {
     /// Posts dropped by the floor or spacing stage.
     #[serde(default)]
     pub removed: Vec<Removed>,
+    /// Posts of `detections` that the spacing stage recovered: candidates below
+    /// the detector's threshold standing where the post sequence has a gap.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub recovered: Vec<BBox>,
     /// Boxes where a post of the regular sequence should stand but none was found.
     pub missing_posts: Vec<BBox>,
     /// Spans of slab edge with open floor behind them and no guardrail.

@@ -14,6 +14,12 @@
 //! `railwatch eval`, from inspections assembled exactly as the pipeline does
 //! (detector, floor filter, `spacing_stage::run`), so they equal `railwatch eval`
 //! when the cache was made with the same model and floors code.
+//!
+//! The cache holds every candidate a detector's second stage scored; they are
+//! split at the detector's threshold into detections and the reserve the
+//! spacing stage recovers missed posts from. `STAGE_EVAL_RECOVER=none,0.5,1`
+//! adds rows with the recover score that far below the threshold,
+//! `STAGE_EVAL_DELTA=D` moves the split D below the threshold (training and test).
 
 use std::path::Path;
 use std::time::Instant;
@@ -35,7 +41,8 @@ use railwatch::spacing_stage;
 struct Cached {
     image_id: u64,
     analysis: FloorAnalysis,
-    /// Raw detections per detector.
+    /// Raw detections per detector: every candidate its second stage scored,
+    /// when it has one (split at its threshold on reading).
     dets: Vec<(DetectorKind, Vec<Detection>)>,
 }
 
@@ -75,10 +82,13 @@ fn cache(model_path: &Path, data: &Path, out: &Path) -> Result<(), Box<dyn std::
             let dets = ks
                 .iter()
                 .map(|&k| {
-                    let d = model
-                        .detector(k, model_path)
-                        .map(|d| d.detect(&img))
-                        .unwrap_or_default();
+                    let d = match model.candidate_detector(k) {
+                        Some(all) => all.detect(&img),
+                        None => model
+                            .detector(k, model_path)
+                            .map(|d| d.detect(&img))
+                            .unwrap_or_default(),
+                    };
                     (k, d)
                 })
                 .collect();
@@ -92,6 +102,19 @@ fn cache(model_path: &Path, data: &Path, out: &Path) -> Result<(), Box<dyn std::
     std::fs::write(out, serde_json::to_string(&cached)?)?;
     eprintln!("{} images cached to {}", cached.len(), out.display());
     Ok(())
+}
+
+/// The detections at `k`'s threshold and the reserve below it.
+fn split(model: &Model, k: DetectorKind, all: Vec<Detection>) -> (Vec<Detection>, Vec<Detection>) {
+    // STAGE_EVAL_DELTA=D: detections from D below the threshold (an experiment).
+    let delta: f32 = std::env::var("STAGE_EVAL_DELTA")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.0);
+    let t = model
+        .detector(k, Path::new("model"))
+        .map_or(f32::MIN, |d| d.threshold());
+    spacing_stage::split_reserve(all, t - delta)
 }
 
 fn read_cache(path: &Path) -> Result<Vec<Cached>, Box<dyn std::error::Error>> {
@@ -126,18 +149,27 @@ fn eval(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
             .map(|li| by_id(li.image_id).map(|c| c.analysis.clone()))
             .collect::<Option<_>>()
             .ok_or("training cache does not cover the training set")?;
-        let mut dets: Vec<(DetectorKind, Vec<Vec<Detection>>)> = Vec::new();
+        let mut runs: Vec<spacing_stage::DetectorRun> = Vec::new();
         for k in kinds(&model) {
-            let per: Vec<Vec<Detection>> = images
+            let (dets, reserve): (Vec<_>, Vec<_>) = images
                 .iter()
                 .map(|li| {
-                    by_id(li.image_id)
+                    let all = by_id(li.image_id)
                         .and_then(|c| c.dets.iter().find(|(kk, _)| *kk == k))
                         .map(|(_, d)| d.clone())
-                        .unwrap_or_default()
+                        .unwrap_or_default();
+                    split(&model, k, all)
                 })
-                .collect();
-            dets.push((k, per));
+                .unzip();
+            let threshold = model
+                .detector(k, model_path)
+                .map_or(f32::MIN, |d| d.threshold());
+            runs.push(spacing_stage::DetectorRun {
+                kind: k,
+                threshold,
+                dets,
+                reserve,
+            });
         }
         struct Print;
         impl railwatch::core::Progress for Print {
@@ -146,12 +178,17 @@ fn eval(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         model.spacing = Some(spacing_stage::fit_spacing_with(
-            &train_ds, &images, &analyses, &model, &dets, &Print,
+            &train_ds, &images, &analyses, &model, &runs, &Print,
         )?);
         let tol = model.floors.tolerance;
         train_cases = Some(
-            dets.iter()
-                .map(|(k, d)| (*k, spacing_stage::tune_cases(&images, &analyses, d, &tol)))
+            runs.iter()
+                .map(|r| {
+                    (
+                        r.kind,
+                        spacing_stage::tune_cases(&images, &analyses, &r.dets, &tol),
+                    )
+                })
                 .collect::<Vec<_>>(),
         );
         eprintln!("spacing model refitted");
@@ -173,6 +210,22 @@ fn eval(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
                 m.set_tuning(t);
             }
             variants.push((format!("tolerance {tol}"), m));
+        }
+    }
+    // STAGE_EVAL_RECOVER=0,0.5,1: recover scores this far below each detector's
+    // threshold instead of the tuned one ("none": no recovery).
+    if let Ok(offs) = std::env::var("STAGE_EVAL_RECOVER") {
+        for o in offs.split(',') {
+            let mut m = base.clone();
+            for k in kinds(&model) {
+                let thr = model.detector(k, model_path)?.threshold();
+                let t = railwatch::spacing::DetectorTuning {
+                    recover_score: o.parse::<f32>().ok().map(|o| thr - o),
+                    ..m.tuning_for(k)
+                };
+                m.set_tuning(t);
+            }
+            variants.push((format!("recover {o} below the threshold"), m));
         }
     }
     for (name, spacing) in &variants {
@@ -200,12 +253,15 @@ fn eval_with(
                 return Err(format!("image {} not in the cache", rec.id).into());
             };
             let img = image_io::load_rgb(&ds.image_path(rec), &limits)?;
-            let raw = c
-                .dets
-                .iter()
-                .find(|(kk, _)| *kk == k)
-                .map(|(_, d)| d.clone())
-                .unwrap_or_default();
+            let (raw, reserve) = split(
+                model,
+                k,
+                c.dets
+                    .iter()
+                    .find(|(kk, _)| *kk == k)
+                    .map(|(_, d)| d.clone())
+                    .unwrap_or_default(),
+            );
             let floors = &c.analysis.floors;
             let vp = spacing_stage::horizontal_vp(&c.analysis);
             let (kept, removed) = railwatch::floors::floor_filter(raw, floors, &tol);
@@ -218,7 +274,7 @@ fn eval_with(
                 removed_by: Stage::Floors,
             }));
             let t = Instant::now();
-            let out = spacing_stage::run(spacing, &img, floors, vp.as_ref(), &kept, &tol);
+            let out = spacing_stage::run(spacing, &img, floors, vp.as_ref(), &kept, &reserve, &tol);
             times.push(t.elapsed().as_secs_f64() * 1000.0);
             let gt: &[BBox] = gt_evals.get(i).map(|e| e.gt.as_slice()).unwrap_or(&[]);
             for (j, d) in kept.into_iter().enumerate() {
@@ -236,6 +292,8 @@ fn eval_with(
                     });
                 }
             }
+            insp.recovered = out.recovered.iter().map(|d| d.bbox).collect();
+            insp.detections.extend(out.recovered.iter().copied());
             insp.missing_posts = out.missing_posts;
             inspected.push((i, insp));
         }

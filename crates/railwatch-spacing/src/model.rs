@@ -143,6 +143,12 @@ pub struct DetectorTuning {
     /// is at most this share of its neighbours' (`None`: always reported).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub missing_evidence_ratio: Option<f32>,
+    /// A missing post's slot holding a detector candidate (one below the
+    /// detector's operating threshold) scoring at least this is taken for a
+    /// post the detector missed: the candidate is kept as a post and no
+    /// missing post is reported (`None`: slots are not checked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recover_score: Option<f32>,
 }
 
 /// What the report's spacing histogram (the paper's figure 8) needs.
@@ -311,6 +317,7 @@ impl SpacingModel {
                 keep_score: None,
                 min_dets: 0,
                 missing_evidence_ratio: None,
+                recover_score: None,
             })
     }
 

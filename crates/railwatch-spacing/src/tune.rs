@@ -139,6 +139,7 @@ pub fn tune_detector(
                 keep_score: None,
                 min_dets: 0,
                 missing_evidence_ratio: current.missing_evidence_ratio,
+                recover_score: current.recover_score,
             };
             m.set_tuning(t);
             let chains: Vec<Vec<bool>> = validation

@@ -100,13 +100,18 @@ pub fn row_name(kind: DetectorKind, stage: Stage) -> String {
 /// The detections each stage had kept, read off a full inspection.
 pub fn stage_outputs(insp: &Inspection) -> [Vec<(BBox, f32)>; 3] {
     let kept: Vec<(BBox, f32)> = insp.detections.iter().map(|d| (d.bbox, d.score)).collect();
+    // Posts the spacing stage recovered were no earlier stage's output.
+    let mut floors: Vec<(BBox, f32)> = kept
+        .iter()
+        .filter(|(b, _)| !insp.recovered.contains(b))
+        .copied()
+        .collect();
     let by = |s: Stage| {
         insp.removed
             .iter()
             .filter(move |r| r.removed_by == s)
             .map(|r| (r.detection.bbox, r.detection.score))
     };
-    let mut floors = kept.clone();
     floors.extend(by(Stage::Spacing));
     let mut detector = floors.clone();
     detector.extend(by(Stage::Floors));

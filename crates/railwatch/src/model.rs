@@ -240,6 +240,32 @@ impl Model {
     }
 
     /// The detector of the given kind, or an error naming the file when the model lacks it.
+    /// Whether `kind`'s detector has a second stage (so that every candidate it
+    /// scored can be had on the stage's scale at no extra cost, see
+    /// [`Model::candidate_detector`]).
+    pub fn has_second_stage(&self, kind: DetectorKind) -> bool {
+        match kind {
+            DetectorKind::Cascade => self.cascade.as_ref().is_some_and(|d| d.rescorer.is_some()),
+            DetectorKind::Svm => self.svm.as_ref().is_some_and(|d| d.rescorer.is_some()),
+        }
+    }
+
+    /// `kind`'s detector returning every candidate its second stage scored,
+    /// below its operating threshold too (the spacing stage looks among them
+    /// for posts the detector missed); `None` without a second stage, where
+    /// lowering the threshold would cost a far larger candidate search.
+    pub fn candidate_detector(&self, kind: DetectorKind) -> Option<Box<dyn Detector>> {
+        if !self.has_second_stage(kind) {
+            return None;
+        }
+        let d: &dyn Detector = match kind {
+            DetectorKind::Cascade => self.cascade.as_ref()?,
+            DetectorKind::Svm => self.svm.as_ref()?,
+        };
+        // The lowest finite threshold: validation refuses non-finite ones.
+        Some(d.with_threshold(f32::MIN))
+    }
+
     pub fn detector(&self, kind: DetectorKind, path: &Path) -> Result<&dyn Detector, ModelError> {
         let d: Option<&dyn Detector> = match kind {
             DetectorKind::Cascade => self.cascade.as_ref().map(|d| d as &dyn Detector),

@@ -71,6 +71,9 @@ pub struct Pipeline<'m> {
     detector: &'m dyn Detector,
     /// The model's detector at [`PipelineOptions::score_threshold`], when one is set.
     rethresholded: Option<Box<dyn Detector>>,
+    /// The detector returning every candidate its second stage scored, when it
+    /// has one and the spacing stage runs (see [`Model::candidate_detector`]).
+    all_candidates: Option<Box<dyn Detector>>,
     opts: PipelineOptions,
 }
 
@@ -86,10 +89,14 @@ impl<'m> Pipeline<'m> {
     ) -> Result<Self, ModelError> {
         let detector = model.detector(opts.detector, model_path)?;
         let rethresholded = opts.score_threshold.map(|t| detector.with_threshold(t));
+        let all_candidates = (opts.last_stage >= Stage::Spacing)
+            .then(|| model.candidate_detector(opts.detector))
+            .flatten();
         Ok(Self {
             model,
             detector,
             rethresholded,
+            all_candidates,
             opts,
         })
     }
@@ -147,7 +154,14 @@ impl<'m> Pipeline<'m> {
             height: img.height(),
             ..Default::default()
         };
-        let mut dets = self.detector().detect(img);
+        // With a second stage, its candidates below the threshold cost nothing
+        // more and let the spacing stage look for posts the detector missed.
+        let (mut dets, reserve) = match &self.all_candidates {
+            Some(all) => {
+                crate::spacing_stage::split_reserve(all.detect(img), self.detector().threshold())
+            }
+            None => (self.detector().detect(img), Vec::new()),
+        };
         times.detector_ms = ms(t);
         let t = Instant::now();
         let analysis = match floors {
@@ -182,6 +196,7 @@ impl<'m> Pipeline<'m> {
                     &insp.floors,
                     horizontal_vp.as_ref(),
                     &dets,
+                    &reserve,
                     &tol,
                 );
                 let mut keep = vec![false; dets.len()];
@@ -202,6 +217,11 @@ impl<'m> Pipeline<'m> {
                         });
                     }
                 }
+                insp.recovered = out.recovered.iter().map(|d| d.bbox).collect();
+                kept.extend(out.recovered.into_iter().map(|d| Detection {
+                    stage: Stage::Spacing,
+                    ..d
+                }));
                 dets = kept;
                 insp.missing_posts = out.missing_posts;
                 insp.unprotected_edges = out.unprotected_edges;

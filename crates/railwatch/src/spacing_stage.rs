@@ -5,7 +5,12 @@
 //! lines, lets the dynamic programme of `railwatch_spacing::select` keep the
 //! most plausible posts on each floor, and then asks `railwatch_spacing` where
 //! posts are missing and which open spans have an open floor behind them.
-//! Detections on no floor line are kept (the floor stage judged them).
+//! Detections on no floor line are kept (the floor stage judged them). Where
+//! the sequence has a gap, the slot is first searched among the detector's
+//! candidates below its threshold (`reserve`, what its second stage scored):
+//! one scoring at least the detector's tuned recover score is a post the
+//! detector missed and is kept ([`SpacingOutput::recovered`]); only an empty
+//! slot is reported as a missing post.
 //!
 //! [`fit_spacing`] builds the training floors (labelled `floor_lines` when the
 //! data set has them, detected floors otherwise), fits the mixture, fits the
@@ -16,7 +21,9 @@
 //! setting that keeps the most detections (so a stage that cannot help on the
 //! training images does nothing). It then tunes the post-evidence rule for
 //! missing posts (a slot as post-like as its neighbours is more likely a missed
-//! detection) on the training images' labelled missing posts.
+//! detection) on the training images' labelled missing posts, and last the
+//! recover score, by the summed post F1 and missing-post F1 on the training
+//! images.
 
 use image::RgbImage;
 use rayon::prelude::*;
@@ -26,6 +33,7 @@ use railwatch_core::{
     BBox, Dataset, Detection, DetectorKind, FloorLine, LabelledImage, Point, Progress,
     VanishingPoint,
 };
+use railwatch_data::eval::{ImageEval, PointMatch};
 use railwatch_floors::{FloorAnalysis, FloorTolerance, VpKind};
 use railwatch_spacing::{
     DetectorGrid, FloorPosts, SpacingConfig, SpacingModel, TuneCase, TuneScore,
@@ -51,10 +59,31 @@ pub struct SpacingOutput {
     /// Indices (into the detections given) of the posts kept.
     pub kept: Vec<usize>,
     pub missing_posts: Vec<BBox>,
+    /// Candidates below the detector's threshold found in a missing post's slot
+    /// and scoring at least the tuned recover score: posts the detector missed,
+    /// kept as posts (see [`recover_candidate`]).
+    pub recovered: Vec<Detection>,
     /// Every missing post the spacing found, with its slot's post evidence as a
     /// share of its neighbours' (before the detector's evidence rule dropped any).
     pub missing_candidates: Vec<(BBox, Option<f32>)>,
     pub unprotected_edges: Vec<[Point; 2]>,
+}
+
+/// The best-scoring candidate of `reserve` standing in the slot `slot`: its
+/// bottom centre within half a post height of the slot's across and a third
+/// down, its height within a factor 1.45 of the slot's.
+pub fn recover_candidate<'a>(slot: &BBox, reserve: &'a [Detection]) -> Option<&'a Detection> {
+    let (sx, sy, sh) = (slot.x + 0.5 * slot.w, slot.y2(), slot.h.max(1.0));
+    reserve
+        .iter()
+        .filter(|c| {
+            let b = &c.bbox;
+            let r = b.h / sh;
+            (b.x + 0.5 * b.w - sx).abs() <= 0.5 * sh
+                && (b.y2() - sy).abs() <= 0.33 * sh
+                && (1.0 / 1.45..=1.45).contains(&r)
+        })
+        .max_by(|a, b| a.score.total_cmp(&b.score))
 }
 
 /// Post evidence of a missing post's slot as a share of the mean of its two neighbours'.
@@ -87,12 +116,18 @@ fn median(mut v: Vec<f32>) -> Option<f32> {
 }
 
 /// Runs selection and hazard finding on one image; see the module documentation.
+///
+/// `reserve` holds the detector's candidates below its operating threshold
+/// (empty when it has none to offer): a missing post's slot holding one that
+/// scores at least the detector's tuned `recover_score` is a post the detector
+/// missed, returned in [`SpacingOutput::recovered`] instead of a missing post.
 pub fn run(
     model: &SpacingModel,
     img: &RgbImage,
     floors: &[FloorLine],
     vp: Option<&VanishingPoint>,
     dets: &[Detection],
+    reserve: &[Detection],
     tol: &FloorTolerance,
 ) -> SpacingOutput {
     let groups = railwatch_spacing::group_by_floor(dets, floors, |d| tol.tol_px(d.bbox.h));
@@ -126,6 +161,15 @@ pub fn run(
             .unwrap_or(post_h * MODULE_PER_POST_HEIGHT);
         if kept_boxes.len() >= 2 {
             for m in railwatch_spacing::missing_posts(model, line, vp, &kept_boxes, module_px) {
+                let recover = tuning
+                    .and_then(|t| t.recover_score)
+                    .and_then(|min| recover_candidate(&m.bbox, reserve).filter(|c| c.score >= min));
+                if let Some(c) = recover {
+                    if !out.recovered.iter().any(|r| r.bbox == c.bbox) {
+                        out.recovered.push(*c);
+                    }
+                    continue;
+                }
                 let ratio = evidence_ratio(img, &m, &kept_boxes);
                 let report = match (ratio, tuning.and_then(|t| t.missing_evidence_ratio)) {
                     (Some(r), Some(max)) => r <= max,
@@ -318,7 +362,7 @@ fn tune_missing_evidence(
                 .missing_posts()?;
             let (kept, _) = railwatch_floors::floor_filter(d.clone(), &a.floors, tol);
             let vp = horizontal_vp(a);
-            let out = run(spacing, &li.image, &a.floors, vp.as_ref(), &kept, tol);
+            let out = run(spacing, &li.image, &a.floors, vp.as_ref(), &kept, &[], tol);
             Some((out.missing_candidates, truth))
         })
         .collect();
@@ -357,8 +401,156 @@ fn tune_missing_evidence(
     best.0
 }
 
-/// [`fit_spacing`] with the detections of the training images already made:
-/// `dets` holds, per detector, the raw detections of every image of `images`.
+/// Recover scores tried by [`tune_recover`], as offsets below the detector's
+/// operating threshold (on its second stage's log-odds).
+const RECOVER_OFFSETS: [f32; 8] = [0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0];
+
+/// Post F1 (strict, IoU 0.5) plus missing-post F1 of the spacing stage on the
+/// training images with the detector's reserve checked at `recover_score`.
+fn recover_objective(
+    ds: &Dataset,
+    images: &[LabelledImage],
+    analyses: &[FloorAnalysis],
+    run_: &DetectorRun,
+    spacing: &SpacingModel,
+    tol: &FloorTolerance,
+) -> f64 {
+    let per_image: Vec<(ImageEval, Option<PointMatch>)> = images
+        .par_iter()
+        .zip(analyses)
+        .zip(run_.dets.par_iter().zip(&run_.reserve))
+        .map(|((li, a), (d, r))| {
+            let (kept, _) = railwatch_floors::floor_filter(d.clone(), &a.floors, tol);
+            let vp = horizontal_vp(a);
+            let out = run(spacing, &li.image, &a.floors, vp.as_ref(), &kept, r, tol);
+            let mut final_: Vec<(BBox, f32)> = out
+                .kept
+                .iter()
+                .map(|&i| (kept[i].bbox, kept[i].score))
+                .collect();
+            final_.extend(out.recovered.iter().map(|c| (c.bbox, c.score)));
+            let truth = ds
+                .images
+                .iter()
+                .find(|rec| rec.id == li.image_id)
+                .and_then(|rec| rec.missing_posts());
+            let pm = truth.map(|t| railwatch_data::eval::match_points(&out.missing_posts, &t));
+            (
+                ImageEval {
+                    gt: li.posts.clone(),
+                    ignored: li.ignored.clone(),
+                    dets: final_,
+                },
+                pm,
+            )
+        })
+        .collect();
+    let evals: Vec<ImageEval> = per_image.iter().map(|(e, _)| e.clone()).collect();
+    let posts = railwatch_data::eval::evaluate(&evals, 0.5).strict.f1;
+    let (mut tp, mut fp, mut fn_) = (0, 0, 0);
+    for pm in per_image.iter().filter_map(|(_, p)| p.as_ref()) {
+        tp += pm.tp;
+        fp += pm.fp;
+        fn_ += pm.fn_;
+    }
+    let missing = if tp == 0 {
+        0.0
+    } else {
+        2.0 * tp as f64 / (2 * tp + fp + fn_) as f64
+    };
+    posts + missing
+}
+
+/// The recover score (see [`railwatch_spacing::DetectorTuning::recover_score`])
+/// with the best summed post and missing-post F1 on the training images, or
+/// `None` (slots not checked) when no score beats not checking them.
+fn tune_recover(
+    ds: &Dataset,
+    images: &[LabelledImage],
+    analyses: &[FloorAnalysis],
+    run_: &DetectorRun,
+    threshold: f32,
+    spacing: &SpacingModel,
+    tol: &FloorTolerance,
+) -> Option<f32> {
+    if run_.reserve.iter().all(Vec::is_empty) {
+        return None;
+    }
+    let mut m = spacing.clone();
+    let base = m.tuning_for(run_.kind);
+    let mut best = (None, f64::NEG_INFINITY);
+    for score in std::iter::once(None).chain(RECOVER_OFFSETS.iter().map(|o| Some(threshold - o))) {
+        m.set_tuning(railwatch_spacing::DetectorTuning {
+            recover_score: score,
+            ..base
+        });
+        let f = recover_objective(ds, images, analyses, run_, &m, tol);
+        if f > best.1 + 1e-9 {
+            best = (score, f);
+        }
+    }
+    best.0
+}
+
+/// What one detector proposed on the training images, for [`fit_spacing_with`].
+#[derive(Debug, Clone)]
+pub struct DetectorRun {
+    pub kind: DetectorKind,
+    /// The detector's operating threshold.
+    pub threshold: f32,
+    /// Per image: the detections at the operating threshold.
+    pub dets: Vec<Vec<Detection>>,
+    /// Per image: the candidates below it that the second stage scored
+    /// (empty for a detector without one).
+    pub reserve: Vec<Vec<Detection>>,
+}
+
+impl DetectorRun {
+    /// Runs `kind`'s detector of `model` on `images`; `None` when the model lacks it.
+    pub fn new(
+        model: &Model,
+        kind: DetectorKind,
+        images: &[LabelledImage],
+        progress: &dyn Progress,
+    ) -> Option<Self> {
+        let det: &dyn railwatch_detect::Detector = match kind {
+            DetectorKind::Cascade => model.cascade.as_ref()?,
+            DetectorKind::Svm => model.svm.as_ref()?,
+        };
+        let threshold = det.threshold();
+        let all = model.candidate_detector(kind);
+        progress.start(
+            &format!("{kind} on the training images"),
+            images.len() as u64,
+        );
+        let (dets, reserve): (Vec<_>, Vec<_>) = images
+            .par_iter()
+            .map(|li| {
+                let out = match &all {
+                    Some(all) => split_reserve(all.detect(&li.image), threshold),
+                    None => (det.detect(&li.image), Vec::new()),
+                };
+                progress.inc(1);
+                out
+            })
+            .unzip();
+        progress.finish();
+        Some(Self {
+            kind,
+            threshold,
+            dets,
+            reserve,
+        })
+    }
+}
+
+/// Splits every scored candidate into the detections at `threshold` and the reserve below it.
+pub fn split_reserve(all: Vec<Detection>, threshold: f32) -> (Vec<Detection>, Vec<Detection>) {
+    all.into_iter().partition(|d| d.score >= threshold)
+}
+
+/// [`fit_spacing`] with the detections of the training images already made
+/// (one [`DetectorRun`] per detector).
 ///
 /// # Errors
 /// A message when the training labels have too few neighbouring posts for a mixture.
@@ -367,7 +559,7 @@ pub fn fit_spacing_with(
     images: &[LabelledImage],
     analyses: &[FloorAnalysis],
     model: &Model,
-    dets: &[(DetectorKind, Vec<Vec<Detection>>)],
+    runs: &[DetectorRun],
     progress: &dyn Progress,
 ) -> Result<SpacingModel, String> {
     let tol = model.floors.tolerance;
@@ -418,7 +610,8 @@ pub fn fit_spacing_with(
 
     // Tune on what each detector really proposes on the training images: scores are
     // on each detector's own scale, so each gets its own parameters.
-    for (kind, d) in dets {
+    for r in runs {
+        let (kind, d) = (&r.kind, &r.dets);
         let (cases, outside) = tune_cases(images, analyses, d, &tol);
         if cases.is_empty() {
             continue;
@@ -437,6 +630,12 @@ pub fn fit_spacing_with(
             ..t
         };
         spacing.set_tuning(t);
+        let recover = tune_recover(ds, images, analyses, r, r.threshold, &spacing, &tol);
+        let t = railwatch_spacing::DetectorTuning {
+            recover_score: recover,
+            ..t
+        };
+        spacing.set_tuning(t);
         progress.message(&format!(
             "spacing tuned for the {kind} on {} floors: threshold {:.3}, score weight {:.3}, keep score {}, floors of {}+ detections; training F1 {:.3}; missing posts need a slot evidence ratio of at most {}",
             cases.len(),
@@ -446,6 +645,14 @@ pub fn fit_spacing_with(
             t.min_dets,
             score.f1,
             t.missing_evidence_ratio.map_or("any".to_string(), |r| format!("{r:.2}")),
+        ));
+        progress.message(&format!(
+            "{kind}: candidates in a missing post's slot are kept as posts {}",
+            t.recover_score
+                .map_or("never (no score helped)".to_string(), |s| format!(
+                    "from a score of {s:.3} (operating threshold {:.3})",
+                    r.threshold
+                )),
         ));
     }
     Ok(spacing)
@@ -462,32 +669,113 @@ pub fn fit_spacing(
     model: &Model,
     progress: &dyn Progress,
 ) -> Result<SpacingModel, String> {
-    let mut dets = Vec::new();
-    for kind in [DetectorKind::Cascade, DetectorKind::Svm] {
-        let det: &dyn railwatch_detect::Detector = match kind {
-            DetectorKind::Cascade => match &model.cascade {
-                Some(d) => d,
-                None => continue,
-            },
-            DetectorKind::Svm => match &model.svm {
-                Some(d) => d,
-                None => continue,
-            },
-        };
-        progress.start(
-            &format!("{kind} on the training images"),
-            images.len() as u64,
-        );
-        let d: Vec<Vec<Detection>> = images
-            .par_iter()
-            .map(|li| {
-                let d = det.detect(&li.image);
-                progress.inc(1);
-                d
+    let runs: Vec<DetectorRun> = [DetectorKind::Cascade, DetectorKind::Svm]
+        .into_iter()
+        .filter_map(|kind| DetectorRun::new(model, kind, images, progress))
+        .collect();
+    fit_spacing_with(ds, images, analyses, model, &runs, progress)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use railwatch_spacing::DetectorTuning;
+
+    fn post(x: f32, y: f32, h: f32) -> BBox {
+        BBox::new(x - 2.0, y - h, 4.0, h)
+    }
+
+    /// A mixture fitted on floors with posts every 40 px and a double gap on
+    /// every other floor.
+    fn model(recover_score: Option<f32>) -> SpacingModel {
+        let floors: Vec<FloorPosts> = (0..20)
+            .map(|k| {
+                let y = 100.0 + 20.0 * k as f32;
+                let mut xs: Vec<f32> = (0..12)
+                    .map(|i| 50.0 + 40.0 * i as f32 + ((i * 7 + k) % 5) as f32 * 0.8)
+                    .collect();
+                if k % 2 == 0 {
+                    xs.remove(5);
+                }
+                FloorPosts {
+                    line: FloorLine::new(Point::new(0.0, y), Point::new(600.0, y), 1.0),
+                    vp: None,
+                    posts: xs.iter().map(|&x| post(x, y, 18.0)).collect(),
+                }
             })
             .collect();
-        progress.finish();
-        dets.push((kind, d));
+        let mut m = SpacingModel::fit(&floors, &SpacingConfig::default()).unwrap();
+        m.set_tuning(DetectorTuning {
+            detector: DetectorKind::Svm,
+            threshold: m.threshold,
+            score_weight: m.score_weight,
+            keep_score: None,
+            min_dets: 0,
+            missing_evidence_ratio: None,
+            recover_score,
+        });
+        m
     }
-    fit_spacing_with(ds, images, analyses, model, &dets, progress)
+
+    fn det(x: f32, score: f32) -> Detection {
+        Detection::new(post(x, 300.0, 18.0), score, DetectorKind::Svm)
+    }
+
+    #[test]
+    fn the_slot_candidate_is_the_best_one_standing_in_it() {
+        let slot = post(220.0, 300.0, 18.0);
+        let reserve = [
+            det(221.0, -0.5),
+            det(219.0, -0.2),
+            // Too far across, too short, standing too high.
+            det(240.0, 3.0),
+            Detection::new(BBox::new(218.0, 290.0, 4.0, 10.0), 3.0, DetectorKind::Svm),
+            Detection::new(BBox::new(218.0, 270.0, 4.0, 18.0), 3.0, DetectorKind::Svm),
+        ];
+        let c = recover_candidate(&slot, &reserve).unwrap();
+        assert_eq!(c.score, -0.2);
+        assert!(recover_candidate(&slot, &reserve[2..]).is_none());
+    }
+
+    #[test]
+    fn a_weak_candidate_in_a_gap_is_a_recovered_post_not_a_missing_one() {
+        let img = RgbImage::new(1000, 400);
+        let line = FloorLine::new(Point::new(0.0, 300.0), Point::new(1000.0, 300.0), 1.0);
+        let dets: Vec<Detection> = [100.0, 140.0, 180.0, 260.0, 300.0, 340.0]
+            .iter()
+            .map(|&x| det(x, 1.0))
+            .collect();
+        let reserve = [det(221.0, -0.5), det(500.0, -0.1)];
+        let tol = FloorTolerance::default();
+
+        let without = run(&model(None), &img, &[line], None, &dets, &reserve, &tol);
+        assert!(without.recovered.is_empty());
+        let near_220 = |b: &BBox| (b.bottom_center().x - 220.0).abs() < 4.0;
+        assert!(without.missing_posts.iter().any(near_220), "{without:?}");
+
+        let with = run(
+            &model(Some(-1.0)),
+            &img,
+            &[line],
+            None,
+            &dets,
+            &reserve,
+            &tol,
+        );
+        assert_eq!(with.recovered, vec![reserve[0]], "{with:?}");
+        assert!(!with.missing_posts.iter().any(near_220), "{with:?}");
+
+        // A recover score above the candidate's leaves the slot missing.
+        let strict = run(
+            &model(Some(0.0)),
+            &img,
+            &[line],
+            None,
+            &dets,
+            &reserve,
+            &tol,
+        );
+        assert!(strict.recovered.is_empty());
+        assert!(strict.missing_posts.iter().any(near_220));
+    }
 }
