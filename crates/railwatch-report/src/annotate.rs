@@ -74,7 +74,7 @@ pub fn hazard_label(kind: HazardKind, i: usize) -> String {
 
 /// Draws `insp` onto a copy of `img`.
 ///
-/// Kept posts are thin green boxes; candidates a later stage dropped get their stage's
+/// Kept posts are thin green boxes (cyan for those the spacing stage recovered); candidates a later stage dropped get their stage's
 /// colour ([`Mark::dropped_by`]); floor edges are yellow lines; missing posts dashed red
 /// boxes labelled `M1`, `M2`, ...; unprotected edges thick orange lines labelled `E1`, ...;
 /// `gt` (ground-truth post boxes), when given, white boxes. A legend with counts goes in the
@@ -125,15 +125,35 @@ pub fn annotate(img: &RgbImage, insp: &Inspection, gt: Option<&[BBox]>) -> RgbIm
         ));
     }
 
+    let mut n_recovered = 0;
     for d in &insp.detections {
-        hollow_box(&mut out, &d.bbox, s.line + 1, Mark::Post.color());
+        let mark = if insp.recovered.contains(&d.bbox) {
+            n_recovered += 1;
+            Mark::RecoveredPost
+        } else {
+            Mark::Post
+        };
+        hollow_box(&mut out, &d.bbox, s.line + 1, mark.color());
         occupied.push(d.bbox);
+    }
+    if n_recovered > 0 {
+        legend.insert(
+            0,
+            (
+                Mark::RecoveredPost,
+                format!("{} ({n_recovered})", Mark::RecoveredPost.short()),
+            ),
+        );
     }
     legend.insert(
         0,
         (
             Mark::Post,
-            format!("{} ({})", Mark::Post.short(), insp.detections.len()),
+            format!(
+                "{} ({})",
+                Mark::Post.short(),
+                insp.detections.len() - n_recovered
+            ),
         ),
     );
 

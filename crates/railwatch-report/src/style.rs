@@ -9,6 +9,9 @@ use railwatch_core::Stage;
 pub enum Mark {
     /// A guardrail post that was found and kept.
     Post,
+    /// A post the detector scored below its threshold, kept because it stands
+    /// where the regular spacing expects one.
+    RecoveredPost,
     /// A candidate dropped because its foot is not on a floor edge.
     DroppedByFloors,
     /// A candidate dropped because it breaks the regular post spacing.
@@ -27,10 +30,11 @@ pub enum Mark {
 
 impl Mark {
     /// All marks, in legend order (hazards first).
-    pub const ALL: [Mark; 8] = [
+    pub const ALL: [Mark; 9] = [
         Mark::MissingPost,
         Mark::UnprotectedEdge,
         Mark::Post,
+        Mark::RecoveredPost,
         Mark::FloorLine,
         Mark::DroppedByFloors,
         Mark::DroppedBySpacing,
@@ -50,6 +54,7 @@ impl Mark {
     pub fn color(self) -> Rgb<u8> {
         Rgb(match self {
             Mark::Post => [40, 200, 60],
+            Mark::RecoveredPost => [0, 230, 230],
             Mark::DroppedByFloors => [60, 150, 255],
             Mark::DroppedBySpacing => [200, 80, 230],
             Mark::DroppedByDetector => [150, 150, 150],
@@ -70,6 +75,7 @@ impl Mark {
     pub fn short(self) -> &'static str {
         match self {
             Mark::Post => "Post found",
+            Mark::RecoveredPost => "Post found by its spacing",
             Mark::DroppedByFloors => "Ignored: not on a floor edge",
             Mark::DroppedBySpacing => "Ignored: breaks post spacing",
             Mark::DroppedByDetector => "Ignored by detector",
@@ -84,6 +90,10 @@ impl Mark {
     pub fn explain(self) -> &'static str {
         match self {
             Mark::Post => "a guardrail post that was found (thin green box).",
+            Mark::RecoveredPost => {
+                "a faint guardrail post, counted because it stands exactly where the spacing of \
+                 its neighbours puts one (thin cyan box)."
+            }
             Mark::DroppedByFloors => {
                 "something that looked like a post but does not stand on a floor edge, so it was \
                  not counted (thin blue box)."

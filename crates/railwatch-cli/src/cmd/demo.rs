@@ -35,16 +35,7 @@ pub fn run(a: DemoArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         "Test set ({} images), strict IoU 0.5 and the paper's loose matching:",
         cfg.test
     );
-    println!(
-        "{:<34} {:>6} {:>6} {:>6} {:>8} {:>8}",
-        "pipeline", "P", "R", "F1", "loose P", "loose R"
-    );
-    for r in &out.table.rows {
-        println!(
-            "{:<34} {:>6.3} {:>6.3} {:>6.3} {:>8.3} {:>8.3}",
-            r.name, r.precision, r.recall, r.f1, r.loose_precision, r.loose_recall
-        );
-    }
+    super::eval::print_table(&out.table.rows);
     let s = &out.flight.summary;
     println!();
     println!(

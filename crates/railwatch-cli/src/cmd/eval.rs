@@ -149,7 +149,8 @@ fn flat_json(m: &EvalMetrics) -> serde_json::Value {
     })
 }
 
-fn print_table(rows: &[TableRow]) {
+/// Prints table 7 (also used by `demo`).
+pub(crate) fn print_table(rows: &[TableRow]) {
     println!(
         "{:<34} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8} {:>9} {:>9}",
         "pipeline", "P", "R", "F1", "AP", "loose P", "loose R", "missing P", "missing R"
