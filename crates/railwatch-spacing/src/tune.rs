@@ -72,7 +72,13 @@ pub struct DetectorGrid {
     pub min_dets: Vec<usize>,
     /// Among grid points within this much F1 of the best, the one keeping the
     /// most detections wins: removing a detection is the riskier choice on
-    /// images the detector was not trained on.
+    /// images the detector was not trained on. The detections tuned on are the
+    /// detector's own training images, where it is more right than anywhere
+    /// else; measured with an SVM trained on 30 synthetic 1080p scenes
+    /// (`stage_eval` with `STAGE_EVAL_TOLS`), held-out spacing-row F1 on 10
+    /// default / 10 hard-style scenes: 0.001: 0.581 / 0.435; 0.003: 0.587 /
+    /// 0.439; 0.005: 0.585 / 0.440; 0.01: 0.586 / 0.443 (floors row: 0.581 /
+    /// 0.446). The most conservative of these is the default.
     pub f1_tolerance: f64,
 }
 
@@ -89,7 +95,7 @@ impl Default for DetectorGrid {
                 None,
             ],
             min_dets: vec![2, 4, 6],
-            f1_tolerance: 0.001,
+            f1_tolerance: 0.01,
         }
     }
 }

@@ -17,7 +17,7 @@
 //! open/enclosed classifier on labelled edge states, and tunes, per detector
 //! (scores are on each detector's own scale), the threshold, score weight, keep
 //! score and smallest floor on what that detector finds on the training images,
-//! scored by image-level F1 and preferring, within 0.001 F1 of the best, the
+//! scored by image-level F1 and preferring, within 0.01 F1 of the best, the
 //! setting that keeps the most detections (so a stage that cannot help on the
 //! training images does nothing). It then tunes the post-evidence rule for
 //! missing posts (a slot as post-like as its neighbours is more likely a missed
