@@ -4,11 +4,19 @@
 //! least the operating threshold become detections, then non-maximum
 //! suppression. Same pyramid, NMS and output as the SVM detector.
 //!
+//! Per level, the cascade is first laid out flat for that level's grid
+//! ([`LevelCascade`]): every split holds the offset of its feature in the
+//! grid's block array instead of a descriptor index, so a window's feature
+//! read is one load from the window's base, with no offset table in
+//! between; the stages, trees and comparisons are the cascade's own, in the
+//! same order, so the scores are bit-identical to [`Cascade::score`] on the
+//! window (tested).
+//!
 //! This module does not train; see [`crate::training`].
 
 use image::RgbImage;
 use railwatch_core::{Detection, DetectorKind};
-use railwatch_detect::hog::HogParams;
+use railwatch_detect::hog::{HogGrid, HogParams};
 use railwatch_detect::nms::{nms, NmsConfig};
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
 use railwatch_detect::regress::BoxRegressor;
@@ -18,9 +26,139 @@ use railwatch_detect::Detector;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::cascade::Cascade;
+use crate::boost::Node;
+use crate::cascade::{Cascade, Evaluation};
 use crate::error::CascadeError;
 use crate::grid::OffsetTable;
+
+/// The `left` of a [`FlatNode`] that is a leaf.
+const LEAF: u32 = u32::MAX;
+
+/// A tree node of a [`LevelCascade`]: a split sends a window to `left`
+/// when the grid value at its base plus `offset` is below `threshold`, else
+/// to `right` (indices into [`LevelCascade::nodes`]); a leaf (`left ==
+/// LEAF`) outputs `threshold`.
+#[derive(Debug, Clone, Copy)]
+struct FlatNode {
+    offset: u32,
+    threshold: f32,
+    left: u32,
+    right: u32,
+}
+
+/// A cascade laid out for one grid width (see the module documentation).
+#[derive(Debug, Clone)]
+pub(crate) struct LevelCascade {
+    nodes: Vec<FlatNode>,
+    /// Root node of every tree, stage after stage.
+    roots: Vec<u32>,
+    /// Per stage: its trees `roots[start..end]` and its threshold.
+    stages: Vec<(usize, usize, f32)>,
+    /// Grid values per block.
+    block_len: usize,
+    /// Blocks per grid row.
+    blocks_x: usize,
+}
+
+impl LevelCascade {
+    /// `cascade` over the windows of `window` in `grid`; `None` when the
+    /// window does not fit the grid or a feature is past its descriptor.
+    pub(crate) fn new(cascade: &Cascade, window: &WindowShape, grid: &HogGrid) -> Option<Self> {
+        let p = grid.params();
+        let (bw, bh, block_len) = (window.blocks_w(p), window.blocks_h(p), p.block_len());
+        let blocks_x = grid.blocks_x();
+        if blocks_x < bw || grid.blocks_y() < bh {
+            return None;
+        }
+        // Descriptor index -> offset from the window's first block, as in
+        // `OffsetTable`.
+        let (row_len, stride) = (bw * block_len, blocks_x * block_len);
+        let offset = |f: u32| {
+            let f = f as usize;
+            let o = (f / row_len) * stride + f % row_len;
+            (f < bh * row_len && o <= u32::MAX as usize).then_some(o as u32)
+        };
+        let mut nodes = Vec::new();
+        let mut roots = Vec::new();
+        let mut stages = Vec::with_capacity(cascade.stages.len());
+        for st in &cascade.stages {
+            let start = roots.len();
+            for tree in &st.learners {
+                let root = nodes.len() as u32;
+                roots.push(root);
+                for n in tree.nodes() {
+                    nodes.push(match *n {
+                        Node::Leaf { value } => FlatNode {
+                            offset: 0,
+                            threshold: value,
+                            left: LEAF,
+                            right: LEAF,
+                        },
+                        Node::Split {
+                            feature,
+                            threshold,
+                            left,
+                            right,
+                        } => FlatNode {
+                            offset: offset(feature)?,
+                            threshold,
+                            left: root + left,
+                            right: root + right,
+                        },
+                    });
+                }
+            }
+            stages.push((start, roots.len(), st.threshold));
+        }
+        Some(Self {
+            nodes,
+            roots,
+            stages,
+            block_len,
+            blocks_x,
+        })
+    }
+
+    /// [`Cascade::evaluate`] of the window whose top-left block is `(bx, by)`
+    /// of `blocks` (the block array of the grid the cascade was laid out for).
+    #[inline]
+    pub(crate) fn evaluate(&self, blocks: &[f32], bx: usize, by: usize) -> Evaluation {
+        let base = (by * self.blocks_x + bx) * self.block_len;
+        let mut margin = 0.0;
+        for (k, &(start, end, threshold)) in self.stages.iter().enumerate() {
+            let mut s = 0.0f32;
+            for &root in &self.roots[start..end] {
+                s += self.tree(root, blocks, base);
+            }
+            margin = s - threshold;
+            if margin < 0.0 {
+                return Evaluation {
+                    stages_passed: k,
+                    margin,
+                };
+            }
+        }
+        Evaluation {
+            stages_passed: self.stages.len(),
+            margin,
+        }
+    }
+
+    /// One tree's output for the window at `base`.
+    #[inline(always)]
+    fn tree(&self, root: u32, blocks: &[f32], base: usize) -> f32 {
+        let mut n = self.nodes[root as usize];
+        while n.left != LEAF {
+            let i = if blocks[base + n.offset as usize] < n.threshold {
+                n.left
+            } else {
+                n.right
+            };
+            n = self.nodes[i as usize];
+        }
+        n.threshold
+    }
+}
 
 /// Relative tolerance when deciding whether a pyramid level is in the detector's scale range.
 const SCALE_TOLERANCE: f32 = 1e-3;
@@ -171,16 +309,30 @@ impl CascadeDetector {
         if table.len() != self.cascade.n_features as usize {
             return Vec::new();
         }
+        let Some(flat) = LevelCascade::new(&self.cascade, &self.window, grid) else {
+            return Vec::new();
+        };
         let (nx, ny) = self.window.positions(grid);
+        let n_stages = self.cascade.len();
+        // `Cascade::score_at_least` on the flat layout.
+        let score_at_least = |cx: usize, cy: usize| {
+            let e = flat.evaluate(grid.blocks(), cx, cy);
+            let last = e.stages_passed.min(n_stages.saturating_sub(1));
+            if last as f32 + 1.0 <= min_score {
+                return None;
+            }
+            let s = self.cascade.score_of(e);
+            (s >= min_score).then_some(s)
+        };
         (0..ny)
             .into_par_iter()
             .flat_map_iter(|cy| {
-                let table = &table;
+                let flat = &flat;
                 (0..nx).filter_map(move |cx| {
-                    let score = |x: usize, y: usize| self.cascade.score(&table.window(grid, x, y));
-                    let s = self
-                        .cascade
-                        .score_at_least(&table.window(grid, cx, cy), min_score)?;
+                    let score = |x: usize, y: usize| {
+                        self.cascade.score_of(flat.evaluate(grid.blocks(), x, y))
+                    };
+                    let s = score_at_least(cx, cy)?;
                     if let Some(r) = &self.regressor {
                         let desc = self.window.descriptor(grid, cx, cy);
                         let b = self.window.object_box(level, cx as f32, cy as f32);
@@ -287,7 +439,88 @@ impl Detector for CascadeDetector {
 
 #[cfg(test)]
 mod tests {
-    use super::parabola_peak;
+    use super::{parabola_peak, LevelCascade};
+    use crate::boost::{Node, Tree};
+    use crate::cascade::Cascade;
+    use crate::grid::OffsetTable;
+    use crate::stage::CascadeStage;
+    use image::{Rgb, RgbImage};
+    use railwatch_detect::hog::{HogGrid, HogParams};
+    use railwatch_detect::window::WindowShape;
+
+    /// A depth-2 tree over features `a`, `b`, `c` at thresholds `t`.
+    fn tree(f: [u32; 3], t: [f32; 3], leaves: [f32; 4]) -> Tree {
+        let split = |i: usize, l: u32| Node::Split {
+            feature: f[i],
+            threshold: t[i],
+            left: l,
+            right: l + 1,
+        };
+        let mut nodes = vec![split(0, 1), split(1, 3), split(2, 5)];
+        nodes.extend(leaves.map(|value| Node::Leaf { value }));
+        Tree::from_nodes(nodes).unwrap()
+    }
+
+    #[test]
+    fn the_flat_layout_scores_every_window_as_the_cascade_does() {
+        let img = RgbImage::from_fn(150, 110, |x, y| {
+            Rgb([
+                ((x * 7) ^ (y * 3)) as u8,
+                ((x * x + 5 * y) % 239) as u8,
+                (x * y % 256) as u8,
+            ])
+        });
+        let p = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let g = HogGrid::compute(&img, &p);
+        let w = WindowShape::default();
+        let n = w.descriptor_len(&p) as u32;
+        // Pseudo-random features and thresholds; stages whose thresholds
+        // let some windows through several of them.
+        let mut k = 1u32;
+        let mut next = move || {
+            k = k.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+            k >> 8
+        };
+        let stages: Vec<CascadeStage> = (0..5)
+            .map(|s| CascadeStage {
+                learners: (0..3 + s)
+                    .map(|_| {
+                        let f = [next() % n, next() % n, next() % n];
+                        let t = [0.02, 0.05, 0.1].map(|x| x * (1 + next() % 4) as f32);
+                        let v = [-0.7, 0.4, -0.2, 0.9].map(|x| x * (1 + next() % 3) as f32 / 2.0);
+                        tree(f, t, v)
+                    })
+                    .collect(),
+                threshold: -0.3,
+                hit_rate: 1.0,
+                false_alarm_rate: 1.0,
+            })
+            .collect();
+        let cascade = Cascade {
+            n_features: n,
+            stages,
+        };
+        let table = OffsetTable::new(&w, &g);
+        let flat = LevelCascade::new(&cascade, &w, &g).unwrap();
+        let (nx, ny) = w.positions(&g);
+        let mut depth = vec![0usize; cascade.len() + 1];
+        for cy in 0..ny {
+            for cx in 0..nx {
+                let want = cascade.evaluate(&table.window(&g, cx, cy));
+                let got = flat.evaluate(g.blocks(), cx, cy);
+                assert_eq!(got.stages_passed, want.stages_passed, "({cx}, {cy})");
+                assert_eq!(got.margin.to_bits(), want.margin.to_bits(), "({cx}, {cy})");
+                depth[got.stages_passed] += 1;
+            }
+        }
+        // The test must see windows stop at several depths.
+        assert!(depth.iter().filter(|&&c| c > 0).count() >= 3, "{depth:?}");
+        let tiny = HogGrid::compute(&RgbImage::new(12, 12), &p);
+        assert!(LevelCascade::new(&cascade, &w, &tiny).is_none());
+    }
 
     #[test]
     fn parabola_peak_lies_towards_the_stronger_neighbour() {
