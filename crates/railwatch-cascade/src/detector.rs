@@ -46,18 +46,66 @@ struct FlatNode {
     right: u32,
 }
 
+/// A tree of a [`LevelCascade`].
+#[derive(Debug, Clone, Copy)]
+enum FlatTree {
+    /// A complete depth-2 tree as training makes them (root split, its
+    /// left and right splits, then their four leaves in order): its three
+    /// features are read at once, without waiting for the root's decision.
+    Full2 {
+        offsets: [u32; 3],
+        thresholds: [f32; 3],
+        leaves: [f32; 4],
+    },
+    /// Any other tree: walked from this root in [`LevelCascade::nodes`].
+    Nodes(u32),
+}
+
 /// A cascade laid out for one grid width (see the module documentation).
 #[derive(Debug, Clone)]
 pub(crate) struct LevelCascade {
     nodes: Vec<FlatNode>,
-    /// Root node of every tree, stage after stage.
-    roots: Vec<u32>,
-    /// Per stage: its trees `roots[start..end]` and its threshold.
+    /// Every tree, stage after stage.
+    trees: Vec<FlatTree>,
+    /// Per stage: its trees `trees[start..end]` and its threshold.
     stages: Vec<(usize, usize, f32)>,
     /// Grid values per block.
     block_len: usize,
     /// Blocks per grid row.
     blocks_x: usize,
+}
+
+/// `Some(Some(tree))` when `nodes` are a complete depth-2 tree in the
+/// order training writes them, `Some(None)` when one of its features has no
+/// offset, `None` for any other shape.
+fn full2(nodes: &[Node], offset: impl Fn(u32) -> Option<u32>) -> Option<Option<FlatTree>> {
+    let split = |i: usize, l: u32| match nodes.get(i)? {
+        &Node::Split {
+            feature,
+            threshold,
+            left,
+            right,
+        } if left == l && right == l + 1 => Some((feature, threshold)),
+        _ => None,
+    };
+    let leaf = |i: usize| match nodes.get(i)? {
+        &Node::Leaf { value } => Some(value),
+        _ => None,
+    };
+    if nodes.len() != 7 {
+        return None;
+    }
+    let (a, b, c) = (split(0, 1)?, split(1, 3)?, split(2, 5)?);
+    let leaves = [leaf(3)?, leaf(4)?, leaf(5)?, leaf(6)?];
+    let offsets = [offset(a.0), offset(b.0), offset(c.0)];
+    Some(match offsets {
+        [Some(x), Some(y), Some(z)] => Some(FlatTree::Full2 {
+            offsets: [x, y, z],
+            thresholds: [a.1, b.1, c.1],
+            leaves,
+        }),
+        _ => None,
+    })
 }
 
 impl LevelCascade {
@@ -79,13 +127,17 @@ impl LevelCascade {
             (f < bh * row_len && o <= u32::MAX as usize).then_some(o as u32)
         };
         let mut nodes = Vec::new();
-        let mut roots = Vec::new();
+        let mut trees = Vec::new();
         let mut stages = Vec::with_capacity(cascade.stages.len());
         for st in &cascade.stages {
-            let start = roots.len();
+            let start = trees.len();
             for tree in &st.learners {
+                if let Some(t) = full2(tree.nodes(), offset) {
+                    trees.push(t?);
+                    continue;
+                }
                 let root = nodes.len() as u32;
-                roots.push(root);
+                trees.push(FlatTree::Nodes(root));
                 for n in tree.nodes() {
                     nodes.push(match *n {
                         Node::Leaf { value } => FlatNode {
@@ -108,11 +160,11 @@ impl LevelCascade {
                     });
                 }
             }
-            stages.push((start, roots.len(), st.threshold));
+            stages.push((start, trees.len(), st.threshold));
         }
         Some(Self {
             nodes,
-            roots,
+            trees,
             stages,
             block_len,
             blocks_x,
@@ -127,8 +179,26 @@ impl LevelCascade {
         let mut margin = 0.0;
         for (k, &(start, end, threshold)) in self.stages.iter().enumerate() {
             let mut s = 0.0f32;
-            for &root in &self.roots[start..end] {
-                s += self.tree(root, blocks, base);
+            for t in &self.trees[start..end] {
+                s += match *t {
+                    FlatTree::Full2 {
+                        offsets,
+                        thresholds,
+                        leaves,
+                    } => {
+                        let v = offsets.map(|o| blocks[base + o as usize]);
+                        let left = v[0] < thresholds[0];
+                        // The comparisons of `Tree::eval` (NaN goes right).
+                        let i = match (left, v[1] < thresholds[1], v[2] < thresholds[2]) {
+                            (true, true, _) => 0,
+                            (true, false, _) => 1,
+                            (false, _, true) => 2,
+                            (false, _, false) => 3,
+                        };
+                        leaves[i]
+                    }
+                    FlatTree::Nodes(root) => self.tree(root, blocks, base),
+                };
             }
             margin = s - threshold;
             if margin < 0.0 {
@@ -324,36 +394,32 @@ impl CascadeDetector {
             let s = self.cascade.score_of(e);
             (s >= min_score).then_some(s)
         };
+        let score = |x: usize, y: usize| self.cascade.score_of(flat.evaluate(grid.blocks(), x, y));
+        let window = |cx: usize, cy: usize| {
+            let s = score_at_least(cx, cy)?;
+            if let Some(r) = &self.regressor {
+                let desc = self.window.descriptor(grid, cx, cy);
+                let b = self.window.object_box(level, cx as f32, cy as f32);
+                return Some(Detection::new(r.apply(&desc, &b), s, DetectorKind::Cascade));
+            }
+            let (mut fx, mut fy) = (cx as f32, cy as f32);
+            if self.subcell_refine {
+                let left = cx.checked_sub(1).map(|x| score(x, cy));
+                let right = (cx + 1 < nx).then(|| score(cx + 1, cy));
+                let up = cy.checked_sub(1).map(|y| score(cx, y));
+                let down = (cy + 1 < ny).then(|| score(cx, cy + 1));
+                fx += parabola_peak(left, s, right);
+                fy += parabola_peak(up, s, down);
+            }
+            Some(Detection::new(
+                self.window.object_box(level, fx, fy),
+                s,
+                DetectorKind::Cascade,
+            ))
+        };
         (0..ny)
             .into_par_iter()
-            .flat_map_iter(|cy| {
-                let flat = &flat;
-                (0..nx).filter_map(move |cx| {
-                    let score = |x: usize, y: usize| {
-                        self.cascade.score_of(flat.evaluate(grid.blocks(), x, y))
-                    };
-                    let s = score_at_least(cx, cy)?;
-                    if let Some(r) = &self.regressor {
-                        let desc = self.window.descriptor(grid, cx, cy);
-                        let b = self.window.object_box(level, cx as f32, cy as f32);
-                        return Some(Detection::new(r.apply(&desc, &b), s, DetectorKind::Cascade));
-                    }
-                    let (mut fx, mut fy) = (cx as f32, cy as f32);
-                    if self.subcell_refine {
-                        let left = cx.checked_sub(1).map(|x| score(x, cy));
-                        let right = (cx + 1 < nx).then(|| score(cx + 1, cy));
-                        let up = cy.checked_sub(1).map(|y| score(cx, y));
-                        let down = (cy + 1 < ny).then(|| score(cx, cy + 1));
-                        fx += parabola_peak(left, s, right);
-                        fy += parabola_peak(up, s, down);
-                    }
-                    Some(Detection::new(
-                        self.window.object_box(level, fx, fy),
-                        s,
-                        DetectorKind::Cascade,
-                    ))
-                })
-            })
+            .flat_map_iter(|cy| (0..nx).filter_map(move |cx| window(cx, cy)))
             .collect()
     }
 
@@ -499,6 +565,23 @@ mod tests {
                 false_alarm_rate: 1.0,
             })
             .collect();
+        let mut stages = stages;
+        // Trees of other shapes take the node walk: a stump and a constant.
+        let stump = Tree::from_nodes(vec![
+            Node::Split {
+                feature: 17,
+                threshold: 0.08,
+                left: 1,
+                right: 2,
+            },
+            Node::Leaf { value: -0.4 },
+            Node::Leaf { value: 0.6 },
+        ])
+        .unwrap();
+        let constant = Tree::from_nodes(vec![Node::Leaf { value: 0.05 }]).unwrap();
+        stages[0].learners.push(stump.clone());
+        stages[1].learners.insert(0, constant);
+        stages[2].learners.insert(1, stump);
         let cascade = Cascade {
             n_features: n,
             stages,
