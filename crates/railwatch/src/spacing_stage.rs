@@ -748,33 +748,20 @@ mod tests {
         let reserve = [det(221.0, -0.5), det(500.0, -0.1)];
         let tol = FloorTolerance::default();
 
-        let without = run(&model(None), &img, &[line], None, &dets, &reserve, &tol);
+        let run_with =
+            |score: Option<f32>| run(&model(score), &img, &[line], None, &dets, &reserve, &tol);
+
+        let without = run_with(None);
         assert!(without.recovered.is_empty());
         let near_220 = |b: &BBox| (b.bottom_center().x - 220.0).abs() < 4.0;
         assert!(without.missing_posts.iter().any(near_220), "{without:?}");
 
-        let with = run(
-            &model(Some(-1.0)),
-            &img,
-            &[line],
-            None,
-            &dets,
-            &reserve,
-            &tol,
-        );
+        let with = run_with(Some(-1.0));
         assert_eq!(with.recovered, vec![reserve[0]], "{with:?}");
         assert!(!with.missing_posts.iter().any(near_220), "{with:?}");
 
         // A recover score above the candidate's leaves the slot missing.
-        let strict = run(
-            &model(Some(0.0)),
-            &img,
-            &[line],
-            None,
-            &dets,
-            &reserve,
-            &tol,
-        );
+        let strict = run_with(Some(0.0));
         assert!(strict.recovered.is_empty());
         assert!(strict.missing_posts.iter().any(near_220));
     }
