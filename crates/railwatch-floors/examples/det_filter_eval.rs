@@ -27,8 +27,14 @@ const MATCH_IOU: f32 = 0.5;
 
 type Error = Box<dyn std::error::Error>;
 
-/// Floors, true-positive and false-positive boxes of one test image.
-type Judged = (Vec<FloorLine>, Vec<BBox>, Vec<BBox>);
+/// A false positive overlapping a labelled post at least this much (IoU) is a
+/// poorly placed box on that post: it stands on the post's floor, so no floor
+/// filter can remove it; reported apart.
+const OVERLAP_IOU: f32 = 0.2;
+
+/// Floors, true-positive, false-positive boxes away from posts and false
+/// positives overlapping a post of one test image.
+type Judged = (Vec<FloorLine>, Vec<BBox>, Vec<BBox>, Vec<BBox>);
 
 #[derive(serde::Deserialize)]
 struct Det {
@@ -55,11 +61,15 @@ fn floors_of(ds: &Dataset, params: &FloorParams) -> Result<Vec<(u64, Vec<FloorLi
 }
 
 /// Splits the detections of one image into (true positives, false positives).
-fn split_tp_fp(dets: &[&Det], posts: &[BBox], ignored: &[BBox]) -> (Vec<BBox>, Vec<BBox>) {
+fn split_tp_fp(
+    dets: &[&Det],
+    posts: &[BBox],
+    ignored: &[BBox],
+) -> (Vec<BBox>, Vec<BBox>, Vec<BBox>) {
     let mut order: Vec<&&Det> = dets.iter().collect();
     order.sort_by(|a, b| b.score.total_cmp(&a.score));
     let mut used = vec![false; posts.len()];
-    let (mut tp, mut fp) = (Vec::new(), Vec::new());
+    let (mut tp, mut fp, mut fp_on_post) = (Vec::new(), Vec::new(), Vec::new());
     for d in order {
         let b = BBox::new(d.bbox[0], d.bbox[1], d.bbox[2], d.bbox[3]);
         let best = (0..posts.len())
@@ -72,10 +82,11 @@ fn split_tp_fp(dets: &[&Det], posts: &[BBox], ignored: &[BBox]) -> (Vec<BBox>, V
                 tp.push(b);
             }
             _ if ignored.iter().any(|g| g.iou(&b) >= MATCH_IOU) => {}
+            _ if posts.iter().any(|g| g.iou(&b) >= OVERLAP_IOU) => fp_on_post.push(b),
             _ => fp.push(b),
         }
     }
-    (tp, fp)
+    (tp, fp, fp_on_post)
 }
 
 fn report(name: &str, tol: &FloorTolerance, per_image: &[Judged]) {
@@ -91,12 +102,18 @@ fn report(name: &str, tol: &FloorTolerance, per_image: &[Judged]) {
     };
     let (dt, nt) = dropped(&|s| &s.1);
     let (df, nf) = dropped(&|s| &s.2);
+    let (dp, np) = dropped(&|s| &s.3);
+    let pct = |a: usize, b: usize| 100.0 * a as f64 / b.max(1) as f64;
     println!(
-        "{name}: k = {:.3}, c = {:.1}: true positives dropped {dt}/{nt} = {:.1}%, false positives dropped {df}/{nf} = {:.1}%",
+        "{name}: k = {:.3}, c = {:.1}: true positives dropped {dt}/{nt} = {:.1}%; false positives dropped {} / {} = {:.1}% (away from posts {df}/{nf} = {:.1}%, overlapping a post (IoU >= {OVERLAP_IOU}) {dp}/{np} = {:.1}%)",
         tol.k,
         tol.c,
-        100.0 * dt as f64 / nt.max(1) as f64,
-        100.0 * df as f64 / nf.max(1) as f64
+        pct(dt, nt),
+        df + dp,
+        nf + np,
+        pct(df + dp, nf + np),
+        pct(df, nf),
+        pct(dp, np),
     );
 }
 
@@ -132,8 +149,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .iter()
             .filter(|d| d.image_id == id && d.score >= min_score)
             .collect();
-        let (tp, fp) = split_tp_fp(&mine, &posts, &ignored);
-        per_image.push((floors, tp, fp));
+        let (tp, fp, fp_on_post) = split_tp_fp(&mine, &posts, &ignored);
+        per_image.push((floors, tp, fp, fp_on_post));
     }
     let n_floors: usize = per_image.iter().map(|s| s.0.len()).sum();
     println!(
@@ -166,13 +183,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     let mut r_tp: Vec<f32> = per_image
         .iter()
-        .flat_map(|(f, p, _)| p.iter().filter_map(|b| ratio(f, b)))
+        .flat_map(|(f, p, _, _)| p.iter().filter_map(|b| ratio(f, b)))
         .collect();
     let mut r_fp: Vec<f32> = per_image
         .iter()
-        .flat_map(|(f, _, p)| p.iter().filter_map(|b| ratio(f, b)))
+        .flat_map(|(f, _, p, _)| p.iter().filter_map(|b| ratio(f, b)))
         .collect();
-    println!("distance to the nearest floor / box height, quantiles 25/50/75/90/98 %: train posts {}; test TPs {}; test FPs {}", q(&mut r_train), q(&mut r_tp), q(&mut r_fp));
+    println!("distance to the nearest floor / box height, quantiles 25/50/75/90/98 %: train posts {}; test TPs {}; test FPs away from posts {}", q(&mut r_train), q(&mut r_tp), q(&mut r_fp));
     report("fitted on train posts", &fitted, &per_image);
     report("default tolerance", &params.tolerance, &per_image);
     Ok(())

@@ -160,6 +160,10 @@ fn miss_cause(
     if horiz.is_empty() {
         // Fallback pencil: every near-horizontal segment is used.
     } else if !on.iter().any(|s| s.vp.is_some_and(|k| used.contains(&k))) {
+        if std::env::var_os("BREAKDOWN").is_some_and(|v| v == "3") {
+            let vps: Vec<_> = on.iter().map(|s| (s.vp, s.length().round())).collect();
+            println!("    wrong-vp segments (vp, length): {vps:?}; used {used:?}");
+        }
         return Miss::WrongVp;
     }
     let all = |min_cov: f32| FloorLineParams {
