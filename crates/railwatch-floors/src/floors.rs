@@ -24,7 +24,9 @@ pub struct FloorLineParams {
     /// Segments whose lines through the VP are closer than this (pixels at the
     /// segment, as a fraction of the image's longest side) belong to one floor line.
     pub merge_tol_frac: f32,
-    /// At most this many floor lines are kept (the paper kept ten; slabs have two
+    /// At most this many floor lines of the first horizontal VP are kept, and of
+    /// a second facade this times its support over the first's (so that its
+    /// lines do not crowd out the main facade's). The paper kept ten; slabs have two
     /// or three edges, and guardrail and scaffold rails compete, so more are kept
     /// here). 48 (was 16) on the synthetic train split with the two settings
     /// below: floors found 40.0% -> 60.0% (test 33.1% -> 48.0%); with more posts
@@ -73,6 +75,14 @@ pub struct FloorLineParams {
     pub step_weight_min: f32,
     /// Full-resolution refinement of each kept line (see [`crate::refine`]).
     pub refine: RefineParams,
+    /// A second facade's vanishing point is also fitted in the image plane from
+    /// the segments that neither the vertical nor the first horizontal VP claims
+    /// (see [`second_facade`]) and its lines are merged as floors when its
+    /// support is at least this fraction of the first horizontal VP's; 0
+    /// disables. The Manhattan search's third direction depends on the assumed
+    /// focal length, and when that is off the side facade's segments fall
+    /// outside its 2-degree inlier band or are merged along a wrong pencil.
+    pub free_second_vp_ratio: f32,
 }
 
 impl Default for FloorLineParams {
@@ -91,6 +101,7 @@ impl Default for FloorLineParams {
             step_offset_px: 0.0,
             step_weight_min: 0.2,
             refine: RefineParams::default(),
+            free_second_vp_ratio: 0.1,
         }
     }
 }
@@ -189,6 +200,8 @@ struct Candidate {
     contrast: f32,
     /// Rank score (coverage, weighted by the step test when an image is given).
     score: f32,
+    /// 0: the first horizontal VP (or the fallback pencil); 1: a second facade.
+    group: usize,
 }
 
 /// Total-least-squares line through the members' endpoints, each segment
@@ -288,6 +301,7 @@ fn merge_pencil(
                 coverage,
                 contrast: 0.0,
                 score: coverage,
+                group: 0,
             })
         })
         .collect()
@@ -297,7 +311,9 @@ fn merge_pencil(
 ///
 /// `vps` are the points of [`crate::vp::estimate_vps`] in its order, each with a
 /// flag telling whether it is horizontal; segments carry their `vp` index.
-/// Returns at most `params.max_floors` lines, best (widest coverage) first.
+/// Returns at most `params.max_floors` lines of the first horizontal VP and
+/// `max_floors` times the second facade's relative support of that facade,
+/// roughly best (widest coverage) first.
 pub fn find_floors(
     segments: &[Segment],
     vps: &[(VanishingPoint, bool)],
@@ -332,6 +348,7 @@ fn find_floors_impl(
     let tol = params.merge_tol_frac as f64 * long;
     let horizontals: Vec<usize> = (0..vps.len()).filter(|&k| vps[k].1).collect();
     let mut cands = Vec::new();
+    let mut caps = [params.max_floors, 0];
     if let Some(&first) = horizontals.first() {
         let mut use_vps = vec![first];
         if let Some(&second) = horizontals.get(1) {
@@ -339,7 +356,17 @@ fn find_floors_impl(
                 use_vps.push(second);
             }
         }
-        for k in use_vps {
+        let free = (params.free_second_vp_ratio > 0.0)
+            .then(|| second_facade(segments, vps, first, width, height))
+            .flatten()
+            .filter(|f| {
+                f.support >= params.free_second_vp_ratio as f64 * vps[first].0.support as f64
+            });
+        let mut second_support = 0.0f32;
+        for (g, k) in use_vps.into_iter().enumerate() {
+            if g > 0 {
+                second_support += vps[k].0.support;
+            }
             let Some(pencil) = Pencil::new(&vps[k].0, width, height, params.infinity_diagonals)
             else {
                 continue;
@@ -347,8 +374,36 @@ fn find_floors_impl(
             let idx: Vec<usize> = (0..segments.len())
                 .filter(|&i| segments[i].vp == Some(k))
                 .collect();
-            cands.extend(merge_pencil(segments, &idx, pencil, tol));
+            cands.extend(
+                merge_pencil(segments, &idx, pencil, tol)
+                    .into_iter()
+                    .map(|mut c| {
+                        c.group = g.min(1);
+                        c
+                    }),
+            );
         }
+        if let Some(f) = free {
+            second_support += f.support as f32;
+            let vp = VanishingPoint {
+                h: f.h,
+                support: f.support as f32,
+            };
+            if let Some(pencil) = Pencil::new(&vp, width, height, params.infinity_diagonals) {
+                cands.extend(
+                    merge_pencil(segments, &f.members, pencil, tol)
+                        .into_iter()
+                        .map(|mut c| {
+                            c.group = 1;
+                            c
+                        }),
+                );
+            }
+        }
+        // Each facade keeps floors in proportion to its evidence: the second
+        // may not crowd the first's out of the limit.
+        let ratio = (second_support / vps[first].0.support.max(1e-6)).clamp(0.0, 1.0);
+        caps[1] = (params.max_floors as f32 * ratio).ceil() as usize;
     } else {
         // No horizontal VP: a fronto-parallel pencil of near-horizontal segments.
         let lim = params.fallback_horizontal_deg.to_radians().tan();
@@ -377,7 +432,197 @@ fn find_floors_impl(
             }
         }
     }
-    select(cands, width, height, img, params)
+    select(cands, width, height, img, params, caps)
+}
+
+/// A second facade's vanishing point fitted in the image plane.
+#[derive(Debug, Clone)]
+struct FreeVp {
+    /// Homogeneous pixel coordinates.
+    h: [f64; 3],
+    /// Summed length of the member segments, pixels.
+    support: f64,
+    /// Indices of the member segments.
+    members: Vec<usize>,
+}
+
+/// Hypotheses of [`second_facade`] come from all pairs of this many of the
+/// longest residual segments.
+const FREE_VP_PAIR_POOL: usize = 32;
+/// Segments steeper than this (degrees from the image horizontal) are not
+/// floor candidates of a second facade.
+const FREE_VP_MAX_STEEP_DEG: f64 = 75.0;
+
+/// Sine of the angle between a segment and the ray from its midpoint to `h`,
+/// and that angle's tolerance for this segment (its endpoints within ~1.5 px
+/// at 1080p of the ray, between 0.5 and 3 degrees).
+fn ray_residual(s: &Segment, h: [f64; 3], px: f64) -> (f64, f64) {
+    let (dx, dy) = ((s.q.x - s.p.x) as f64, (s.q.y - s.p.y) as f64);
+    let len = dx.hypot(dy).max(1e-9);
+    let m = s.midpoint();
+    let (ex, ey) = if h[2].abs() > 1e-12 {
+        (h[0] / h[2] - m.x as f64, h[1] / h[2] - m.y as f64)
+    } else {
+        (h[0], h[1])
+    };
+    let el = ex.hypot(ey).max(1e-9);
+    let r = (dx * ey - dy * ex).abs() / (len * el);
+    let tol = (px / (0.5 * len)).clamp(0.5f64.to_radians().sin(), 3f64.to_radians().sin());
+    (r, tol)
+}
+
+/// The vanishing point of a second facade, from the segments that the vertical
+/// VP(s) and the first horizontal VP (`first`) do not claim: every pair of the
+/// longest ones proposes the meeting point of their lines, the one whose rays
+/// agree with the most segment length wins, and it is re-fitted by weighted
+/// least squares (smallest eigenvector of `sum w l l^T` over the members' lines,
+/// in coordinates centred on the image and scaled by its longest side). A
+/// point that most of the first VP's segments also agree with is the same
+/// facade and is skipped. Deterministic; `None` without enough segments.
+fn second_facade(
+    segments: &[Segment],
+    vps: &[(VanishingPoint, bool)],
+    first: usize,
+    width: u32,
+    height: u32,
+) -> Option<FreeVp> {
+    let long = width.max(height) as f64;
+    let px = 1.5 * long / 1920.0;
+    let min_len = 0.01 * long;
+    let steep = FREE_VP_MAX_STEEP_DEG.to_radians().tan();
+    let pool: Vec<usize> = (0..segments.len())
+        .filter(|&i| {
+            let s = &segments[i];
+            let claimed =
+                s.vp.is_some_and(|k| k == first || vps.get(k).is_some_and(|v| !v.1));
+            let (dx, dy) = ((s.q.x - s.p.x).abs() as f64, (s.q.y - s.p.y).abs() as f64);
+            !claimed && s.length() as f64 >= min_len && dy <= steep * dx
+        })
+        .collect();
+    if pool.len() < 4 {
+        return None;
+    }
+    let mut longest = pool.clone();
+    longest.sort_by(|&a, &b| segments[b].length().total_cmp(&segments[a].length()));
+    longest.truncate(FREE_VP_PAIR_POOL);
+    let line = |s: &Segment| -> [f64; 3] {
+        let (p, q) = (
+            [s.p.x as f64, s.p.y as f64, 1.0],
+            [s.q.x as f64, s.q.y as f64, 1.0],
+        );
+        cross3(p, q)
+    };
+    // Per pool segment: midpoint, unit direction, length, squared tolerance.
+    let pre: Vec<([f64; 2], [f64; 2], f64, f64)> = pool
+        .iter()
+        .map(|&i| {
+            let s = &segments[i];
+            let (dx, dy) = ((s.q.x - s.p.x) as f64, (s.q.y - s.p.y) as f64);
+            let len = dx.hypot(dy).max(1e-9);
+            let m = s.midpoint();
+            let tol = (px / (0.5 * len)).clamp(0.5f64.to_radians().sin(), 3f64.to_radians().sin());
+            (
+                [m.x as f64, m.y as f64],
+                [dx / len, dy / len],
+                len,
+                tol * tol,
+            )
+        })
+        .collect();
+    let agrees = |h: [f64; 3], (m, d, _, tol2): &([f64; 2], [f64; 2], f64, f64)| -> bool {
+        let (ex, ey) = (h[0] - m[0] * h[2], h[1] - m[1] * h[2]);
+        let c = d[0] * ey - d[1] * ex;
+        c * c <= tol2 * (ex * ex + ey * ey)
+    };
+    let score = |h: [f64; 3]| -> f64 { pre.iter().filter(|x| agrees(h, x)).map(|x| x.2).sum() };
+    // Segments of the first VP, to recognise the same facade again.
+    let mut first_segs: Vec<usize> = (0..segments.len())
+        .filter(|&i| segments[i].vp == Some(first))
+        .collect();
+    first_segs.sort_by(|&a, &b| segments[b].length().total_cmp(&segments[a].length()));
+    first_segs.truncate(64);
+    let same_as_first = |h: [f64; 3]| -> bool {
+        let (mut agree, mut total) = (0.0f64, 0.0f64);
+        for &i in &first_segs {
+            let w = segments[i].length() as f64;
+            total += w;
+            let (r, tol) = ray_residual(&segments[i], h, px);
+            if r <= tol {
+                agree += w;
+            }
+        }
+        total > 0.0 && agree >= 0.3 * total
+    };
+    let mut hyps: Vec<(f64, [f64; 3])> = Vec::new();
+    for (a, &i) in longest.iter().enumerate() {
+        for &j in &longest[a + 1..] {
+            let h = cross3(line(&segments[i]), line(&segments[j]));
+            let n = (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt();
+            if n < 1e-12 || !n.is_finite() {
+                continue;
+            }
+            let h = [h[0] / n, h[1] / n, h[2] / n];
+            hyps.push((score(h), h));
+        }
+    }
+    hyps.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let (_, mut h) = *hyps.iter().take(16).find(|(_, h)| !same_as_first(*h))?;
+    // Re-fit: lines in centred, scaled coordinates so the 3x3 system is balanced.
+    let (cx, cy) = (0.5 * width as f64, 0.5 * height as f64);
+    let mut members = Vec::new();
+    for _ in 0..3 {
+        members = pool
+            .iter()
+            .zip(&pre)
+            .filter(|(_, x)| agrees(h, x))
+            .map(|(&i, _)| i)
+            .collect();
+        if members.len() < 3 {
+            return None;
+        }
+        let mut m = nalgebra::Matrix3::<f64>::zeros();
+        for &i in &members {
+            let s = &segments[i];
+            let p = [(s.p.x as f64 - cx) / long, (s.p.y as f64 - cy) / long, 1.0];
+            let q = [(s.q.x as f64 - cx) / long, (s.q.y as f64 - cy) / long, 1.0];
+            let l = cross3(p, q);
+            let n = l[0].hypot(l[1]);
+            if n < 1e-12 {
+                continue;
+            }
+            let l = nalgebra::Vector3::new(l[0] / n, l[1] / n, l[2] / n);
+            m += s.length() as f64 * l * l.transpose();
+        }
+        let eig = m.symmetric_eigen();
+        let imin = (0..3)
+            .min_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]))
+            .unwrap_or(0);
+        let e = eig.eigenvectors.column(imin);
+        // Back to pixels: x = long * x' + cx.
+        let hn = [long * e[0] + cx * e[2], long * e[1] + cy * e[2], e[2]];
+        let n = (hn[0] * hn[0] + hn[1] * hn[1] + hn[2] * hn[2]).sqrt();
+        if !(n > 0.0 && n.is_finite()) {
+            break;
+        }
+        h = [hn[0] / n, hn[1] / n, hn[2] / n];
+    }
+    if same_as_first(h) {
+        return None;
+    }
+    let support = members.iter().map(|&i| segments[i].length() as f64).sum();
+    Some(FreeVp {
+        h,
+        support,
+        members,
+    })
+}
+
+fn cross3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 /// How far above `line` (pixels, at most `range`) the strongest dark-to-bright
@@ -478,6 +723,7 @@ fn select(
     height: u32,
     img: Option<&RgbImage>,
     params: &FloorLineParams,
+    caps: [usize; 2],
 ) -> Vec<FloorLine> {
     let min_cov = params.min_coverage_frac * width as f32;
     cands.retain(|c| c.coverage >= min_cov);
@@ -485,9 +731,10 @@ fn select(
     let sep = params.min_separation_frac * width as f32;
     let pair_max = params.pair_max_frac * width.max(height) as f32;
     let mut kept: Vec<FloorLine> = Vec::new();
+    let mut counts = [0usize; 2];
     for mut c in cands {
-        if kept.len() >= params.max_floors {
-            break;
+        if counts[c.group] >= caps[c.group] {
+            continue;
         }
         // The lower edge of a bright face: move it to the face's top edge.
         if let Some(img) = img.filter(|_| c.contrast < 0.0) {
@@ -497,12 +744,16 @@ fn select(
                 c.line.p2.y -= d;
             }
         }
+        // Near-duplicates: close at the middle of their common x-range (lines
+        // side by side, e.g. of two facades, are not duplicates of each other's
+        // extension).
         let is_dup = |kept: &[FloorLine], line: &FloorLine| {
-            let mid = line.point_at(0.5);
             kept.iter().any(|k| {
-                k.y_at(mid.x).is_some_and(|y| (y - mid.y).abs() < sep)
-                    && mid.x >= k.p1.x.min(line.p1.x)
-                    && mid.x <= k.p2.x.max(line.p2.x)
+                let lo = k.p1.x.min(k.p2.x).max(line.p1.x.min(line.p2.x));
+                let hi = k.p1.x.max(k.p2.x).min(line.p1.x.max(line.p2.x));
+                let x = 0.5 * (lo + hi);
+                lo <= hi
+                    && matches!((k.y_at(x), line.y_at(x)), (Some(a), Some(b)) if (a - b).abs() < sep)
             })
         };
         // A near-duplicate of a kept line is dropped before the (costlier) refinement.
@@ -517,8 +768,9 @@ fn select(
             }
         }
         for line in std::iter::once(c.line).chain(upper) {
-            if !is_dup(&kept, &line) && kept.len() < params.max_floors {
+            if !is_dup(&kept, &line) && counts[c.group] < caps[c.group] {
                 kept.push(line);
+                counts[c.group] += 1;
             }
         }
     }
@@ -621,6 +873,57 @@ mod tests {
         let segs = vec![seg((10.0, 200.0), (600.0, 200.0), 0)];
         let floors = find_floors_in_image(&segs, &[(vp, true)], &img, &params);
         assert!((floors[0].y_at(300.0).unwrap() - 200.0).abs() < 0.1);
+    }
+
+    #[test]
+    fn second_facade_found_without_its_vp() {
+        // Main facade: lines through (3000, 300); side facade: lines through
+        // (-800, 250), whose segments no VP claims.
+        let main = VanishingPoint {
+            h: [3000.0, 300.0, 1.0],
+            support: 0.0,
+        };
+        let mut segs = Vec::new();
+        let mut main_len = 0.0;
+        for k in 0..6 {
+            let y0 = 100.0 + 70.0 * k as f32;
+            let (a, b) = (700.0, 1200.0);
+            let f = |x: f32| y0 + (300.0 - y0) * x / 3000.0;
+            segs.push(seg((a, f(a)), (b, f(b)), 0));
+            main_len += 500.0;
+        }
+        // Side facade at x 100..600, lines through (-800, 250).
+        let side_y = |y0: f32, x: f32| y0 + (250.0 - y0) * (x - 100.0) / (-900.0);
+        for k in 0..5 {
+            let y0 = 120.0 + 80.0 * k as f32;
+            for (a, b) in [(110.0, 300.0), (330.0, 590.0)] {
+                let mut s = seg((a, side_y(y0, a)), (b, side_y(y0, b)), 0);
+                s.vp = None;
+                segs.push(s);
+            }
+        }
+        let vps = [(
+            VanishingPoint {
+                support: main_len,
+                ..main
+            },
+            true,
+        )];
+        let free = second_facade(&segs, &vps, 0, 1280, 720).expect("second facade");
+        let (x, y) = (free.h[0] / free.h[2], free.h[1] / free.h[2]);
+        assert!(
+            (x + 800.0).abs() < 5.0 && (y - 250.0).abs() < 5.0,
+            "{x} {y}"
+        );
+        assert_eq!(free.members.len(), 10);
+        let floors = find_floors(&segs, &vps, 1280, 720, &FloorLineParams::default());
+        // Six main lines and five side lines (the two pieces of each merged).
+        assert_eq!(floors.len(), 11, "{floors:?}");
+        let off = FloorLineParams {
+            free_second_vp_ratio: 0.0,
+            ..FloorLineParams::default()
+        };
+        assert_eq!(find_floors(&segs, &vps, 1280, 720, &off).len(), 6);
     }
 
     #[test]
