@@ -248,6 +248,10 @@ fn run(
     let mut samples = Vec::new();
     let mut ms = 0.0;
     let mut causes: std::collections::BTreeMap<Miss, usize> = Default::default();
+    // Misses by (main facade = facade 0 or side facade, short = visible x-extent
+    // under 5 % of the width or steeper than 45 degrees).
+    let mut kinds: std::collections::BTreeMap<(&str, &str), usize> = Default::default();
+    let mut kind_totals: std::collections::BTreeMap<(&str, &str), usize> = Default::default();
     // Posts whose labelled floor line is found / all posts.
     let mut post_floor = (0usize, 0usize);
     for i in 0..n {
@@ -288,12 +292,21 @@ fn run(
                     g.p1.x, g.p1.y, g.p2.x, g.p2.y
                 );
             }
+            let side = g.extra.get("facade").and_then(|v| v.as_u64()).unwrap_or(0) > 0;
+            let (dx, dy) = ((g.p2.x - g.p1.x).abs(), (g.p2.y - g.p1.y).abs());
+            let short = dx < 0.05 * cfg.width as f32 || dy > dx;
+            let kind = (
+                if side { "side facade" } else { "main facade" },
+                if short { "short or steep" } else { "long" },
+            );
+            *kind_totals.entry(kind).or_default() += 1;
             if ok {
                 found += 1;
                 f_here += 1;
             } else if std::env::var_os("BREAKDOWN").is_some() {
                 let cause = miss_cause((g.p1, g.p2), &a, &s.image, params);
                 *causes.entry(cause).or_default() += 1;
+                *kinds.entry(kind).or_default() += 1;
                 if std::env::var_os("BREAKDOWN").is_some_and(|v| v == "2") {
                     println!(
                         "  miss {split} {i} {cause:?} ({:.0},{:.0})-({:.0},{:.0}) len {:.0} facade {} floor {}",
@@ -411,6 +424,7 @@ fn run(
     );
     if !causes.is_empty() {
         println!("{split}: missed GT floor lines by first cause: {causes:?}");
+        println!("{split}: missed / all GT floor lines by kind: {kinds:?} / {kind_totals:?}");
     }
     (
         found,
