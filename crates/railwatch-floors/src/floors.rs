@@ -730,7 +730,7 @@ fn select(
     cands.sort_by(|a, b| b.score.total_cmp(&a.score));
     let sep = params.min_separation_frac * width as f32;
     let pair_max = params.pair_max_frac * width.max(height) as f32;
-    let mut kept: Vec<FloorLine> = Vec::new();
+    let mut kept: Vec<(FloorLine, usize)> = Vec::new();
     let mut counts = [0usize; 2];
     for mut c in cands {
         if counts[c.group] >= caps[c.group] {
@@ -744,11 +744,19 @@ fn select(
                 c.line.p2.y -= d;
             }
         }
-        // Near-duplicates: close at the middle of their common x-range (lines
-        // side by side, e.g. of two facades, are not duplicates of each other's
-        // extension).
-        let is_dup = |kept: &[FloorLine], line: &FloorLine| {
-            kept.iter().any(|k| {
+        // Near-duplicates: within one facade, close at the weaker's middle (on
+        // the kept line's extension: two pieces of one floor are one); across
+        // facades, close at the middle of their common x-range only (a side
+        // facade's line is not a duplicate of the main facade's extension).
+        let group = c.group;
+        let is_dup = |kept: &[(FloorLine, usize)], line: &FloorLine| {
+            let mid = line.point_at(0.5);
+            kept.iter().any(|(k, g)| {
+                if *g == group {
+                    return k.y_at(mid.x).is_some_and(|y| (y - mid.y).abs() < sep)
+                        && mid.x >= k.p1.x.min(line.p1.x)
+                        && mid.x <= k.p2.x.max(line.p2.x);
+                }
                 let lo = k.p1.x.min(k.p2.x).max(line.p1.x.min(line.p2.x));
                 let hi = k.p1.x.max(k.p2.x).min(line.p1.x.max(line.p2.x));
                 let x = 0.5 * (lo + hi);
@@ -769,12 +777,12 @@ fn select(
         }
         for line in std::iter::once(c.line).chain(upper) {
             if !is_dup(&kept, &line) && counts[c.group] < caps[c.group] {
-                kept.push(line);
+                kept.push((line, c.group));
                 counts[c.group] += 1;
             }
         }
     }
-    kept
+    kept.into_iter().map(|(l, _)| l).collect()
 }
 
 #[cfg(test)]
