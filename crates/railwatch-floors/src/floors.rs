@@ -82,6 +82,9 @@ pub struct FloorLineParams {
     /// disables. The Manhattan search's third direction depends on the assumed
     /// focal length, and when that is off the side facade's segments fall
     /// outside its 2-degree inlier band or are merged along a wrong pencil.
+    /// 0.2 (as `second_vp_support_ratio`): at 0.1 the synthetic test split found
+    /// 62.2 % of floors instead of 59.8 %, but on the real drone frames it added a
+    /// ground crack and a drain grate as "floors" (7 and 5 lines in two frames).
     pub free_second_vp_ratio: f32,
 }
 
@@ -101,7 +104,7 @@ impl Default for FloorLineParams {
             step_offset_px: 0.0,
             step_weight_min: 0.2,
             refine: RefineParams::default(),
-            free_second_vp_ratio: 0.1,
+            free_second_vp_ratio: 0.2,
         }
     }
 }
