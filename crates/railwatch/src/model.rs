@@ -239,7 +239,6 @@ impl Model {
         Ok(())
     }
 
-    /// The detector of the given kind, or an error naming the file when the model lacks it.
     /// Whether `kind`'s detector has a second stage (so that every candidate it
     /// scored can be had on the stage's scale at no extra cost, see
     /// [`Model::candidate_detector`]).
@@ -266,6 +265,7 @@ impl Model {
         Some(d.with_threshold(f32::MIN))
     }
 
+    /// The detector of the given kind, or an error naming the file when the model lacks it.
     pub fn detector(&self, kind: DetectorKind, path: &Path) -> Result<&dyn Detector, ModelError> {
         let d: Option<&dyn Detector> = match kind {
             DetectorKind::Cascade => self.cascade.as_ref().map(|d| d as &dyn Detector),
