@@ -406,7 +406,8 @@ fn tune_missing_evidence(
 const RECOVER_OFFSETS: [f32; 8] = [0.0, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0];
 
 /// Post F1 (strict, IoU 0.5) plus missing-post F1 of the spacing stage on the
-/// training images with the detector's reserve checked at `recover_score`.
+/// training images, the detector's reserve checked at the recover score that
+/// `spacing` holds for it.
 fn recover_objective(
     ds: &Dataset,
     images: &[LabelledImage],
