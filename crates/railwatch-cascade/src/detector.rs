@@ -16,7 +16,7 @@
 
 use image::RgbImage;
 use railwatch_core::{Detection, DetectorKind};
-use railwatch_detect::hog::{HogGrid, HogParams};
+use railwatch_detect::hog::HogParams;
 use railwatch_detect::nms::{nms, NmsConfig};
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
 use railwatch_detect::regress::BoxRegressor;
@@ -109,23 +109,15 @@ fn full2(nodes: &[Node], offset: impl Fn(u32) -> Option<u32>) -> Option<Option<F
 }
 
 impl LevelCascade {
-    /// `cascade` over the windows of `window` in `grid`; `None` when the
-    /// window does not fit the grid or a feature is past its descriptor.
-    pub(crate) fn new(cascade: &Cascade, window: &WindowShape, grid: &HogGrid) -> Option<Self> {
-        let p = grid.params();
-        let (bw, bh, block_len) = (window.blocks_w(p), window.blocks_h(p), p.block_len());
-        let blocks_x = grid.blocks_x();
-        if blocks_x < bw || grid.blocks_y() < bh {
+    /// `cascade` over the windows whose descriptor offsets are `table`;
+    /// `None` when the window does not fit the grid (an empty table) or a
+    /// feature is past its descriptor.
+    pub(crate) fn new(cascade: &Cascade, table: &OffsetTable) -> Option<Self> {
+        if table.is_empty() {
             return None;
         }
-        // Descriptor index -> offset from the window's first block, as in
-        // `OffsetTable`.
-        let (row_len, stride) = (bw * block_len, blocks_x * block_len);
-        let offset = |f: u32| {
-            let f = f as usize;
-            let o = (f / row_len) * stride + f % row_len;
-            (f < bh * row_len && o <= u32::MAX as usize).then_some(o as u32)
-        };
+        let (block_len, blocks_x) = table.block_layout();
+        let offset = |f: u32| table.offset(f);
         let mut nodes = Vec::new();
         let mut trees = Vec::new();
         let mut stages = Vec::with_capacity(cascade.stages.len());
@@ -379,7 +371,7 @@ impl CascadeDetector {
         if table.len() != self.cascade.n_features as usize {
             return Vec::new();
         }
-        let Some(flat) = LevelCascade::new(&self.cascade, &self.window, grid) else {
+        let Some(flat) = LevelCascade::new(&self.cascade, &table) else {
             return Vec::new();
         };
         let (nx, ny) = self.window.positions(grid);
@@ -587,7 +579,7 @@ mod tests {
             stages,
         };
         let table = OffsetTable::new(&w, &g);
-        let flat = LevelCascade::new(&cascade, &w, &g).unwrap();
+        let flat = LevelCascade::new(&cascade, &table).unwrap();
         let (nx, ny) = w.positions(&g);
         let mut depth = vec![0usize; cascade.len() + 1];
         for cy in 0..ny {
@@ -602,7 +594,7 @@ mod tests {
         // The test must see windows stop at several depths.
         assert!(depth.iter().filter(|&&c| c > 0).count() >= 3, "{depth:?}");
         let tiny = HogGrid::compute(&RgbImage::new(12, 12), &p);
-        assert!(LevelCascade::new(&cascade, &w, &tiny).is_none());
+        assert!(LevelCascade::new(&cascade, &OffsetTable::new(&w, &tiny)).is_none());
     }
 
     #[test]

@@ -57,6 +57,17 @@ impl OffsetTable {
         self.offsets.is_empty()
     }
 
+    /// Offset of descriptor index `f` from a window's base, `None` past the descriptor.
+    #[inline]
+    pub fn offset(&self, f: u32) -> Option<u32> {
+        self.offsets.get(f as usize).copied()
+    }
+
+    /// Values per block and blocks per grid row of the grid the table was made for.
+    pub fn block_layout(&self) -> (usize, usize) {
+        (self.block_len, self.blocks_x)
+    }
+
     /// The window whose top-left block is `(bx, by)` of `grid` (the grid this
     /// table was made for; `(bx, by)` within [`WindowShape::positions`]).
     #[inline]

@@ -15,7 +15,7 @@ use railwatch_core::{FloorLine, Point, VanishingPoint};
 use serde::{Deserialize, Serialize};
 
 use crate::refine::{refine_line, RefineParams};
-use crate::segments::Segment;
+use crate::segments::{cross, Segment};
 
 /// Parameters of floor-line merging and selection.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -456,9 +456,16 @@ const FREE_VP_PAIR_POOL: usize = 32;
 /// floor candidates of a second facade.
 const FREE_VP_MAX_STEEP_DEG: f64 = 75.0;
 
+/// Tolerance on the sine of the angle between a segment of length `len` and a
+/// ray through its midpoint: its endpoints within `px` of the ray, between 0.5
+/// and 3 degrees.
+fn ray_tolerance(len: f64, px: f64) -> f64 {
+    (px / (0.5 * len)).clamp(0.5f64.to_radians().sin(), 3f64.to_radians().sin())
+}
+
 /// Sine of the angle between a segment and the ray from its midpoint to `h`,
-/// and that angle's tolerance for this segment (its endpoints within ~1.5 px
-/// at 1080p of the ray, between 0.5 and 3 degrees).
+/// and that angle's tolerance for this segment ([`ray_tolerance`], with `px`
+/// about 1.5 px at 1080p).
 fn ray_residual(s: &Segment, h: [f64; 3], px: f64) -> (f64, f64) {
     let (dx, dy) = ((s.q.x - s.p.x) as f64, (s.q.y - s.p.y) as f64);
     let len = dx.hypot(dy).max(1e-9);
@@ -470,8 +477,7 @@ fn ray_residual(s: &Segment, h: [f64; 3], px: f64) -> (f64, f64) {
     };
     let el = ex.hypot(ey).max(1e-9);
     let r = (dx * ey - dy * ex).abs() / (len * el);
-    let tol = (px / (0.5 * len)).clamp(0.5f64.to_radians().sin(), 3f64.to_radians().sin());
-    (r, tol)
+    (r, ray_tolerance(len, px))
 }
 
 /// The vanishing point of a second facade, from the segments that the vertical
@@ -508,13 +514,6 @@ fn second_facade(
     let mut longest = pool.clone();
     longest.sort_by(|&a, &b| segments[b].length().total_cmp(&segments[a].length()));
     longest.truncate(FREE_VP_PAIR_POOL);
-    let line = |s: &Segment| -> [f64; 3] {
-        let (p, q) = (
-            [s.p.x as f64, s.p.y as f64, 1.0],
-            [s.q.x as f64, s.q.y as f64, 1.0],
-        );
-        cross3(p, q)
-    };
     // Per pool segment: midpoint, unit direction, length, squared tolerance.
     let pre: Vec<([f64; 2], [f64; 2], f64, f64)> = pool
         .iter()
@@ -523,7 +522,7 @@ fn second_facade(
             let (dx, dy) = ((s.q.x - s.p.x) as f64, (s.q.y - s.p.y) as f64);
             let len = dx.hypot(dy).max(1e-9);
             let m = s.midpoint();
-            let tol = (px / (0.5 * len)).clamp(0.5f64.to_radians().sin(), 3f64.to_radians().sin());
+            let tol = ray_tolerance(len, px);
             (
                 [m.x as f64, m.y as f64],
                 [dx / len, dy / len],
@@ -559,7 +558,7 @@ fn second_facade(
     let mut hyps: Vec<(f64, [f64; 3])> = Vec::new();
     for (a, &i) in longest.iter().enumerate() {
         for &j in &longest[a + 1..] {
-            let h = cross3(line(&segments[i]), line(&segments[j]));
+            let h = cross(segments[i].line(), segments[j].line());
             let n = (h[0] * h[0] + h[1] * h[1] + h[2] * h[2]).sqrt();
             if n < 1e-12 || !n.is_finite() {
                 continue;
@@ -588,7 +587,7 @@ fn second_facade(
             let s = &segments[i];
             let p = [(s.p.x as f64 - cx) / long, (s.p.y as f64 - cy) / long, 1.0];
             let q = [(s.q.x as f64 - cx) / long, (s.q.y as f64 - cy) / long, 1.0];
-            let l = cross3(p, q);
+            let l = cross(p, q);
             let n = l[0].hypot(l[1]);
             if n < 1e-12 {
                 continue;
@@ -618,14 +617,6 @@ fn second_facade(
         support,
         members,
     })
-}
-
-fn cross3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
 }
 
 /// How far above `line` (pixels, at most `range`) the strongest dark-to-bright
