@@ -314,10 +314,17 @@ pub fn train_cascade(
             .par_iter()
             .map(|li| {
                 let pyr = FeaturePyramid::build(&li.image, &det.hog, &det.pyramid);
-                det.detect_at(&pyr, min_score)
+                det.raw_windows(&pyr, min_score)
             })
             .collect();
-        let (r, rep) = train_rescorer(images, &cands, min_score, &cfg.rescore, cfg.calibration_iou);
+        let (r, rep) = train_rescorer(
+            images,
+            &cands,
+            &det.nms,
+            min_score,
+            &cfg.rescore,
+            cfg.calibration_iou,
+        );
         progress.finish();
         progress.message(&rep.summary("cascade"));
         det.rescorer = r;

@@ -131,24 +131,33 @@ fn candidates() -> Vec<railwatch_core::Detection> {
 }
 
 /// The second stage on those candidates: feature vectors (summed-area tables
-/// of the frame, bar, rail and row features) and 150 depth-4 trees, the
-/// default size.
+/// of the frame, bar, rail and row features, and the support features with
+/// the candidates standing in for the windows before NMS) and 150 depth-4
+/// trees, the default size.
 #[divan::bench]
 fn second_stage_1080p(bencher: divan::Bencher) {
     use railwatch_detect::gbt::{Gbt, GbtConfig};
-    use railwatch_detect::rescore::{candidate_features, Rescorer};
+    use railwatch_detect::rescore::{features_of, FeatureSet, Rescorer};
     let img = frame(1920, 1080);
     let cands = candidates();
-    let rows = candidate_features(&img, &cands);
+    let rows = features_of(FeatureSet::Support, &img, &cands, &cands);
     let labels: Vec<bool> = (0..rows.len()).map(|i| i % 3 == 0).collect();
     let cfg = GbtConfig::default();
     let r = Rescorer {
         candidate_threshold: -1.0,
         threshold: 0.0,
         config: cfg,
+        features: FeatureSet::Support,
+        before_nms: false,
         model: Gbt::fit(&rows, &labels, &cfg),
     };
-    bencher.bench(|| r.apply(divan::black_box(&img), divan::black_box(&cands)));
+    bencher.bench(|| {
+        r.apply(
+            divan::black_box(&img),
+            divan::black_box(&cands),
+            divan::black_box(&cands),
+        )
+    });
 }
 
 /// The summed-area tables alone (the part of the second stage that grows with the frame).

@@ -9,8 +9,11 @@
 //! cargo run --release -p railwatch-detect --example rescore_eval -- \
 //!     MODEL TRAIN.json TEST.json [MARGIN=0.5] [CACHE_DIR=rescore-cache] [TREES=150] [DEPTH=4]
 //! ```
-//! Candidates are cached in CACHE_DIR (delete it after changing the model); a
-//! cache made with a larger margin serves smaller margins.
+//! The windows before non-maximum suppression are cached in CACHE_DIR
+//! (delete it after changing the model); a cache made with a larger margin
+//! serves smaller margins. `FEATURES=base` trains on the base features only
+//! (default: the configuration's, base + support); `BEFORE_NMS=1` rescores
+//! every window before NMS.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -19,12 +22,16 @@ use railwatch_core::{Dataset, Detection, LabelledImage};
 use railwatch_data::eval::{best_threshold, evaluate, EvalMetrics, ImageEval};
 use railwatch_data::{coco, LoadOptions};
 use railwatch_detect::gbt::{GbtConfig, LEAF};
-use railwatch_detect::rescore::{train_rescorer, RescoreConfig, FEATURE_NAMES};
-use railwatch_detect::{Detector, SvmDetector};
+use railwatch_detect::nms::nms;
+use railwatch_detect::rescore::{train_rescorer, FeatureSet, RescoreConfig};
+use railwatch_detect::{Detector, FeaturePyramid, SvmDetector};
 use rayon::prelude::*;
 
 struct Split {
     images: Vec<LabelledImage>,
+    /// Windows before NMS.
+    windows: Vec<Vec<Detection>>,
+    /// Their NMS output.
     cands: Vec<Vec<Detection>>,
 }
 
@@ -45,6 +52,11 @@ fn main() {
             depth: a.get(6).and_then(|v| v.parse().ok()).unwrap_or(4),
             ..GbtConfig::default()
         },
+        features: match std::env::var("FEATURES").as_deref() {
+            Ok("base") => FeatureSet::Base,
+            _ => RescoreConfig::default().features,
+        },
+        before_nms: std::env::var("BEFORE_NMS").is_ok_and(|v| v == "1"),
         ..RescoreConfig::default()
     };
     let text = std::fs::read_to_string(&a[0]).expect("model file");
@@ -58,20 +70,23 @@ fn main() {
     let test = split(Path::new(&a[2]), det.as_ref(), &cache.join("test.json"));
 
     let t = Instant::now();
-    let (r, rep) = train_rescorer(&train.images, &train.cands, low, &cfg, 0.5);
+    let (r, rep) = train_rescorer(&train.images, &train.windows, &svm.nms, low, &cfg, 0.5);
     eprintln!("{rep:?} in {:.1} s", t.elapsed().as_secs_f64());
     let Some(r) = r else {
         eprintln!("the second stage did not beat the SVM's scores");
         return;
     };
-    let evals = |score: &(dyn Fn(&LabelledImage, &[Detection]) -> Vec<Detection> + Sync)| -> Vec<ImageEval> {
+    type Score<'a> =
+        &'a (dyn Fn(&LabelledImage, &[Detection], &[Detection]) -> Vec<Detection> + Sync);
+    let evals = |score: Score| -> Vec<ImageEval> {
         test.images
             .par_iter()
             .zip(&test.cands)
-            .map(|(li, c)| ImageEval {
+            .zip(&test.windows)
+            .map(|((li, c), w)| ImageEval {
                 gt: li.posts.clone(),
                 ignored: li.ignored.clone(),
-                dets: score(li, c).iter().map(|d| (d.bbox, d.score)).collect(),
+                dets: score(li, c, w).iter().map(|d| (d.bbox, d.score)).collect(),
             })
             .collect()
     };
@@ -85,8 +100,14 @@ fn main() {
             .collect();
         evaluate(&kept, 0.5)
     };
-    let first = evals(&|_, c| c.to_vec());
-    let second = evals(&|li, c| r.rescore(&li.image, c));
+    let first = evals(&|_, c, _| c.to_vec());
+    let second = evals(&|li, c, w| {
+        if r.before_nms {
+            nms(r.rescore(&li.image, w, w), &svm.nms)
+        } else {
+            r.rescore(&li.image, c, w)
+        }
+    });
     println!("| test, strict IoU 0.5 | P | R | F1 | AP |");
     println!("| --- | ---: | ---: | ---: | ---: |");
     let row = |name: &str, m: &EvalMetrics| {
@@ -105,13 +126,14 @@ fn main() {
         "rescored, best threshold on test",
         &best_threshold(&second, 0.5).1,
     );
-    let mut uses = vec![0usize; FEATURE_NAMES.len()];
+    let names = r.features.names();
+    let mut uses = vec![0usize; names.len()];
     for t in &r.model.trees {
         for nd in t.nodes.iter().filter(|n| n.feature != LEAF) {
             uses[nd.feature as usize] += 1;
         }
     }
-    let mut ranked: Vec<(usize, &str)> = uses.iter().copied().zip(FEATURE_NAMES).collect();
+    let mut ranked: Vec<(usize, &str)> = uses.iter().copied().zip(names).collect();
     ranked.sort_by_key(|&(n, _)| std::cmp::Reverse(n));
     eprintln!("splits per feature: {ranked:?}");
 }
@@ -133,7 +155,11 @@ fn split(path: &Path, det: &dyn Detector, cache: &Path) -> Split {
                 .par_iter()
                 .map(|r| {
                     let img = image::open(ds.image_path(r)).expect("image").to_rgb8();
-                    det.detect(&img)
+                    let mut w = Vec::new();
+                    FeaturePyramid::for_each_level(&img, det.hog(), det.pyramid_config(), |l| {
+                        w.extend(det.level_detections(&l))
+                    });
+                    w
                 })
                 .collect();
             eprintln!(
@@ -147,9 +173,13 @@ fn split(path: &Path, det: &dyn Detector, cache: &Path) -> Split {
     };
     // A cache made with a larger margin serves smaller ones too.
     let low = det.threshold();
-    let cands: Vec<Vec<Detection>> = cands
+    let windows: Vec<Vec<Detection>> = cands
         .into_iter()
         .map(|c| c.into_iter().filter(|d| d.score >= low).collect())
+        .collect();
+    let cands = windows
+        .iter()
+        .map(|w| nms(w.clone(), det.nms_config()))
         .collect();
     let images = ds
         .images
@@ -164,5 +194,9 @@ fn split(path: &Path, det: &dyn Detector, cache: &Path) -> Split {
             }
         })
         .collect();
-    Split { images, cands }
+    Split {
+        images,
+        windows,
+        cands,
+    }
 }

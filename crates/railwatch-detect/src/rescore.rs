@@ -15,9 +15,19 @@
 //! - the other candidates: posts stand in rows of similar height, so the
 //!   best-scoring neighbours left and right in its row, how many there are,
 //!   and how many candidates are stacked in its column;
+//! - with [`FeatureSet::Support`], the windows non-maximum suppression merged
+//!   into it: a post answers on several pyramid levels and positions close
+//!   together, a chance pattern on one ([`support_features`]);
 //!
 //! and [`Rescorer`] scores these vectors with gradient-boosted trees
 //! ([`crate::gbt`]) trained on the candidates of the training images.
+//!
+//! By default every window is rescored *before* non-maximum suppression
+//! ([`RescoreConfig::before_nms`]): NMS by the first stage's scores keeps a
+//! post's strongest window, often a little off its axis (the SVM's windows
+//! 0.5 below its threshold match 74 % of the test posts at IoU 0.5 before
+//! NMS, 66 % after it); NMS by the rescored scores keeps the window the
+//! trees find best placed.
 //!
 //! It does not find posts the first stage missed, and it does not move boxes.
 
@@ -70,6 +80,56 @@ pub const FEATURE_NAMES: [&str; N_FEATURES] = [
     "score_below_best",
     "score_rank",
 ];
+
+/// Length of the vectors [`support_features`] returns.
+pub const N_SUPPORT: usize = 6;
+
+/// Names of the support features, in order.
+pub const SUPPORT_FEATURE_NAMES: [&str; N_SUPPORT] = [
+    "support_count",
+    "support_mass",
+    "support_levels",
+    "support_dx",
+    "support_dbottom",
+    "support_rivals",
+];
+
+/// Which features the second stage scores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FeatureSet {
+    /// The [`N_FEATURES`] features of [`FEATURE_NAMES`] (what model files
+    /// written before the support features load as).
+    #[default]
+    Base,
+    /// [`FeatureSet::Base`] followed by the [`N_SUPPORT`] features of
+    /// [`SUPPORT_FEATURE_NAMES`].
+    Support,
+}
+
+impl FeatureSet {
+    /// Length of this set's vectors.
+    pub fn len(self) -> usize {
+        match self {
+            FeatureSet::Base => N_FEATURES,
+            FeatureSet::Support => N_FEATURES + N_SUPPORT,
+        }
+    }
+
+    /// Never true (for clippy's `len_without_is_empty`).
+    pub fn is_empty(self) -> bool {
+        false
+    }
+
+    /// The feature names of this set, in order.
+    pub fn names(self) -> Vec<&'static str> {
+        let mut v = FEATURE_NAMES.to_vec();
+        if self == FeatureSet::Support {
+            v.extend_from_slice(&SUPPORT_FEATURE_NAMES);
+        }
+        v
+    }
+}
 
 /// Summed-area tables of the three colour channels of an image,
 /// interleaved (one `[u32; 3]` per pixel corner).
@@ -346,6 +406,94 @@ pub fn candidate_features(img: &RgbImage, dets: &[Detection]) -> Vec<Vec<f32>> {
         .collect()
 }
 
+/// The [`N_SUPPORT`] support features of each of `dets` (see
+/// [`SUPPORT_FEATURE_NAMES`]) from `windows`, the candidates of all pyramid
+/// levels before non-maximum suppression (`dets` is their NMS output):
+/// - how many windows overlap it at IoU 0.5 or more (log);
+/// - their log-summed score relative to its own, over windows at IoU 0.3 or more;
+/// - on how many distinct pyramid scales those windows were found (log;
+///   heights quantised to an eighth of an octave);
+/// - the score-weighted spread of their centres across, and of their
+///   bottoms, in box heights;
+/// - how many windows nearby (centre within a box height) overlap it only a
+///   little (IoU below 0.3): competing explanations of the same spot (log).
+///
+/// With no windows (candidates that were not kept before NMS) every
+/// feature is 0.
+pub fn support_features(dets: &[Detection], windows: &[Detection]) -> Vec<[f32; N_SUPPORT]> {
+    let cx = |b: &BBox| b.x + b.w / 2.0;
+    let mut order: Vec<&Detection> = windows.iter().collect();
+    order.sort_by(|a, b| cx(&a.bbox).total_cmp(&cx(&b.bbox)));
+    let xs: Vec<f32> = order.iter().map(|w| cx(&w.bbox)).collect();
+    let q = 8.0 / std::f32::consts::LN_2;
+    dets.iter()
+        .map(|d| {
+            let b = d.bbox;
+            let h = b.h.max(1.0);
+            let c0 = cx(&b);
+            let lo = xs.partition_point(|&x| x < c0 - 2.0 * h);
+            let hi = xs.partition_point(|&x| x <= c0 + 2.0 * h);
+            let (mut count, mut mass, mut rivals) = (0f32, 0f32, 0f32);
+            let (mut sx, mut sxx, mut sb, mut sbb) = (0f32, 0f32, 0f32, 0f32);
+            let mut scales: Vec<i32> = Vec::new();
+            for w in &order[lo..hi] {
+                let o = w.bbox;
+                let iou = b.iou(&o);
+                if iou >= 0.5 {
+                    count += 1.0;
+                }
+                if iou >= 0.3 {
+                    let wt = (w.score - d.score).clamp(-20.0, 20.0).exp();
+                    mass += wt;
+                    let (dx, db) = ((cx(&o) - c0) / h, (o.y2() - b.y2()) / h);
+                    sx += wt * dx;
+                    sxx += wt * dx * dx;
+                    sb += wt * db;
+                    sbb += wt * db * db;
+                    let k = (o.h.max(1.0).ln() * q).floor() as i32;
+                    if !scales.contains(&k) {
+                        scales.push(k);
+                    }
+                } else if (cx(&o) - c0).abs() < h && (o.center().y - b.center().y).abs() < h {
+                    rivals += 1.0;
+                }
+            }
+            let spread = |s: f32, ss: f32| {
+                if mass > 0.0 {
+                    (ss / mass - (s / mass).powi(2)).max(0.0).sqrt()
+                } else {
+                    0.0
+                }
+            };
+            [
+                count.ln_1p(),
+                if mass > 0.0 { mass.ln() } else { 0.0 },
+                (scales.len() as f32).ln_1p(),
+                spread(sx, sxx),
+                spread(sb, sbb),
+                rivals.ln_1p(),
+            ]
+        })
+        .collect()
+}
+
+/// The feature vectors of `set` for `dets`: [`candidate_features`], then
+/// with [`FeatureSet::Support`] the [`support_features`] from `windows`.
+pub fn features_of(
+    set: FeatureSet,
+    img: &RgbImage,
+    dets: &[Detection],
+    windows: &[Detection],
+) -> Vec<Vec<f32>> {
+    let mut f = candidate_features(img, dets);
+    if set == FeatureSet::Support {
+        for (row, s) in f.iter_mut().zip(support_features(dets, windows)) {
+            row.extend_from_slice(&s);
+        }
+    }
+    f
+}
+
 /// The trained second stage: candidates the detector finds at `candidate_threshold`
 /// are rescored by `model`; those scoring at least `threshold` are kept.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -356,30 +504,49 @@ pub struct Rescorer {
     pub threshold: f32,
     /// Training settings, kept for the record.
     pub config: GbtConfig,
+    /// The features `model` scores (older model files: [`FeatureSet::Base`]).
+    #[serde(default)]
+    pub features: FeatureSet,
+    /// Whether the windows are rescored before non-maximum suppression (see
+    /// [`RescoreConfig::before_nms`]; older model files: after).
+    #[serde(default)]
+    pub before_nms: bool,
     pub model: Gbt,
 }
 
 impl Rescorer {
     /// True when the model scores vectors of this module's length.
     pub fn is_valid(&self) -> bool {
-        self.model.is_valid_for(N_FEATURES)
+        self.model.is_valid_for(self.features.len())
             && self.threshold.is_finite()
             && self.candidate_threshold.is_finite()
     }
 
     /// The detections among `dets` whose rescored log-odds reach the
-    /// threshold, with those scores, best first.
-    pub fn apply(&self, img: &RgbImage, dets: &[Detection]) -> Vec<Detection> {
-        let mut out = self.rescore(img, dets);
+    /// threshold, with those scores, best first. `windows` are the
+    /// candidates `dets` were kept from by non-maximum suppression (see
+    /// [`support_features`]; unused by [`FeatureSet::Base`]).
+    pub fn apply(
+        &self,
+        img: &RgbImage,
+        dets: &[Detection],
+        windows: &[Detection],
+    ) -> Vec<Detection> {
+        let mut out = self.rescore(img, dets, windows);
         out.retain(|d| d.score >= self.threshold);
         out.sort_by(|a, b| b.score.total_cmp(&a.score));
         out
     }
 
     /// `dets` with their scores replaced by the rescored log-odds, all of them
-    /// (the caller applies the threshold).
-    pub fn rescore(&self, img: &RgbImage, dets: &[Detection]) -> Vec<Detection> {
-        let feats = candidate_features(img, dets);
+    /// (the caller applies the threshold); `windows` as for [`Self::apply`].
+    pub fn rescore(
+        &self,
+        img: &RgbImage,
+        dets: &[Detection],
+        windows: &[Detection],
+    ) -> Vec<Detection> {
+        let feats = features_of(self.features, img, dets, windows);
         dets.iter()
             .zip(&feats)
             .map(|(d, f)| {
@@ -423,6 +590,12 @@ pub struct RescoreConfig {
     pub folds: usize,
     /// The boosted trees.
     pub gbt: GbtConfig,
+    /// The features the trees score.
+    pub features: FeatureSet,
+    /// Rescore every window before non-maximum suppression, which then
+    /// keeps the best-rescored window of each post, instead of rescoring
+    /// the survivors of NMS by the first stage's scores.
+    pub before_nms: bool,
 }
 
 impl Default for RescoreConfig {
@@ -437,6 +610,15 @@ impl Default for RescoreConfig {
             margin: 0.5,
             folds: 3,
             gbt: GbtConfig::default(),
+            // Measured (examples/rescore_eval.rs, the same SVM and data as
+            // `margin`), strict F1 on 10 default-style / 10 hard-style test
+            // scenes at the cross-validated threshold: base features after
+            // NMS 0.576 / 0.446; with the support features 0.593 / 0.447;
+            // both and before NMS 0.603 / 0.455 (base features alone before
+            // NMS: 0.564: the trees need the support to tell a post's
+            // duplicates apart).
+            features: FeatureSet::Support,
+            before_nms: true,
         }
     }
 }
@@ -484,10 +666,19 @@ pub fn finish(
     cands: Vec<Detection>,
     nms_cfg: &NmsConfig,
 ) -> Vec<Detection> {
-    let kept = nms(cands, nms_cfg);
     match second {
-        Some(r) => r.apply(img, &kept),
-        None => kept,
+        Some(r) if r.before_nms => {
+            let rescored = r.rescore(img, &cands, &cands);
+            let mut kept = nms(rescored, nms_cfg);
+            kept.retain(|d| d.score >= r.threshold);
+            kept
+        }
+        Some(r) if r.features == FeatureSet::Support => {
+            let kept = nms(cands.clone(), nms_cfg);
+            r.apply(img, &kept, &cands)
+        }
+        Some(r) => r.apply(img, &nms(cands, nms_cfg), &[]),
+        None => nms(cands, nms_cfg),
     }
 }
 
@@ -495,8 +686,14 @@ pub fn finish(
 /// the candidate overlaps a counted post at IoU >= `iou`, `None` for a
 /// candidate on a don't-care box and nowhere near a counted one (left out of
 /// training, still scored in cross-validation).
-fn labelled(li: &LabelledImage, cands: &[Detection], iou: f32) -> Labelled {
-    let feats = candidate_features(&li.image, cands);
+fn labelled(
+    li: &LabelledImage,
+    cands: &[Detection],
+    windows: &[Detection],
+    set: FeatureSet,
+    iou: f32,
+) -> Labelled {
+    let feats = features_of(set, &li.image, cands, windows);
     let labels = cands
         .iter()
         .map(|c| {
@@ -516,21 +713,25 @@ type Labelled = (Vec<Vec<f32>>, Vec<Option<bool>>);
 
 /// Trains the second stage on first-stage candidates of the training images.
 ///
-/// `candidates[i]` are the first-stage detections of `images[i]` (after
-/// NMS), see [`CandidateSource`]; those scoring at least
-/// `candidate_threshold` are kept. The threshold on the rescored log-odds is
+/// `windows[i]` are the first-stage windows of `images[i]` before
+/// non-maximum suppression (see [`CandidateSource`]; detections after NMS
+/// serve too, as NMS of its own output changes nothing, but then the
+/// support features see no merged windows). Those scoring at least
+/// `candidate_threshold` are kept, and `nms_cfg` makes the candidates of
+/// them, as [`finish`] does when detecting. The threshold on the rescored log-odds is
 /// chosen by k-fold cross-validation over the images (strict F1 at `iou`);
 /// the second stage is returned only when that F1 beats the first stage's
 /// own scores on the same candidates (at their best threshold).
 /// Deterministic.
 pub fn train_rescorer(
     images: &[LabelledImage],
-    candidates: &[Vec<Detection>],
+    windows: &[Vec<Detection>],
+    nms_cfg: &NmsConfig,
     candidate_threshold: f32,
     cfg: &RescoreConfig,
     iou: f32,
 ) -> (Option<Rescorer>, RescoreReport) {
-    let cands: Vec<Vec<Detection>> = candidates
+    let windows: Vec<Vec<Detection>> = windows
         .iter()
         .map(|c| {
             c.iter()
@@ -539,10 +740,14 @@ pub fn train_rescorer(
                 .collect()
         })
         .collect();
+    let after_nms: Vec<Vec<Detection>> = windows.iter().map(|w| nms(w.clone(), nms_cfg)).collect();
+    // The candidates the trees score: every window, or NMS's survivors.
+    let cands = if cfg.before_nms { &windows } else { &after_nms };
     let per_image: Vec<Labelled> = images
         .par_iter()
-        .zip(&cands)
-        .map(|(li, c)| labelled(li, c, iou))
+        .zip(cands)
+        .zip(&windows)
+        .map(|((li, c), w)| labelled(li, c, w, cfg.features, iou))
         .collect();
     let rows_of = |keep: &dyn Fn(usize) -> bool| {
         let mut rows = Vec::new();
@@ -586,18 +791,26 @@ pub fn train_rescorer(
     }
     let evals: Vec<ImageEval> = images
         .iter()
-        .zip(&cands)
+        .zip(cands)
         .zip(&scored)
-        .map(|((li, c), s)| ImageEval {
-            gt: li.posts.clone(),
-            ignored: li.ignored.clone(),
-            dets: c.iter().zip(s).map(|(d, &s)| (d.bbox, s)).collect(),
+        .map(|((li, c), s)| {
+            let rescored = c.iter().zip(s).map(|(d, &s)| Detection { score: s, ..*d });
+            let kept: Vec<Detection> = if cfg.before_nms {
+                nms(rescored.collect(), nms_cfg)
+            } else {
+                rescored.collect()
+            };
+            ImageEval {
+                gt: li.posts.clone(),
+                ignored: li.ignored.clone(),
+                dets: kept.iter().map(|d| (d.bbox, d.score)).collect(),
+            }
         })
         .collect();
     let (threshold, m) = best_threshold(&evals, iou);
     let first: Vec<ImageEval> = evals
         .iter()
-        .zip(&cands)
+        .zip(&after_nms)
         .map(|(e, c)| ImageEval {
             dets: c.iter().map(|d| (d.bbox, d.score)).collect(),
             ..e.clone()
@@ -618,6 +831,8 @@ pub fn train_rescorer(
             candidate_threshold,
             threshold,
             config: cfg.gbt,
+            features: cfg.features,
+            before_nms: cfg.before_nms,
             model,
         }),
         report,
@@ -736,14 +951,14 @@ mod tests {
             ..RescoreConfig::default()
         };
         // The first stage alone: every candidate kept, precision 0.5.
-        let (r, rep) = train_rescorer(&images, &cands, 0.0, &cfg, 0.5);
+        let (r, rep) = train_rescorer(&images, &cands, &NmsConfig::default(), 0.0, &cfg, 0.5);
         assert!((rep.first_stage_f1 - 2.0 / 3.0).abs() < 1e-9);
         assert_eq!(rep.candidates, 96);
         assert_eq!(rep.positive_candidates, 48);
         assert!(rep.used && rep.cv_f1 > 0.95, "{rep:?}");
         let r = r.unwrap();
         assert!(r.is_valid());
-        let out = r.rescore(&images[0].image, &cands[0]);
+        let out = r.rescore(&images[0].image, &cands[0], &cands[0]);
         let kept: Vec<_> = out.iter().filter(|d| d.score >= r.threshold).collect();
         assert_eq!(kept.len(), 8);
         assert!(kept.iter().all(|d| d.bbox.y == 60.0));
@@ -758,12 +973,145 @@ mod tests {
                 d.score = if d.bbox.y == 60.0 { 0.9 } else { 0.1 };
             }
         }
-        let (r, rep) = train_rescorer(&images, &cands, 0.0, &RescoreConfig::default(), 0.5);
+        let (r, rep) = train_rescorer(
+            &images,
+            &cands,
+            &NmsConfig::default(),
+            0.0,
+            &RescoreConfig::default(),
+            0.5,
+        );
         assert_eq!(rep.first_stage_f1, 1.0);
         assert!(r.is_none() && !rep.used, "{rep:?}");
         // Candidates below the candidate threshold are not used at all.
-        let (r, rep) = train_rescorer(&images, &cands, 0.95, &RescoreConfig::default(), 0.5);
+        let (r, rep) = train_rescorer(
+            &images,
+            &cands,
+            &NmsConfig::default(),
+            0.95,
+            &RescoreConfig::default(),
+            0.5,
+        );
         assert!(r.is_none() && rep.candidates == 0);
+    }
+
+    #[test]
+    fn windows_merged_into_a_detection_are_its_support() {
+        let b = BBox::new(100.0, 50.0, 5.0, 40.0);
+        let lone = BBox::new(300.0, 50.0, 5.0, 40.0);
+        let det = |b: BBox, s: f32| Detection::new(b, s, DetectorKind::Svm);
+        let mut windows = vec![det(b, 1.0), det(lone, 1.0)];
+        for k in 1..=4 {
+            let d = k as f32 * 0.3;
+            windows.push(det(
+                BBox::new(100.0 + d, 50.0 - d, 5.0, 40.0 + 2.0 * d),
+                0.5,
+            ));
+        }
+        let f = support_features(&[det(b, 1.0), det(lone, 1.0)], &windows);
+        let idx = |name: &str| {
+            SUPPORT_FEATURE_NAMES
+                .iter()
+                .position(|&n| n == name)
+                .unwrap()
+        };
+        let (post, chance) = (&f[0], &f[1]);
+        assert!((post[idx("support_count")] - 5f32.ln_1p()).abs() < 1e-5);
+        assert!((chance[idx("support_count")] - 2f32.ln()).abs() < 1e-5);
+        assert!(post[idx("support_mass")] > chance[idx("support_mass")]);
+        assert!(post[idx("support_dbottom")] > 0.0);
+        assert_eq!(chance[idx("support_dx")], 0.0);
+        // No windows: every support feature is 0.
+        let none = support_features(&[det(b, 1.0)], &[]);
+        assert!(none[0].iter().all(|&v| v == 0.0));
+        assert_eq!(
+            features_of(
+                FeatureSet::Support,
+                &posts_image().0,
+                &[det(b, 1.0)],
+                &windows
+            )[0]
+            .len(),
+            FeatureSet::Support.len()
+        );
+    }
+
+    /// Every post found twice: by an aligned window and, scoring higher, by
+    /// one 1.5 px off its axis (IoU 0.45, too little to count, enough for
+    /// NMS to merge them), plus windows on blank wall.
+    fn offset_scenes(n: usize) -> (Vec<LabelledImage>, Vec<Vec<Detection>>) {
+        let (images, cands) = scenes(n);
+        let windows = cands
+            .into_iter()
+            .map(|c| {
+                c.into_iter()
+                    .flat_map(|d| {
+                        let off = BBox {
+                            x: d.bbox.x + 1.5,
+                            ..d.bbox
+                        };
+                        [
+                            Detection { score: 0.4, ..d },
+                            Detection {
+                                bbox: off,
+                                score: 0.6,
+                                ..d
+                            },
+                        ]
+                    })
+                    .collect()
+            })
+            .collect();
+        (images, windows)
+    }
+
+    #[test]
+    fn rescoring_before_nms_keeps_the_aligned_window_of_each_post() {
+        let (images, windows) = offset_scenes(6);
+        let nms_cfg = NmsConfig::default();
+        let cfg = |before_nms: bool| RescoreConfig {
+            gbt: GbtConfig {
+                trees: 30,
+                min_child_hessian: 0.5,
+                ..GbtConfig::default()
+            },
+            before_nms,
+            ..RescoreConfig::default()
+        };
+        // After NMS only the offset windows are left: nothing to rescore into a match.
+        let (_, after) = train_rescorer(&images, &windows, &nms_cfg, 0.0, &cfg(false), 0.5);
+        assert!(after.cv_f1 < 0.1, "{after:?}");
+        let (r, before) = train_rescorer(&images, &windows, &nms_cfg, 0.0, &cfg(true), 0.5);
+        assert!(before.used && before.cv_f1 > 0.9, "{before:?}");
+        let r = r.unwrap();
+        assert!(r.before_nms && r.is_valid());
+        let kept = finish(Some(&r), &images[0].image, windows[0].clone(), &nms_cfg);
+        let posts = &images[0].posts;
+        assert_eq!(kept.len(), posts.len());
+        assert!(kept.iter().all(|d| posts.contains(&d.bbox)), "{kept:?}");
+    }
+
+    #[test]
+    fn model_files_without_the_new_fields_load_as_base_after_nms() {
+        let r = Rescorer {
+            candidate_threshold: 0.0,
+            threshold: 0.0,
+            config: GbtConfig::default(),
+            features: FeatureSet::Support,
+            before_nms: true,
+            model: Gbt {
+                n_features: N_FEATURES,
+                base: 0.0,
+                trees: Vec::new(),
+            },
+        };
+        let mut v = serde_json::to_value(&r).unwrap();
+        let o = v.as_object_mut().unwrap();
+        o.remove("features");
+        o.remove("before_nms");
+        let old: Rescorer = serde_json::from_value(v).unwrap();
+        assert_eq!((old.features, old.before_nms), (FeatureSet::Base, false));
+        assert!(old.is_valid());
     }
 
     #[test]
@@ -772,6 +1120,8 @@ mod tests {
             candidate_threshold: 0.0,
             threshold: 0.0,
             config: GbtConfig::default(),
+            features: FeatureSet::Base,
+            before_nms: false,
             model: Gbt {
                 n_features: N_FEATURES + 1,
                 base: 0.0,

@@ -566,15 +566,20 @@ impl SvmDetector {
     /// the stored operating threshold, after NMS and without the second
     /// stage (used for threshold selection).
     pub fn detect_with_threshold(&self, pyr: &FeaturePyramid, threshold: f32) -> Vec<Detection> {
+        nms(self.windows_with_threshold(pyr, threshold), &self.nms)
+    }
+
+    /// The windows of every level scoring at least `threshold` on the SVM's
+    /// own scale, before non-maximum suppression (what the second stage's
+    /// support features are computed from).
+    pub fn windows_with_threshold(&self, pyr: &FeaturePyramid, threshold: f32) -> Vec<Detection> {
         if pyr.hog != self.hog || !self.templates_fit() {
             return Vec::new();
         }
-        let cands: Vec<Detection> = pyr
-            .levels
+        pyr.levels
             .iter()
             .flat_map(|l| self.level_candidates(l, threshold))
-            .collect();
-        nms(cands, &self.nms)
+            .collect()
     }
 }
 
@@ -835,6 +840,8 @@ mod tests {
             candidate_threshold: -0.3,
             threshold: 0.0,
             config: GbtConfig::default(),
+            features: crate::rescore::FeatureSet::Base,
+            before_nms: false,
             model: Gbt {
                 n_features: N_FEATURES,
                 base,

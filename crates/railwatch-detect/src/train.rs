@@ -404,11 +404,11 @@ pub fn train_svm(
                 .par_iter()
                 .map(|li| {
                     let pyr = FeaturePyramid::build(&li.image, &hog, &pyramid);
-                    det.detect_with_threshold(&pyr, floor)
+                    det.windows_with_threshold(&pyr, floor)
                 })
                 .collect(),
         };
-        let (r, rep) = train_rescorer(images, &cands, floor, &cfg.rescore, cfg.iou);
+        let (r, rep) = train_rescorer(images, &cands, &det.nms, floor, &cfg.rescore, cfg.iou);
         progress.finish();
         progress.message(&rep.summary("SVM"));
         det.rescorer = r;
