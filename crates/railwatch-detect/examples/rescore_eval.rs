@@ -12,8 +12,9 @@
 //! The windows before non-maximum suppression are cached in CACHE_DIR
 //! (delete it after changing the model); a cache made with a larger margin
 //! serves smaller margins. `FEATURES=base` trains on the base features only
-//! (default: the configuration's, base + support); `BEFORE_NMS=1` rescores
-//! every window before NMS.
+//! (default: the configuration's, base + support); `BEFORE_NMS=0` rescores
+//! the survivors of NMS instead of every window (default: the configuration's,
+//! before).
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -56,7 +57,11 @@ fn main() {
             Ok("base") => FeatureSet::Base,
             _ => RescoreConfig::default().features,
         },
-        before_nms: std::env::var("BEFORE_NMS").is_ok_and(|v| v == "1"),
+        before_nms: match std::env::var("BEFORE_NMS").as_deref() {
+            Ok("0") => false,
+            Ok("1") => true,
+            _ => RescoreConfig::default().before_nms,
+        },
         ..RescoreConfig::default()
     };
     let text = std::fs::read_to_string(&a[0]).expect("model file");
