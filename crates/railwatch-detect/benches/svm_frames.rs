@@ -17,26 +17,12 @@ use std::time::Instant;
 
 use railwatch_detect::{Detector, FeaturePyramid, SvmDetector};
 
+#[path = "support/cpu_time.rs"]
+mod cpu_time;
+
 /// CPU time of the calling thread in milliseconds (Linux), 0 elsewhere.
 fn thread_cpu_ms() -> f64 {
-    #[cfg(target_os = "linux")]
-    {
-        #[repr(C)]
-        struct Timespec {
-            sec: i64,
-            nsec: i64,
-        }
-        extern "C" {
-            fn clock_gettime(clk: i32, ts: *mut Timespec) -> i32;
-        }
-        const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
-        let mut ts = Timespec { sec: 0, nsec: 0 };
-        // SAFETY: `ts` is a valid timespec the call writes into.
-        if unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut ts) } == 0 {
-            return ts.sec as f64 * 1e3 + ts.nsec as f64 * 1e-6;
-        }
-    }
-    0.0
+    cpu_time::cpu_seconds(cpu_time::Clock::Thread).map_or(0.0, |s| s * 1e3)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {

@@ -7,30 +7,12 @@ use image::{Rgb, RgbImage};
 use railwatch_detect::hog::{HogGrid, HogParams};
 use std::time::Instant;
 
+#[path = "../benches/support/cpu_time.rs"]
+mod cpu_time;
+
 /// CPU time of the whole process in seconds (Linux), `None` elsewhere.
 fn process_cpu_seconds() -> Option<f64> {
-    #[cfg(target_os = "linux")]
-    {
-        #[repr(C)]
-        struct Timespec {
-            tv_sec: i64,
-            tv_nsec: i64,
-        }
-        extern "C" {
-            fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
-        }
-        const CLOCK_PROCESS_CPUTIME_ID: i32 = 2;
-        let mut ts = Timespec {
-            tv_sec: 0,
-            tv_nsec: 0,
-        };
-        // SAFETY: `ts` is a valid, writable timespec for the call.
-        let rc = unsafe { clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
-        if rc == 0 {
-            return Some(ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9);
-        }
-    }
-    None
+    cpu_time::cpu_seconds(cpu_time::Clock::Process)
 }
 
 fn main() {
