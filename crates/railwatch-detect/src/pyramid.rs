@@ -316,7 +316,7 @@ impl Group {
 /// instead of computed, then block-normalised as usual.
 ///
 /// Each level cell gets the source cell histograms bilinearly interpolated
-/// at its centre (separable, see [`interp_weights`]), times the cell-area ratio
+/// at its centre (separable, see `interp_weights`), times the cell-area ratio
 /// and the gradient-energy correction `q^lambda` ([`LAMBDA`]; `q` = level
 /// pixel / source pixel).
 /// Level cells past the source grid use the source cells that exist. The
@@ -477,13 +477,13 @@ fn interp_weights(n: usize, r: f32, src_n: usize) -> Vec<Vec<(usize, f32)>> {
 /// The resampling filter of pyramid levels and training crops (they must match).
 pub(crate) const RESIZE_FILTER: FilterType = FilterType::Bilinear;
 
-/// Resizes `img` to `w x h` with [`RESIZE_FILTER`].
+/// Resizes `img` to `w x h` with a bilinear filter (`RESIZE_FILTER`).
 pub fn resize_rgb(img: &RgbImage, w: u32, h: u32) -> Result<RgbImage, String> {
     resize_crop_rgb(img, None, w, h)
 }
 
 /// Resizes the sub-pixel region `crop = (left, top, width, height)` of `img`
-/// (the whole image for `None`) to `w x h` with [`RESIZE_FILTER`].
+/// (the whole image for `None`) to `w x h` with a bilinear filter (`RESIZE_FILTER`).
 pub fn resize_crop_rgb(
     img: &RgbImage,
     crop: Option<(f64, f64, f64, f64)>,

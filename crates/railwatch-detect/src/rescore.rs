@@ -408,7 +408,8 @@ pub fn candidate_features(img: &RgbImage, dets: &[Detection]) -> Vec<Vec<f32>> {
 
 /// The [`N_SUPPORT`] support features of each of `dets` (see
 /// [`SUPPORT_FEATURE_NAMES`]) from `windows`, the candidates of all pyramid
-/// levels before non-maximum suppression (`dets` is their NMS output):
+/// levels before non-maximum suppression (`dets` are their NMS output, or
+/// the windows themselves when rescoring before NMS):
 /// - how many windows overlap it at IoU 0.5 or more (log);
 /// - their log-summed score relative to its own, over windows at IoU 0.3 or more;
 /// - on how many distinct pyramid scales those windows were found (log;
@@ -524,8 +525,9 @@ impl Rescorer {
 
     /// The detections among `dets` whose rescored log-odds reach the
     /// threshold, with those scores, best first. `windows` are the
-    /// candidates `dets` were kept from by non-maximum suppression (see
-    /// [`support_features`]; unused by [`FeatureSet::Base`]).
+    /// candidates before non-maximum suppression that `dets` come from (see
+    /// [`support_features`]; unused by [`FeatureSet::Base`]). This applies no
+    /// NMS: [`finish`] does, before or after it as the second stage was trained.
     pub fn apply(
         &self,
         img: &RgbImage,
@@ -657,9 +659,11 @@ impl RescoreReport {
     }
 }
 
-/// A detector's detections from the candidates of all its levels: NMS, then
-/// the second stage `second` when it has one (what [`crate::Detector::finish`]
-/// does for both detectors).
+/// A detector's detections from the candidates of all its levels (what
+/// [`crate::Detector::finish`] does for both detectors): NMS, then the
+/// second stage `second` when it has one; or, for a second stage trained
+/// [`RescoreConfig::before_nms`], the second stage on every candidate, then
+/// NMS by the rescored scores, then its threshold.
 pub fn finish(
     second: Option<&Rescorer>,
     img: &RgbImage,
