@@ -24,7 +24,7 @@ use railwatch_data::eval::{best_threshold, evaluate, EvalMetrics, ImageEval};
 use railwatch_data::{coco, LoadOptions};
 use railwatch_detect::gbt::{GbtConfig, LEAF};
 use railwatch_detect::nms::nms;
-use railwatch_detect::rescore::{train_rescorer, FeatureSet, RescoreConfig};
+use railwatch_detect::rescore::{finish, train_rescorer, FeatureSet, RescoreConfig, Rescorer};
 use railwatch_detect::{Detector, FeaturePyramid, SvmDetector};
 use rayon::prelude::*;
 
@@ -106,13 +106,13 @@ fn main() {
         evaluate(&kept, 0.5)
     };
     let first = evals(&|_, c, _| c.to_vec());
-    let second = evals(&|li, c, w| {
-        if r.before_nms {
-            nms(r.rescore(&li.image, w, w), &svm.nms)
-        } else {
-            r.rescore(&li.image, c, w)
-        }
-    });
+    // Every candidate with its rescored log-odds: the second stage as
+    // detection runs it (before or after NMS), with no threshold.
+    let all = Rescorer {
+        threshold: f32::NEG_INFINITY,
+        ..r.clone()
+    };
+    let second = evals(&|li, _, w| finish(Some(&all), &li.image, w.to_vec(), &svm.nms));
     println!("| test, strict IoU 0.5 | P | R | F1 | AP |");
     println!("| --- | ---: | ---: | ---: | ---: |");
     let row = |name: &str, m: &EvalMetrics| {

@@ -108,17 +108,12 @@ pub enum FeatureSet {
 }
 
 impl FeatureSet {
-    /// Length of this set's vectors.
-    pub fn len(self) -> usize {
+    /// Length of this set's feature vectors.
+    pub fn n_features(self) -> usize {
         match self {
             FeatureSet::Base => N_FEATURES,
             FeatureSet::Support => N_FEATURES + N_SUPPORT,
         }
-    }
-
-    /// Never true (for clippy's `len_without_is_empty`).
-    pub fn is_empty(self) -> bool {
-        false
     }
 
     /// The feature names of this set, in order.
@@ -518,7 +513,7 @@ pub struct Rescorer {
 impl Rescorer {
     /// True when the model scores vectors of this module's length.
     pub fn is_valid(&self) -> bool {
-        self.model.is_valid_for(self.features.len())
+        self.model.is_valid_for(self.features.n_features())
             && self.threshold.is_finite()
             && self.candidate_threshold.is_finite()
     }
@@ -677,11 +672,7 @@ pub fn finish(
             kept.retain(|d| d.score >= r.threshold);
             kept
         }
-        Some(r) if r.features == FeatureSet::Support => {
-            let kept = nms(cands.clone(), nms_cfg);
-            r.apply(img, &kept, &cands)
-        }
-        Some(r) => r.apply(img, &nms(cands, nms_cfg), &[]),
+        Some(r) => r.apply(img, &nms(cands.clone(), nms_cfg), &cands),
         None => nms(cands, nms_cfg),
     }
 }
@@ -1036,7 +1027,7 @@ mod tests {
                 &windows
             )[0]
             .len(),
-            FeatureSet::Support.len()
+            FeatureSet::Support.n_features()
         );
     }
 
