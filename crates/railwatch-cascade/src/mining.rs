@@ -22,7 +22,7 @@ use railwatch_core::rng::SplitMix64;
 use railwatch_core::BBox;
 use railwatch_core::LabelledImage;
 use railwatch_detect::hog::HogParams;
-use railwatch_detect::mining::is_negative_box;
+use railwatch_detect::mining::NegativeIndex;
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig};
 use railwatch_detect::window::{WindowPos, WindowShape};
 use rayon::prelude::*;
@@ -65,9 +65,15 @@ impl Default for NegativeRule {
 
 impl NegativeRule {
     /// True when window object box `b` (with `cell_px` image pixels per cell)
-    /// may be a negative of `img`.
-    pub fn is_negative(&self, b: &BBox, cell_px: f32, img: &LabelledImage) -> bool {
-        if !is_negative_box(b, img, self.max_iou) {
+    /// may be a negative of `img`; `index` is `img`'s [`NegativeIndex`].
+    pub fn is_negative(
+        &self,
+        b: &BBox,
+        cell_px: f32,
+        img: &LabelledImage,
+        index: &NegativeIndex,
+    ) -> bool {
+        if !index.is_negative(b, self.max_iou) {
             return false;
         }
         if self.column_margin_cells < 0.0 {
@@ -104,6 +110,7 @@ impl ImageWindows {
         rule: &NegativeRule,
     ) -> Self {
         let pyr = FeaturePyramid::build(&img.image, hog, pyramid);
+        let index = NegativeIndex::new(img);
         let eligible = pyr
             .levels
             .iter()
@@ -114,7 +121,7 @@ impl ImageWindows {
                 for cy in 0..ny {
                     for cx in 0..nx {
                         let b = window.object_box(l, cx as f32, cy as f32);
-                        v.push(rule.is_negative(&b, cell_px, img));
+                        v.push(rule.is_negative(&b, cell_px, img, &index));
                     }
                 }
                 v
@@ -309,18 +316,19 @@ mod tests {
         // Shifted by one 8-px cell: IoU 0 with the post, but the window holds it.
         let shifted = BBox::new(108.0, 50.0, 5.0, 48.0);
         assert_eq!(shifted.iou(&post), 0.0);
-        assert!(!rule.is_negative(&shifted, 8.0, &img));
+        let idx = NegativeIndex::new(&img);
+        assert!(!rule.is_negative(&shifted, 8.0, &img, &idx));
         // The plain IoU rule alone would accept it.
         let off = NegativeRule {
             column_margin_cells: -1.0,
             ..rule
         };
-        assert!(off.is_negative(&shifted, 8.0, &img));
+        assert!(off.is_negative(&shifted, 8.0, &img, &idx));
         // Far to the side, or at a very different height, it is a negative.
-        assert!(rule.is_negative(&BBox::new(130.0, 50.0, 5.0, 48.0), 8.0, &img));
-        assert!(rule.is_negative(&BBox::new(103.0, 50.0, 1.0, 10.0), 8.0, &img));
-        assert!(rule.is_negative(&BBox::new(100.0, 150.0, 5.0, 48.0), 8.0, &img));
+        assert!(rule.is_negative(&BBox::new(130.0, 50.0, 5.0, 48.0), 8.0, &img, &idx));
+        assert!(rule.is_negative(&BBox::new(103.0, 50.0, 1.0, 10.0), 8.0, &img, &idx));
+        assert!(rule.is_negative(&BBox::new(100.0, 150.0, 5.0, 48.0), 8.0, &img, &idx));
         // The post itself never is.
-        assert!(!off.is_negative(&post, 8.0, &img));
+        assert!(!off.is_negative(&post, 8.0, &img, &idx));
     }
 }

@@ -137,8 +137,82 @@ impl WindowSamples {
 
 /// True when `b` may serve as a negative object box in `img`: IoU at most
 /// `max_iou` with every post and no overlap with an ignored box.
+///
+/// Looks at every box of `img`; to test many windows of one image, build a
+/// [`NegativeIndex`] once instead.
 pub fn is_negative_box(b: &BBox, img: &LabelledImage, max_iou: f32) -> bool {
     img.posts.iter().all(|p| p.iou(b) <= max_iou) && !img.ignored.iter().any(|g| g.intersects(b))
+}
+
+/// Boxes sorted by left edge, so that the boxes a query can overlap in x are
+/// found by binary search.
+#[derive(Debug, Clone, Default)]
+struct XSorted {
+    boxes: Vec<BBox>,
+    max_w: f32,
+    /// Boxes with a non-finite coordinate, checked on every query.
+    odd: Vec<BBox>,
+}
+
+impl XSorted {
+    fn new(src: &[BBox]) -> Self {
+        let (mut boxes, odd): (Vec<BBox>, Vec<BBox>) = src
+            .iter()
+            .partition(|b| b.x.is_finite() && b.w.is_finite() && b.w >= 0.0);
+        boxes.sort_by(|a, b| a.x.total_cmp(&b.x));
+        let max_w = boxes.iter().map(|b| b.w).fold(0.0, f32::max);
+        Self { boxes, max_w, odd }
+    }
+
+    /// Every box that may overlap `b` in x (and possibly a few that do not).
+    fn near<'s>(&'s self, b: &BBox) -> impl Iterator<Item = &'s BBox> + 's {
+        // One pixel of slack on both ends keeps rounding in `x + w` from
+        // leaving out a box that touches; the callers test exactly.
+        let lo = b.x - self.max_w - 1.0;
+        let hi = b.x + b.w + 1.0;
+        let start = self.boxes.partition_point(|p| p.x < lo);
+        let end = self.boxes.partition_point(|p| p.x < hi).max(start);
+        let all = !(lo.is_finite() && hi.is_finite());
+        let range = if all {
+            &self.boxes[..]
+        } else {
+            &self.boxes[start..end]
+        };
+        range.iter().chain(&self.odd)
+    }
+}
+
+/// [`is_negative_box`] for many windows of one image: the image's posts and
+/// ignored boxes sorted by x, so a query only tests the few that can overlap
+/// it (a 1080p training scene has about 80 posts and tens of millions of
+/// candidate windows). Gives exactly the answers of [`is_negative_box`].
+#[derive(Debug, Clone, Default)]
+pub struct NegativeIndex {
+    posts: XSorted,
+    ignored: XSorted,
+}
+
+impl NegativeIndex {
+    /// Indexes the posts and ignored boxes of `img`.
+    pub fn new(img: &LabelledImage) -> Self {
+        Self {
+            posts: XSorted::new(&img.posts),
+            ignored: XSorted::new(&img.ignored),
+        }
+    }
+
+    /// True when `b` has IoU at most `max_iou` with every post and overlaps
+    /// no ignored box (the same answer as [`is_negative_box`]).
+    pub fn is_negative(&self, b: &BBox, max_iou: f32) -> bool {
+        self.posts.near(b).all(|p| p.iou(b) <= max_iou)
+            && !self.ignored.near(b).any(|g| g.intersects(b))
+    }
+
+    /// The indexed posts that may overlap `b` in x (a superset of those
+    /// that do, in no particular order).
+    pub fn posts_near<'s>(&'s self, b: &BBox) -> impl Iterator<Item = &'s BBox> + 's {
+        self.posts.near(b)
+    }
 }
 
 /// The window descriptor of object box `b` cut exactly out of `img`
@@ -256,6 +330,7 @@ pub fn random_negatives(
         return out;
     }
     let mut rng = SplitMix64::stream(cfg.seed ^ 0x4E47, index as u64);
+    let negatives = NegativeIndex::new(img);
     let mut buf = Vec::with_capacity(dim);
     for _ in 0..cfg.negatives_per_image {
         for _ in 0..NEGATIVE_TRIES {
@@ -270,7 +345,7 @@ pub fn random_negatives(
             let (nx, _) = window.positions(&l.grid);
             let (cx, cy) = (k % nx, k / nx);
             let b = window.object_box(l, cx as f32, cy as f32);
-            if is_negative_box(&b, img, cfg.negative_max_iou) {
+            if negatives.is_negative(&b, cfg.negative_max_iou) {
                 buf.clear();
                 window.descriptor_into(&l.grid, cx, cy, &mut buf);
                 out.push(&buf, index);
@@ -323,6 +398,7 @@ where
 {
     let mut heap: BinaryHeap<ScoredWindow> = BinaryHeap::with_capacity(k + 1);
     let mut count = 0;
+    let negatives = NegativeIndex::new(img);
     for (lev, l) in pyr.levels.iter().enumerate() {
         let (nx, ny) = window.positions(&l.grid);
         let map = score(&l.grid);
@@ -336,7 +412,7 @@ where
                     continue;
                 }
                 let b = window.object_box(l, cx as f32, cy as f32);
-                if !is_negative_box(&b, img, max_iou) {
+                if !negatives.is_negative(&b, max_iou) {
                     continue;
                 }
                 count += 1;
@@ -434,6 +510,35 @@ where
 mod tests {
     use super::*;
     use image::Rgb;
+    use proptest::prelude::*;
+
+    fn arb_box() -> impl Strategy<Value = BBox> {
+        (0f32..200.0, 0f32..100.0, 0.5f32..30.0, 0.5f32..60.0)
+            .prop_map(|(x, y, w, h)| BBox::new(x, y, w, h))
+    }
+
+    proptest! {
+        #[test]
+        fn the_index_answers_as_the_linear_scan(
+            posts in prop::collection::vec(arb_box(), 0..40),
+            ignored in prop::collection::vec(arb_box(), 0..4),
+            queries in prop::collection::vec(arb_box(), 1..60),
+            max_iou in 0f32..0.6,
+        ) {
+            let li = LabelledImage {
+                image_id: 1,
+                image: RgbImage::new(1, 1),
+                posts,
+                ignored,
+            };
+            let idx = NegativeIndex::new(&li);
+            // Queries on the posts' own edges as well as random ones.
+            let edges = li.posts.iter().map(|p| BBox::new(p.x2(), p.y, 3.0, p.h));
+            for q in queries.iter().copied().chain(edges) {
+                prop_assert_eq!(idx.is_negative(&q, max_iou), is_negative_box(&q, &li, max_iou));
+            }
+        }
+    }
 
     /// Textured background with dark vertical bars at the given boxes.
     fn scene(w: u32, h: u32, posts: &[BBox]) -> LabelledImage {

@@ -192,11 +192,7 @@ fn ridge(xs: &[f32], ts: &[[f32; 4]], dim: usize, ridge: f64) -> Option<BoxRegre
             tmean[k] += t[k] as f64 / n as f64;
         }
     }
-    // Centred design matrix, column-major n x dim (nalgebra's layout).
-    let x = DMatrix::<f32>::from_fn(n, dim, |r, c| xs[r * dim + c] - mean[c] as f32);
-    let y = DMatrix::<f32>::from_fn(n, 4, |r, k| ts[r][k] - tmean[k] as f32);
-    let g = x.tr_mul(&x).map(|v| v as f64);
-    let xty = x.tr_mul(&y).map(|v| v as f64);
+    let (g, xty) = normal_equations(xs, &mean, ts, &tmean, dim);
     let mean_var = (0..dim).map(|i| g[(i, i)]).sum::<f64>() / dim as f64;
     let mut a = g;
     for i in 0..dim {
@@ -232,9 +228,103 @@ fn ridge(xs: &[f32], ts: &[[f32; 4]], dim: usize, ridge: f64) -> Option<BoxRegre
     out.is_valid_for(dim).then_some(out)
 }
 
+/// Rows of the design matrix per block of [`normal_equations`].
+const GRAM_BLOCK: usize = 256;
+
+/// `X^T X` (`dim x dim`) and `X^T Y` (`dim x 4`) of the centred samples
+/// `X = xs - mean`, `Y = ts - tmean`.
+///
+/// The rows are taken [`GRAM_BLOCK`] at a time and transposed, so that each
+/// entry of a block's Gram matrix is one contiguous SIMD dot product; the
+/// lower triangle is spread over the rayon pool by rows and mirrored at the
+/// end. Blocks are summed in `f64`. (nalgebra's single-threaded `tr_mul`
+/// took about 18 s for the 30 000 x 1 188 samples of 50 training scenes.)
+fn normal_equations(
+    xs: &[f32],
+    mean: &[f64],
+    ts: &[[f32; 4]],
+    tmean: &[f64; 4],
+    dim: usize,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = ts.len();
+    let mut g = vec![0f64; dim * dim];
+    let mut xty = DMatrix::<f64>::zeros(dim, 4);
+    let mut cols = vec![0f32; dim * GRAM_BLOCK];
+    for start in (0..n).step_by(GRAM_BLOCK) {
+        let m = GRAM_BLOCK.min(n - start);
+        let cols = &mut cols[..dim * m];
+        for r in 0..m {
+            let row = &xs[(start + r) * dim..(start + r + 1) * dim];
+            for (c, (&v, &mu)) in row.iter().zip(mean).enumerate() {
+                cols[c * m + r] = v - mu as f32;
+            }
+        }
+        let cols = &*cols;
+        g.par_chunks_mut(dim).enumerate().for_each(|(i, gi)| {
+            let ci = &cols[i * m..(i + 1) * m];
+            for (j, gij) in gi[..=i].iter_mut().enumerate() {
+                *gij += crate::simd::dot(ci, &cols[j * m..(j + 1) * m]) as f64;
+            }
+        });
+        for k in 0..4 {
+            let y: Vec<f32> = ts[start..start + m]
+                .iter()
+                .map(|t| t[k] - tmean[k] as f32)
+                .collect();
+            for c in 0..dim {
+                xty[(c, k)] += crate::simd::dot(&cols[c * m..(c + 1) * m], &y) as f64;
+            }
+        }
+    }
+    let g = DMatrix::from_fn(dim, dim, |i, j| {
+        if j <= i {
+            g[i * dim + j]
+        } else {
+            g[j * dim + i]
+        }
+    });
+    (g, xty)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn normal_equations_match_a_direct_sum() {
+        // More rows than one block, and a dimension that is not a multiple of 8.
+        let (n, dim) = (GRAM_BLOCK * 2 + 37, 11);
+        let mut rng = SplitMix64::new(5);
+        let xs: Vec<f32> = (0..n * dim).map(|_| rng.next_f32() * 3.0 - 1.0).collect();
+        let ts: Vec<[f32; 4]> = (0..n)
+            .map(|_| std::array::from_fn(|_| rng.next_f32()))
+            .collect();
+        let mean: Vec<f64> = (0..dim).map(|c| 0.1 * c as f64).collect();
+        let tmean = [0.5, 0.25, 0.0, -0.5];
+        let (g, xty) = normal_equations(&xs, &mean, &ts, &tmean, dim);
+        for i in 0..dim {
+            for j in 0..dim {
+                let want: f64 = (0..n)
+                    .map(|r| {
+                        (xs[r * dim + i] as f64 - mean[i]) * (xs[r * dim + j] as f64 - mean[j])
+                    })
+                    .sum();
+                assert!(
+                    (g[(i, j)] - want).abs() < 1e-3 * want.abs().max(1.0),
+                    "g[{i},{j}]"
+                );
+            }
+            for k in 0..4 {
+                let want: f64 = (0..n)
+                    .map(|r| (xs[r * dim + i] as f64 - mean[i]) * (ts[r][k] as f64 - tmean[k]))
+                    .sum();
+                assert!(
+                    (xty[(i, k)] - want).abs() < 1e-3 * want.abs().max(1.0),
+                    "xty[{i},{k}]"
+                );
+            }
+        }
+    }
 
     #[test]
     fn ridge_recovers_a_linear_map() {
