@@ -390,9 +390,13 @@ impl CascadeDetector {
         let window = |cx: usize, cy: usize| {
             let s = score_at_least(cx, cy)?;
             if let Some(r) = &self.regressor {
-                let desc = self.window.descriptor(grid, cx, cy);
+                let runs = self.window.block_runs(grid, cx, cy);
                 let b = self.window.object_box(level, cx as f32, cy as f32);
-                return Some(Detection::new(r.apply(&desc, &b), s, DetectorKind::Cascade));
+                return Some(Detection::new(
+                    r.apply_runs(runs, &b),
+                    s,
+                    DetectorKind::Cascade,
+                ));
             }
             let (mut fx, mut fy) = (cx as f32, cy as f32);
             if self.subcell_refine {

@@ -2,6 +2,7 @@
 //!
 //! Bars are drawn on stderr and hidden when stderr is not a terminal or when
 //! `--quiet` is given; messages are always printed (to stderr) unless quiet.
+//! Each phase's wall time is logged at info level (`-v`) when it ends.
 
 use std::sync::Mutex;
 
@@ -58,6 +59,7 @@ impl Progress for Bars {
         bar.set_prefix(label.to_string());
         if let Ok(mut guard) = self.bar.lock() {
             if let Some(old) = guard.take() {
+                log_phase(&old);
                 old.finish();
             }
             *guard = Some(bar);
@@ -85,8 +87,14 @@ impl Progress for Bars {
     fn finish(&self) {
         if let Ok(mut guard) = self.bar.lock() {
             if let Some(b) = guard.take() {
+                log_phase(&b);
                 b.finish();
             }
         }
     }
+}
+
+/// Logs how long the phase of bar `b` took.
+fn log_phase(b: &ProgressBar) {
+    tracing::info!("{} took {:.1} s", b.prefix(), b.elapsed().as_secs_f64());
 }

@@ -154,25 +154,24 @@ impl Gbt {
             .into_par_iter()
             .map(|f| quantile_edges(rows.iter().map(|r| r[f]), bins))
             .collect();
-        let binned: Vec<Vec<u8>> = (0..nf)
-            .into_par_iter()
-            .map(|f| rows.iter().map(|r| bin_of(&edges[f], r[f])).collect())
-            .collect();
+        let binned = Binned::new(rows, &edges);
         let y: Vec<f64> = labels.iter().map(|&l| if l { 1.0 } else { 0.0 }).collect();
         let mut raw = vec![base as f64; n];
         let mut trees = Vec::with_capacity(cfg.trees);
         let mut grad = vec![0.0f64; n];
         let mut hess = vec![0.0f64; n];
         for _ in 0..cfg.trees {
-            for i in 0..n {
-                let p = 1.0 / (1.0 + (-raw[i]).exp());
-                grad[i] = p - y[i];
-                hess[i] = (p * (1.0 - p)).max(1e-12);
-            }
+            (&mut grad, &mut hess, &raw, &y)
+                .into_par_iter()
+                .for_each(|(g, h, &r, &y)| {
+                    let p = 1.0 / (1.0 + (-r).exp());
+                    *g = p - y;
+                    *h = (p * (1.0 - p)).max(1e-12);
+                });
             let tree = grow_tree(&binned, &edges, &grad, &hess, cfg);
-            for (i, r) in raw.iter_mut().enumerate() {
-                *r += tree_value_binned(&tree, &binned, &edges, i) as f64;
-            }
+            raw.par_iter_mut().enumerate().for_each(|(i, r)| {
+                *r += tree_value_binned(&tree, binned.row(i), &edges) as f64;
+            });
             trees.push(tree);
         }
         Gbt {
@@ -209,7 +208,111 @@ fn bin_of(edges: &[f32], x: f32) -> u8 {
     edges.partition_point(|&e| e < x) as u8
 }
 
-fn tree_value_binned(tree: &Tree, binned: &[Vec<u8>], edges: &[Vec<f32>], i: usize) -> f32 {
+/// The features of every sample as bin numbers, row-major (one row of
+/// `n_features` bytes per sample), with where each feature's bins start in a
+/// [`Histogram`].
+struct Binned {
+    bins: Vec<u8>,
+    nf: usize,
+    /// `offsets[f]..offsets[f + 1]` are feature `f`'s bins in a histogram.
+    offsets: Vec<usize>,
+}
+
+impl Binned {
+    fn new(rows: &[Vec<f32>], edges: &[Vec<f32>]) -> Self {
+        let nf = edges.len();
+        let mut bins = vec![0u8; rows.len() * nf];
+        bins.par_chunks_mut(nf.max(1))
+            .zip(rows)
+            .for_each(|(out, r)| {
+                for (f, o) in out.iter_mut().enumerate() {
+                    *o = bin_of(&edges[f], r[f]);
+                }
+            });
+        let mut offsets = Vec::with_capacity(nf + 1);
+        offsets.push(0);
+        for e in edges {
+            offsets.push(offsets.last().copied().unwrap_or(0) + e.len() + 1);
+        }
+        Self { bins, nf, offsets }
+    }
+
+    fn row(&self, i: usize) -> &[u8] {
+        &self.bins[i * self.nf..(i + 1) * self.nf]
+    }
+
+    fn n_bins(&self) -> usize {
+        self.offsets.last().copied().unwrap_or(0)
+    }
+}
+
+/// Summed gradient and hessian per bin of every feature, laid out by
+/// [`Binned::offsets`].
+#[derive(Clone)]
+struct Histogram(Vec<[f64; 2]>);
+
+/// Samples per chunk of [`Histogram::of`]; fixed, so that sums do not depend
+/// on how rayon splits the work (results are deterministic).
+const HIST_CHUNK: usize = 8192;
+
+impl Histogram {
+    /// The histogram of `samples`: chunks of [`HIST_CHUNK`] samples are
+    /// counted in parallel, one pass over each sample's row of bins, and
+    /// summed in chunk order.
+    fn of(binned: &Binned, grad: &[f64], hess: &[f64], samples: &[u32]) -> Self {
+        let count = |chunk: &[u32]| {
+            let mut h = vec![[0.0f64; 2]; binned.n_bins()];
+            for &i in chunk {
+                let i = i as usize;
+                let (g, hs) = (grad[i], hess[i]);
+                for (&b, &off) in binned.row(i).iter().zip(&binned.offsets) {
+                    let e = &mut h[off + b as usize];
+                    e[0] += g;
+                    e[1] += hs;
+                }
+            }
+            h
+        };
+        if samples.len() <= HIST_CHUNK {
+            return Self(count(samples));
+        }
+        let parts: Vec<Vec<[f64; 2]>> = samples.par_chunks(HIST_CHUNK).map(count).collect();
+        let mut parts = parts.into_iter();
+        let mut h = parts.next().unwrap_or_default();
+        for p in parts {
+            for (a, b) in h.iter_mut().zip(&p) {
+                a[0] += b[0];
+                a[1] += b[1];
+            }
+        }
+        Self(h)
+    }
+
+    /// The node's summed gradient and hessian (over the first feature's
+    /// bins); `None` for an empty histogram (no features, or a node at the
+    /// last depth, which gets none).
+    fn totals(&self, binned: &Binned) -> Option<(f64, f64)> {
+        let first = self.0.get(..*binned.offsets.get(1)?)?;
+        Some(
+            first
+                .iter()
+                .fold((0.0, 0.0), |(g, h), e| (g + e[0], h + e[1])),
+        )
+    }
+
+    /// `self - other`: the histogram of a node's other child.
+    fn minus(&self, other: &Histogram) -> Self {
+        Self(
+            self.0
+                .iter()
+                .zip(&other.0)
+                .map(|(a, b)| [a[0] - b[0], a[1] - b[1]])
+                .collect(),
+        )
+    }
+}
+
+fn tree_value_binned(tree: &Tree, row: &[u8], edges: &[Vec<f32>]) -> f32 {
     let mut k = 0usize;
     loop {
         let n = &tree.nodes[k];
@@ -217,7 +320,7 @@ fn tree_value_binned(tree: &Tree, binned: &[Vec<u8>], edges: &[Vec<f32>], i: usi
             return n.value;
         }
         let f = n.feature as usize;
-        let b = binned[f][i] as usize;
+        let b = row[f] as usize;
         // Split thresholds are cut points, so the bin decides exactly.
         let left = b < edges[f].len() && edges[f][b] <= n.threshold;
         k = if left { n.left } else { n.right } as usize;
@@ -230,9 +333,11 @@ struct Split {
     gain: f64,
 }
 
-/// Grows one tree level by level on the binned features.
+/// Grows one tree level by level on the binned features. Only the smaller
+/// child of a split is counted into a histogram; the larger one's is its
+/// parent's minus the smaller's.
 fn grow_tree(
-    binned: &[Vec<u8>],
+    binned: &Binned,
     edges: &[Vec<f32>],
     grad: &[f64],
     hess: &[f64],
@@ -240,17 +345,21 @@ fn grow_tree(
 ) -> Tree {
     let n = grad.len();
     let mut nodes: Vec<Node> = Vec::new();
-    // (node index, the samples in it)
-    let mut frontier: Vec<(usize, Vec<u32>)> = vec![(0, (0..n as u32).collect())];
+    let all: Vec<u32> = (0..n as u32).collect();
+    let root = Histogram::of(binned, grad, hess, &all);
+    // (node index, the samples in it, their histogram)
+    let mut frontier: Vec<(usize, Vec<u32>, Histogram)> = vec![(0, all, root)];
     nodes.push(leaf(0.0));
     for depth in 0..=cfg.depth {
         let mut next = Vec::new();
-        for (id, samples) in frontier {
-            let (g, h) = samples.iter().fold((0.0, 0.0), |(g, h), &i| {
-                (g + grad[i as usize], h + hess[i as usize])
+        for (id, samples, hist) in frontier {
+            let (g, h) = hist.totals(binned).unwrap_or_else(|| {
+                samples.iter().fold((0.0, 0.0), |(g, h), &i| {
+                    (g + grad[i as usize], h + hess[i as usize])
+                })
             });
             let split = if depth < cfg.depth {
-                best_split(binned, edges, grad, hess, &samples, g, h, cfg)
+                best_split(&hist, binned, edges, g, h, cfg)
             } else {
                 None
             };
@@ -258,7 +367,7 @@ fn grow_tree(
                 Some(s) => {
                     let (l, r): (Vec<u32>, Vec<u32>) = samples
                         .iter()
-                        .partition(|&&i| (binned[s.feature][i as usize] as usize) <= s.bin);
+                        .partition(|&&i| (binned.row(i as usize)[s.feature] as usize) <= s.bin);
                     let (li, ri) = (nodes.len(), nodes.len() + 1);
                     nodes.push(leaf(0.0));
                     nodes.push(leaf(0.0));
@@ -269,8 +378,21 @@ fn grow_tree(
                         right: ri as u32,
                         value: 0.0,
                     };
-                    next.push((li, l));
-                    next.push((ri, r));
+                    // Children at the last depth become leaves: no histogram needed.
+                    let (hl, hr) = if depth + 1 < cfg.depth {
+                        if l.len() <= r.len() {
+                            let hl = Histogram::of(binned, grad, hess, &l);
+                            let hr = hist.minus(&hl);
+                            (hl, hr)
+                        } else {
+                            let hr = Histogram::of(binned, grad, hess, &r);
+                            (hist.minus(&hr), hr)
+                        }
+                    } else {
+                        (Histogram(Vec::new()), Histogram(Vec::new()))
+                    };
+                    next.push((li, l, hl));
+                    next.push((ri, r, hr));
                 }
                 None => {
                     nodes[id] = leaf((-g / (h + cfg.lambda)) as f32 * cfg.learning_rate);
@@ -295,13 +417,12 @@ fn leaf(value: f32) -> Node {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
+/// The best split of a node with histogram `hist` and sums `g`, `h`.
+/// Features are tried in order and the first of equal gains wins.
 fn best_split(
-    binned: &[Vec<u8>],
+    hist: &Histogram,
+    binned: &Binned,
     edges: &[Vec<f32>],
-    grad: &[f64],
-    hess: &[f64],
-    samples: &[u32],
     g: f64,
     h: f64,
     cfg: &GbtConfig,
@@ -310,49 +431,32 @@ fn best_split(
         return None;
     }
     let parent = g * g / (h + cfg.lambda);
-    let per_feature: Vec<Option<Split>> = (0..binned.len())
-        .into_par_iter()
-        .map(|f| {
-            let nb = edges[f].len() + 1;
-            if nb < 2 {
-                return None;
+    let mut best: Option<Split> = None;
+    for (f, e) in edges.iter().enumerate() {
+        let nb = e.len() + 1;
+        if nb < 2 {
+            continue;
+        }
+        let bins = &hist.0[binned.offsets[f]..binned.offsets[f] + nb];
+        let (mut gl, mut hl) = (0.0, 0.0);
+        for (b, bin) in bins[..nb - 1].iter().enumerate() {
+            gl += bin[0];
+            hl += bin[1];
+            let (gr, hr) = (g - gl, h - hl);
+            if hl < cfg.min_child_hessian || hr < cfg.min_child_hessian {
+                continue;
             }
-            let mut hg = vec![0.0f64; nb];
-            let mut hh = vec![0.0f64; nb];
-            let col = &binned[f];
-            for &i in samples {
-                let b = col[i as usize] as usize;
-                hg[b] += grad[i as usize];
-                hh[b] += hess[i as usize];
+            let gain = gl * gl / (hl + cfg.lambda) + gr * gr / (hr + cfg.lambda) - parent;
+            if gain > 1e-9 && best.as_ref().is_none_or(|s| gain > s.gain) {
+                best = Some(Split {
+                    feature: f,
+                    bin: b,
+                    gain,
+                });
             }
-            let (mut gl, mut hl) = (0.0, 0.0);
-            let mut best: Option<Split> = None;
-            for b in 0..nb - 1 {
-                gl += hg[b];
-                hl += hh[b];
-                let (gr, hr) = (g - gl, h - hl);
-                if hl < cfg.min_child_hessian || hr < cfg.min_child_hessian {
-                    continue;
-                }
-                let gain = gl * gl / (hl + cfg.lambda) + gr * gr / (hr + cfg.lambda) - parent;
-                if gain > 1e-9 && best.as_ref().is_none_or(|s| gain > s.gain) {
-                    best = Some(Split {
-                        feature: f,
-                        bin: b,
-                        gain,
-                    });
-                }
-            }
-            best
-        })
-        .collect();
-    per_feature
-        .into_iter()
-        .flatten()
-        .fold(None, |acc: Option<Split>, s| match acc {
-            Some(a) if a.gain >= s.gain => Some(a),
-            _ => Some(s),
-        })
+        }
+    }
+    best
 }
 
 #[cfg(test)]
@@ -403,13 +507,43 @@ mod tests {
         let edges: Vec<Vec<f32>> = (0..3)
             .map(|f| quantile_edges(rows.iter().map(|r| r[f]), cfg.bins))
             .collect();
-        let binned: Vec<Vec<u8>> = (0..3)
-            .map(|f| rows.iter().map(|r| bin_of(&edges[f], r[f])).collect())
-            .collect();
+        let binned = Binned::new(&rows, &edges);
         for (i, r) in rows.iter().enumerate() {
             for t in &m.trees {
-                assert_eq!(t.predict(r), tree_value_binned(t, &binned, &edges, i));
+                assert_eq!(t.predict(r), tree_value_binned(t, binned.row(i), &edges));
             }
+        }
+    }
+
+    #[test]
+    fn a_histogram_by_subtraction_equals_the_direct_count() {
+        // More samples than one chunk, so the parallel sum is exercised.
+        let (rows, _) = xor_data(HIST_CHUNK * 2 + 100);
+        let edges: Vec<Vec<f32>> = (0..3)
+            .map(|f| quantile_edges(rows.iter().map(|r| r[f]), 64))
+            .collect();
+        let binned = Binned::new(&rows, &edges);
+        let grad: Vec<f64> = (0..rows.len()).map(|i| (i % 7) as f64 - 3.0).collect();
+        let hess: Vec<f64> = (0..rows.len()).map(|i| 0.1 + (i % 3) as f64).collect();
+        let all: Vec<u32> = (0..rows.len() as u32).collect();
+        let (left, right): (Vec<u32>, Vec<u32>) =
+            all.iter().partition(|&&i| rows[i as usize][0] < 0.3);
+        let parent = Histogram::of(&binned, &grad, &hess, &all);
+        let l = Histogram::of(&binned, &grad, &hess, &left);
+        let r = Histogram::of(&binned, &grad, &hess, &right);
+        let by_subtraction = parent.minus(&l);
+        assert_eq!(r.0.len(), binned.n_bins());
+        for (a, b) in r.0.iter().zip(&by_subtraction.0) {
+            assert!((a[0] - b[0]).abs() < 1e-6 && (a[1] - b[1]).abs() < 1e-6);
+        }
+        // Every sample lands once per feature.
+        let total_h: f64 = hess.iter().sum();
+        for f in 0..3 {
+            let h: f64 = parent.0[binned.offsets[f]..binned.offsets[f + 1]]
+                .iter()
+                .map(|e| e[1])
+                .sum();
+            assert!((h - total_h).abs() < 1e-6 * total_h);
         }
     }
 

@@ -91,13 +91,38 @@ impl BoxRegressor {
     /// The box the window with descriptor `desc` and object box `b` predicts.
     /// Returns `b` unchanged for a descriptor of the wrong length.
     pub fn apply(&self, desc: &[f32], b: &BBox) -> BBox {
-        if desc.len() != self.dim || self.weights.len() != 4 * self.dim {
+        self.apply_runs(std::iter::once(desc), b)
+    }
+
+    /// [`Self::apply`] to the descriptor made of `runs` one after the other
+    /// (a window's block rows read straight from its HOG grid, see
+    /// [`crate::WindowShape::descriptor_into`]), without copying them.
+    /// Returns `b` unchanged when the runs do not add up to the regressor's
+    /// length.
+    pub fn apply_runs<'r>(&self, runs: impl IntoIterator<Item = &'r [f32]>, b: &BBox) -> BBox {
+        if self.weights.len() != 4 * self.dim {
+            return *b;
+        }
+        let d = self.dim;
+        let mut acc = [0f32; 4];
+        let mut at = 0;
+        for run in runs {
+            if at + run.len() > d {
+                return *b;
+            }
+            let w = std::array::from_fn(|k| &self.weights[k * d + at..k * d + at + run.len()]);
+            let part = crate::simd::dot4(w, run);
+            for (a, p) in acc.iter_mut().zip(part) {
+                *a += p;
+            }
+            at += run.len();
+        }
+        if at != d {
             return *b;
         }
         let mut t = [0f32; 4];
         for (k, tk) in t.iter_mut().enumerate() {
-            let w = &self.weights[k * self.dim..(k + 1) * self.dim];
-            let v = self.bias[k] + crate::simd::dot(w, desc);
+            let v = self.bias[k] + acc[k];
             *tk = v.clamp(self.range[k][0], self.range[k][1]);
         }
         let cx = b.x + 0.5 * b.w + t[0] * b.h;
@@ -369,6 +394,36 @@ mod tests {
         assert!((out.center().x - 16.0).abs() < 1e-4);
         assert!((out.w - 8.0).abs() < 1e-4 && (out.h - 40.0).abs() < 1e-4);
         assert_eq!(r.apply(&[1.0, 2.0], &b), b, "wrong descriptor length");
+    }
+
+    #[test]
+    fn runs_give_the_box_of_the_whole_descriptor() {
+        let dim = 45;
+        let r = BoxRegressor {
+            dim,
+            weights: (0..4 * dim)
+                .map(|i| ((i as f32) * 0.37).sin() * 0.01)
+                .collect(),
+            bias: [0.01, -0.02, 0.05, -0.03],
+            range: [[-1.0, 1.0]; 4],
+            samples: 1,
+        };
+        let desc: Vec<f32> = (0..dim).map(|i| (i as f32 * 0.11).cos()).collect();
+        let b = BBox::new(10.0, 20.0, 5.0, 30.0);
+        let whole = r.apply(&desc, &b);
+        let split = r.apply_runs([&desc[..9], &desc[9..30], &desc[30..]], &b);
+        for (u, v) in [
+            (whole.x, split.x),
+            (whole.y, split.y),
+            (whole.w, split.w),
+            (whole.h, split.h),
+        ] {
+            assert!((u - v).abs() < 1e-4, "{whole:?} vs {split:?}");
+        }
+        assert_ne!(whole, b);
+        // Runs that do not add up to the length leave the box alone.
+        assert_eq!(r.apply_runs([&desc[..9]], &b), b);
+        assert_eq!(r.apply_runs([&desc[..], &desc[..1]], &b), b);
     }
 
     #[test]

@@ -533,8 +533,9 @@ impl SvmDetector {
                     continue;
                 }
                 if let Some(r) = &self.regressor {
-                    let desc = self.window.descriptor(&level.grid, cx, cy);
-                    let b = r.apply(&desc, &self.window.object_box(level, cx as f32, cy as f32));
+                    let runs = self.window.block_runs(&level.grid, cx, cy);
+                    let b =
+                        r.apply_runs(runs, &self.window.object_box(level, cx as f32, cy as f32));
                     out.push(Detection::new(b, s, DetectorKind::Svm));
                     continue;
                 }

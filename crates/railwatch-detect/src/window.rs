@@ -171,11 +171,26 @@ impl WindowShape {
     /// one contiguous run of blocks per window block row. Panics when the
     /// window is out of the grid (see [`Self::positions`]).
     pub fn descriptor_into(&self, grid: &HogGrid, cx: usize, cy: usize, out: &mut Vec<f32>) {
+        for run in self.block_runs(grid, cx, cy) {
+            out.extend_from_slice(run);
+        }
+    }
+
+    /// The window's descriptor at `(cx, cy)` as it lies in `grid`: one
+    /// contiguous run of blocks per block row, top to bottom (their
+    /// concatenation is [`Self::descriptor`]).
+    ///
+    /// # Panics
+    /// When the window leaves the grid.
+    pub fn block_runs<'g>(
+        &self,
+        grid: &'g HogGrid,
+        cx: usize,
+        cy: usize,
+    ) -> impl Iterator<Item = &'g [f32]> + 'g {
         let p = grid.params();
         let bw = self.blocks_w(p);
-        for r in 0..self.blocks_h(p) {
-            out.extend_from_slice(grid.block_run(cx, cy + r, bw));
-        }
+        (0..self.blocks_h(p)).map(move |r| grid.block_run(cx, cy + r, bw))
     }
 
     /// The descriptor of the window at `(cx, cy)` of `grid`.
