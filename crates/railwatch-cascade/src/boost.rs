@@ -222,14 +222,18 @@ impl<'a> Booster<'a> {
         let mut splits: Vec<(usize, BinSplit)> = Vec::new(); // (node index, split)
         let mut nodes: Vec<Option<BinSplit>> = Vec::new();
         let mut children: Vec<(u32, u32)> = Vec::new();
-        let mut frontier: Vec<(usize, Vec<usize>, u8)> = vec![(0, search, 0)];
+        let max_depth = self.cfg.max_depth.max(1);
+        // (node, its samples, its depth, its histograms when already known)
+        type Item = (usize, Vec<usize>, u8, Option<Histograms>);
+        let mut frontier: Vec<Item> = vec![(0, search, 0, None)];
         nodes.push(None);
         children.push((0, 0));
-        while let Some((node, idx, depth)) = frontier.pop() {
-            if depth >= self.cfg.max_depth.max(1) {
+        while let Some((node, idx, depth, hists)) = frontier.pop() {
+            if depth >= max_depth {
                 continue;
             }
-            let Some(s) = self.best_split(&idx, &wy) else {
+            let hists = hists.unwrap_or_else(|| self.histograms(&idx, &wy));
+            let Some(s) = self.best_split(&hists, &idx, &wy) else {
                 continue;
             };
             nodes[node] = Some(s);
@@ -243,9 +247,23 @@ impl<'a> Booster<'a> {
             nodes.push(None);
             children.push((0, 0));
             children[node] = (li as u32, ri as u32);
+            // Children that may split get histograms: the smaller child's
+            // counted, the larger one's the parent's minus it.
+            let (hl, hr) = if depth + 1 < max_depth {
+                if l.len() <= r.len() {
+                    let hl = self.histograms(&l, &wy);
+                    let hr = hists.minus(&hl);
+                    (Some(hl), Some(hr))
+                } else {
+                    let hr = self.histograms(&r, &wy);
+                    (Some(hists.minus(&hr)), Some(hr))
+                }
+            } else {
+                (None, None)
+            };
             // Depth-first, left first, so child indices always point forward.
-            frontier.push((ri, r, depth + 1));
-            frontier.push((li, l, depth + 1));
+            frontier.push((ri, r, depth + 1, hr));
+            frontier.push((li, l, depth + 1, hl));
         }
         if splits.is_empty() {
             return None;
@@ -328,9 +346,27 @@ impl<'a> Booster<'a> {
         order
     }
 
-    /// The best split of the samples `idx` over all features, by reduction of
-    /// the weighted squared error; `None` when no split helps.
-    fn best_split(&self, idx: &[usize], wy: &[f64]) -> Option<BinSplit> {
+    /// The histograms of the samples `idx`, every feature (in parallel over features).
+    fn histograms(&self, idx: &[usize], wy: &[f64]) -> Histograms {
+        // The samples' (w, wy) in `idx` order, gathered once for all features.
+        let weights: Vec<[f64; 2]> = idx.iter().map(|&i| [self.w[i], wy[i]]).collect();
+        Histograms(
+            (0..self.x.n_features())
+                .into_par_iter()
+                .map(|f| {
+                    let nb = self.x.edges(f).len() + 1;
+                    let mut h = histogram(self.x.column(f), idx, &weights);
+                    h.truncate(nb.min(h.len()));
+                    h
+                })
+                .collect(),
+        )
+    }
+
+    /// The best split of the samples `idx`, whose histograms are `hists`,
+    /// over all features, by reduction of the weighted squared error; `None`
+    /// when no split helps.
+    fn best_split(&self, hists: &Histograms, idx: &[usize], wy: &[f64]) -> Option<BinSplit> {
         let tot_w: f64 = idx.iter().map(|&i| self.w[i]).sum();
         let tot_wy: f64 = idx.iter().map(|&i| wy[i]).sum();
         if tot_w <= 0.0 {
@@ -338,26 +374,20 @@ impl<'a> Booster<'a> {
         }
         let base = tot_wy * tot_wy / tot_w;
         let min_w = self.cfg.min_leaf_weight_fraction * tot_w;
-        let best = (0..self.x.n_features())
-            .into_par_iter()
-            .filter_map(|f| {
-                let nb = self.x.edges(f).len() + 1;
+        let best = hists
+            .0
+            .par_iter()
+            .enumerate()
+            .filter_map(|(f, hist)| {
+                let nb = hist.len();
                 if nb < 2 {
                     return None;
                 }
-                let col = self.x.column(f);
-                let mut hw = [0.0f64; 256];
-                let mut hwy = [0.0f64; 256];
-                for &i in idx {
-                    let b = col[i] as usize;
-                    hw[b] += self.w[i];
-                    hwy[b] += wy[i];
-                }
                 let (mut lw, mut lwy) = (0.0, 0.0);
                 let mut best: Option<BinSplit> = None;
-                for cut in 0..nb - 1 {
-                    lw += hw[cut];
-                    lwy += hwy[cut];
+                for (cut, h) in hist[..nb - 1].iter().enumerate() {
+                    lw += h[0];
+                    lwy += h[1];
                     let (rw, rwy) = (tot_w - lw, tot_wy - lwy);
                     if lw < min_w || rw < min_w || lw <= 0.0 || rw <= 0.0 {
                         continue;
@@ -384,6 +414,56 @@ impl<'a> Booster<'a> {
     }
 }
 
+/// Per feature, the summed `(w, wy)` of a node's samples in each of the
+/// feature's bins.
+struct Histograms(Vec<Vec<[f64; 2]>>);
+
+impl Histograms {
+    /// `self - other`, bin by bin: a node's histograms minus one child's
+    /// are the other child's.
+    fn minus(&self, other: &Histograms) -> Histograms {
+        Histograms(
+            self.0
+                .par_iter()
+                .zip(&other.0)
+                .map(|(a, b)| {
+                    a.iter()
+                        .zip(b)
+                        .map(|(x, y)| [x[0] - y[0], x[1] - y[1]])
+                        .collect()
+                })
+                .collect(),
+        )
+    }
+}
+
+/// Summed `(w, wy)` per bin (all 256) of the samples `idx` of one feature column.
+///
+/// Even and odd samples go to two histograms, added at the end, so that runs
+/// of samples in one bin do not wait on each other's additions.
+fn histogram(col: &[u8], idx: &[usize], weights: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let mut h = [[[0.0f64; 2]; 256]; 2];
+    let mut pairs = idx.chunks_exact(2).zip(weights.chunks_exact(2));
+    for (i, w) in &mut pairs {
+        let (a, b) = (col[i[0]] as usize, col[i[1]] as usize);
+        h[0][a][0] += w[0][0];
+        h[0][a][1] += w[0][1];
+        h[1][b][0] += w[1][0];
+        h[1][b][1] += w[1][1];
+    }
+    if idx.len() % 2 == 1 {
+        let (i, w) = (idx[idx.len() - 1], weights[idx.len() - 1]);
+        let a = col[i] as usize;
+        h[0][a][0] += w[0];
+        h[0][a][1] += w[1];
+    }
+    let [even, odd] = &h;
+    even.iter()
+        .zip(odd)
+        .map(|(e, o)| [e[0] + o[0], e[1] + o[1]])
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -406,6 +486,36 @@ mod tests {
             rows.push(row);
         }
         (FeatureMatrix::from_rows(&rows, 6).unwrap(), labels)
+    }
+
+    #[test]
+    fn a_childs_histograms_by_subtraction_equal_the_direct_count() {
+        let (m, y) = data(1001, 4);
+        let b = BinnedFeatures::new(&m, &BinningConfig::default());
+        let boost = Booster::new(&b, &y, BoostConfig::default());
+        let wy: Vec<f64> = boost
+            .w
+            .iter()
+            .zip(&boost.y)
+            .map(|(&w, &y)| w * f64::from(y))
+            .collect();
+        let all: Vec<usize> = (0..1001).collect();
+        let (l, r): (Vec<usize>, Vec<usize>) = all.iter().partition(|&&i| i % 3 == 0);
+        let parent = boost.histograms(&all, &wy);
+        let direct = boost.histograms(&r, &wy);
+        let derived = parent.minus(&boost.histograms(&l, &wy));
+        assert_eq!(direct.0.len(), 6);
+        for (a, d) in direct.0.iter().zip(&derived.0) {
+            assert_eq!(a.len(), d.len());
+            for (x, z) in a.iter().zip(d) {
+                assert!((x[0] - z[0]).abs() < 1e-12 && (x[1] - z[1]).abs() < 1e-12);
+            }
+        }
+        // Each feature's bins hold all the weight of its samples.
+        let total: f64 = r.iter().map(|&i| boost.w[i]).sum();
+        for h in &direct.0 {
+            assert!((h.iter().map(|e| e[0]).sum::<f64>() - total).abs() < 1e-12);
+        }
     }
 
     #[test]

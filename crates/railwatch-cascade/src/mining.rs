@@ -12,7 +12,12 @@
 //! draws the wanted number uniformly among all of them with a seeded
 //! generator; only those windows' descriptors are copied. Pyramids are built
 //! once and kept when `cache` is on (fast, memory-hungry), otherwise rebuilt
-//! for the scan and for the copy.
+//! for the scan and for the copy. With the cache, the source also remembers
+//! which windows the stages it has already seen rejected: stages are only
+//! ever appended, and a rejected window stays rejected, so each round
+//! evaluates only the new stages on the windows still alive (the same
+//! negatives as a full scan, at a fraction of the cost: on 50 1080p scenes
+//! a full scan examines 34 million windows every round).
 //!
 //! This module does not train; see [`crate::train`] and [`crate::training`].
 
@@ -150,6 +155,12 @@ pub struct PyramidNegatives<'a> {
     window: WindowShape,
     rule: NegativeRule,
     cached: Option<Vec<ImageWindows>>,
+    /// With the cache: per image and level, the eligible windows that every
+    /// stage of `applied` accepts.
+    alive: Vec<Vec<Vec<bool>>>,
+    /// The stages `alive` has been filtered by (a prefix of the cascades
+    /// mined for since).
+    applied: Vec<crate::stage::CascadeStage>,
 }
 
 impl<'a> PyramidNegatives<'a> {
@@ -170,6 +181,8 @@ impl<'a> PyramidNegatives<'a> {
             window,
             rule,
             cached: None,
+            alive: Vec::new(),
+            applied: Vec::new(),
         };
         if cache {
             s.cached = Some(
@@ -215,6 +228,76 @@ impl<'a> PyramidNegatives<'a> {
         self.images
     }
 
+    /// Positions of the windows of `iw` marked in `alive` that `stages`
+    /// accepts (rejected ones are unmarked), and the number of eligible
+    /// windows, as [`Self::accepted`] counts them. `alive` starts as the
+    /// eligible windows.
+    fn accepted_alive(
+        &self,
+        iw: &ImageWindows,
+        alive: &mut [Vec<bool>],
+        stages: &Cascade,
+    ) -> (Vec<WindowPos>, u64) {
+        let mut out = Vec::new();
+        let mut examined = 0u64;
+        for (lev, l) in iw.pyramid.levels.iter().enumerate() {
+            let table = OffsetTable::new(&self.window, &l.grid);
+            let (nx, ny) = self.window.positions(&l.grid);
+            let al = &mut alive[lev];
+            if table.len() != stages.n_features as usize {
+                al.iter_mut().for_each(|a| *a = false);
+                continue;
+            }
+            examined += iw.eligible[lev].iter().filter(|&&e| e).count() as u64;
+            for cy in 0..ny {
+                for cx in 0..nx {
+                    let a = &mut al[cy * nx + cx];
+                    if !*a {
+                        continue;
+                    }
+                    if stages.accepts(&table.window(&l.grid, cx, cy)) {
+                        out.push(WindowPos { level: lev, cx, cy });
+                    } else {
+                        *a = false;
+                    }
+                }
+            }
+        }
+        (out, examined)
+    }
+
+    /// Positions of the eligible windows of every image that `cascade`
+    /// accepts, and the number of eligible windows. Uses and updates the
+    /// alive windows when the pyramids are cached.
+    fn accepted_all(&mut self, cascade: &Cascade) -> Vec<(Vec<WindowPos>, u64)> {
+        let Some(cached) = &self.cached else {
+            return (0..self.images.len())
+                .into_par_iter()
+                .map(|i| self.accepted(&self.image(i), cascade))
+                .collect();
+        };
+        let k = self.applied.len();
+        let extends = cascade.stages.len() >= k && cascade.stages[..k] == self.applied[..];
+        if !extends || self.alive.len() != cached.len() {
+            self.alive = cached.iter().map(|iw| iw.eligible.clone()).collect();
+            self.applied.clear();
+        }
+        let new_stages = Cascade {
+            n_features: cascade.n_features,
+            stages: cascade.stages[self.applied.len()..].to_vec(),
+        };
+        let mut alive = std::mem::take(&mut self.alive);
+        let this = &*self;
+        let out = cached
+            .par_iter()
+            .zip(alive.par_iter_mut())
+            .map(|(iw, al)| this.accepted_alive(iw, al, &new_stages))
+            .collect();
+        self.alive = alive;
+        self.applied = cascade.stages.clone();
+        out
+    }
+
     /// Positions of the eligible windows of `iw` that `cascade` accepts, and
     /// the number of eligible windows.
     fn accepted(&self, iw: &ImageWindows, cascade: &Cascade) -> (Vec<WindowPos>, u64) {
@@ -250,10 +333,7 @@ impl NegativeSource for PyramidNegatives<'_> {
         wanted: usize,
         seed: u64,
     ) -> Result<MinedNegatives, CascadeError> {
-        let per_image: Vec<(Vec<WindowPos>, u64)> = (0..self.images.len())
-            .into_par_iter()
-            .map(|i| self.accepted(&self.image(i), cascade))
-            .collect();
+        let per_image = self.accepted_all(cascade);
         let examined: u64 = per_image.iter().map(|p| p.1).sum();
         let all: Vec<(usize, WindowPos)> = per_image
             .iter()

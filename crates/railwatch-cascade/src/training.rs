@@ -496,6 +496,43 @@ mod tests {
     }
 
     #[test]
+    fn mining_from_the_alive_windows_gives_the_cascade_of_full_scans() {
+        // With cached pyramids each round evaluates only the new stage on the
+        // windows earlier stages accepted; without, every round rescans all.
+        let train: Vec<LabelledImage> = (1..=3).map(scene).collect();
+        let base = CascadeTrainConfig {
+            stages: StageLoopConfig {
+                num_cascade_stages: 6,
+                target_false_alarm_rate: 0.0,
+                ..StageLoopConfig::default()
+            },
+            ..small_config()
+        };
+        let cached = train_cascade(&train, &base, &NoProgress).unwrap();
+        let cfg = CascadeTrainConfig {
+            cache_pyramids: false,
+            ..base
+        };
+        let rescanned = train_cascade(&train, &cfg, &NoProgress).unwrap();
+        // Two stages: the second and the last round (which stops training) mine the alive windows.
+        assert!(
+            cached.0.cascade.len() >= 2,
+            "{} stages",
+            cached.0.cascade.len()
+        );
+        assert_eq!(cached.1.stages.stop, rescanned.1.stages.stop);
+        assert_eq!(cached.0.cascade, rescanned.0.cascade);
+        let examined = |r: &CascadeReport| -> Vec<(u64, u64)> {
+            r.stages
+                .stages
+                .iter()
+                .map(|s| (s.windows_examined, s.windows_passed))
+                .collect()
+        };
+        assert_eq!(examined(&cached.1), examined(&rescanned.1));
+    }
+
+    #[test]
     fn images_without_posts_are_an_error() {
         let mut li = scene(1);
         li.posts.clear();
