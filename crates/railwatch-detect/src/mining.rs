@@ -207,12 +207,6 @@ impl NegativeIndex {
         self.posts.near(b).all(|p| p.iou(b) <= max_iou)
             && !self.ignored.near(b).any(|g| g.intersects(b))
     }
-
-    /// The indexed posts that may overlap `b` in x (a superset of those
-    /// that do, in no particular order).
-    pub fn posts_near<'s>(&'s self, b: &BBox) -> impl Iterator<Item = &'s BBox> + 's {
-        self.posts.near(b)
-    }
 }
 
 /// The window descriptor of object box `b` cut exactly out of `img`
