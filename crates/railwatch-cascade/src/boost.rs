@@ -10,8 +10,10 @@
 //! bins ([`BinnedFeatures`]), so a split search is one histogram pass per
 //! feature; and *weight trimming* searches splits only on the heaviest samples
 //! carrying `1 - trim_fraction` of the weight (leaf values still use every
-//! sample). Everything is deterministic: sums are sequential per feature and
-//! ties go to the lower feature index.
+//! sample). Of a split node's two children only the smaller is counted; the
+//! larger one's histograms are the parent's minus the smaller's.
+//! Everything is deterministic: sums are sequential per feature and ties go
+//! to the lower feature index.
 //!
 //! This module knows nothing of stages, thresholds or images.
 

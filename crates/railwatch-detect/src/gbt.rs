@@ -3,8 +3,10 @@
 //! A small, dependency-free implementation of second-order gradient boosting
 //! (the XGBoost/LightGBM recipe) for tens of features and up to a few hundred
 //! thousand samples: features are cut into quantile bins once, each tree is
-//! grown level by level from per-node gradient/hessian histograms, leaves
-//! take the Newton step `-G / (H + lambda)` shrunk by the learning rate.
+//! grown level by level from per-node gradient/hessian histograms (one pass
+//! over the smaller child's samples; the larger child's is its parent's
+//! minus the smaller's), leaves take the Newton step `-G / (H + lambda)`
+//! shrunk by the learning rate.
 //! The model predicts a log-odds score; larger means "positive".
 //!
 //! What it does not do: multi-class, missing values (NaN is treated as the
