@@ -5,7 +5,7 @@
 //! suppression. Same pyramid, NMS and output as the SVM detector.
 //!
 //! Per level, the cascade is first laid out flat for that level's grid
-//! ([`LevelCascade`]): every split holds the offset of its feature in the
+//! (`LevelCascade`): every split holds the offset of its feature in the
 //! grid's block array instead of a descriptor index, so a window's feature
 //! read is one load from the window's base, with no offset table in
 //! between; the stages, trees and comparisons are the cascade's own, in the

@@ -129,7 +129,7 @@ impl Default for BinningConfig {
 /// A [`FeatureMatrix`] quantised feature by feature.
 ///
 /// Feature `f` has increasing cut points `edges[f]`; a value `v` falls in bin
-/// `#{e in edges[f] : e <= v}`. So "bin <= j" is exactly "v < edges[f][j]",
+/// `#{e in edges[f] : e <= v}`. So "bin <= j" is exactly "v < edges\[f\]\[j\]",
 /// and a split found on bins is applied to raw values with that comparison,
 /// with no quantisation at detection time.
 #[derive(Debug, Clone)]

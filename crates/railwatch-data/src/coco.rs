@@ -4,7 +4,7 @@
 //! field railwatch does not know is kept and written back. [`from_str`] parses
 //! (syntax errors give line and column; a wrongly typed or missing field names
 //! the field and the record's index and id), [`load`] also reads the file,
-//! resolves image paths and runs [`validate`](crate::validate::validate), and
+//! resolves image paths and runs [`validate`](crate::validate::validate()), and
 //! [`save`] writes atomically. Segmentation masks are kept as opaque extra
 //! fields; nothing here interprets them.
 

@@ -2,7 +2,7 @@
 //!
 //! * [`coco`]: COCO detection JSON, railwatch's reference format.
 //! * [`voc`], [`yolo`], [`cvat`]: the other label formats, each with `load` and `save`.
-//! * [`format`]: telling formats apart, [`load_any`] and [`save_as`].
+//! * [`format`](mod@format): telling formats apart, [`load_any`] and [`save_as`].
 //! * [`validate`]: the checks every reader runs (ids, sizes, boxes, files).
 //! * [`results`]: the COCO detection results list (`detections.json`).
 //! * [`eval`]: strict (PASCAL VOC) and loose (the paper's) matching,

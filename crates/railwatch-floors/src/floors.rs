@@ -77,7 +77,7 @@ pub struct FloorLineParams {
     pub refine: RefineParams,
     /// A second facade's vanishing point is also fitted in the image plane from
     /// the segments that neither the vertical nor the first horizontal VP claims
-    /// (see [`second_facade`]) and its lines are merged as floors when its
+    /// (see `second_facade`) and its lines are merged as floors when its
     /// support is at least this fraction of the first horizontal VP's; 0
     /// disables. The Manhattan search's third direction depends on the assumed
     /// focal length, and when that is off the side facade's segments fall

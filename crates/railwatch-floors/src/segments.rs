@@ -1,7 +1,7 @@
 //! Line segments of an image: the LSD detector (Grompone von Gioi et al., IPOL 2012)
 //! run on a grey, possibly downscaled copy, with results in full-resolution pixels.
 //!
-//! The detector itself is [`crate::lsd`], written from the article for 8-bit
+//! The detector itself is the private `lsd` module, written from the article for 8-bit
 //! images and one core; it replaced the `lsdetect` crate (an implementation of
 //! the same article) with the same segments on the York Urban images (same
 //! count, recall and VP errors: `examples/lsd_eval.rs` runs both) at about 60 %

@@ -30,7 +30,7 @@
 //! `u = σ` exactly when the vanishing point is at infinity (an affine view).
 //! Its inverse is `σ = u / (1 + u / σ_v)`.
 //!
-//! This module does not decide which posts are real; see [`crate::select`].
+//! This module does not decide which posts are real; see [`crate::select`](mod@crate::select).
 
 use railwatch_core::{BBox, FloorLine, Point, VanishingPoint};
 use serde::{Deserialize, Serialize};

@@ -6,9 +6,9 @@
 //!   rectified) and gaps normalised by the floor's median gap.
 //! * [`ubiquity`]: the paper's space-ubiquity table (log-density minus a threshold).
 //! * [`model`]: [`SpacingModel`], fitted from labelled floors, stored in the model file.
-//! * [`select`]: per-floor dynamic programming over the detections, with a
+//! * [`select`](mod@select): per-floor dynamic programming over the detections, with a
 //!   searched (not circular) module; [`group_by_floor`].
-//! * [`tune`]: threshold and detector-score weight by grid search on validation floors.
+//! * [`tune`](mod@tune): threshold and detector-score weight by grid search on validation floors.
 //! * [`hazards`]: missing posts and unprotected edges; [`openness`]: is the
 //!   floor behind an edge open or enclosed by a facade.
 //!

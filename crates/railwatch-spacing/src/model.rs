@@ -54,7 +54,7 @@ pub struct SpacingConfig {
     pub table: TableConfig,
     /// Fraction of training gaps allowed to score below zero (sets the threshold).
     pub threshold_quantile: f64,
-    /// Weight of the detector score in the selection objective (see [`crate::select`]).
+    /// Weight of the detector score in the selection objective (see [`crate::select`](fn@crate::select)).
     pub score_weight: f64,
     /// Floors with fewer labelled posts are left out of the training gaps.
     pub min_floor_posts: usize,
