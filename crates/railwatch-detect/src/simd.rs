@@ -1,7 +1,9 @@
-//! Small dense kernels (dot product, axpy) written so the compiler
-//! vectorises them: eight independent accumulators over `chunks_exact(8)`.
-//! On x86-64 CPUs with AVX2 and FMA a copy compiled for those features is
-//! picked at run time.
+//! Small dense kernels (dot product, four dot products at once, axpy)
+//! written so the compiler vectorises them: eight independent accumulators
+//! over `chunks_exact(8)`. On x86-64 CPUs with AVX2 and FMA a copy compiled
+//! for those features is picked at run time; [`dot4`]'s is written with
+//! intrinsics, because the compiler vectorises its portable loop across the
+//! four outputs instead of along them.
 
 const LANES: usize = 8;
 
