@@ -357,9 +357,7 @@ impl<'a> Booster<'a> {
                 .into_par_iter()
                 .map(|f| {
                     let nb = self.x.edges(f).len() + 1;
-                    let mut h = histogram(self.x.column(f), idx, &weights);
-                    h.truncate(nb.min(h.len()));
-                    h
+                    histogram(self.x.column(f), idx, &weights, nb)
                 })
                 .collect(),
         )
@@ -439,11 +437,12 @@ impl Histograms {
     }
 }
 
-/// Summed `(w, wy)` per bin (all 256) of the samples `idx` of one feature column.
+/// Summed `(w, wy)` in each of the first `nb` bins of the samples `idx` of
+/// one feature column.
 ///
 /// Even and odd samples go to two histograms, added at the end, so that runs
 /// of samples in one bin do not wait on each other's additions.
-fn histogram(col: &[u8], idx: &[usize], weights: &[[f64; 2]]) -> Vec<[f64; 2]> {
+fn histogram(col: &[u8], idx: &[usize], weights: &[[f64; 2]], nb: usize) -> Vec<[f64; 2]> {
     let mut h = [[[0.0f64; 2]; 256]; 2];
     let mut pairs = idx.chunks_exact(2).zip(weights.chunks_exact(2));
     for (i, w) in &mut pairs {
@@ -462,6 +461,7 @@ fn histogram(col: &[u8], idx: &[usize], weights: &[[f64; 2]]) -> Vec<[f64; 2]> {
     let [even, odd] = &h;
     even.iter()
         .zip(odd)
+        .take(nb)
         .map(|(e, o)| [e[0] + o[0], e[1] + o[1]])
         .collect()
 }

@@ -230,7 +230,7 @@ impl<'a> PyramidNegatives<'a> {
 
     /// Positions of the windows of `iw` marked in `alive` that `stages`
     /// accepts (rejected ones are unmarked), and the number of eligible
-    /// windows, as [`Self::accepted`] counts them. `alive` starts as the
+    /// windows on the levels the cascade can read. `alive` starts as the
     /// eligible windows.
     fn accepted_alive(
         &self,
@@ -271,9 +271,14 @@ impl<'a> PyramidNegatives<'a> {
     /// alive windows when the pyramids are cached.
     fn accepted_all(&mut self, cascade: &Cascade) -> Vec<(Vec<WindowPos>, u64)> {
         let Some(cached) = &self.cached else {
+            // Rebuilt pyramids: every eligible window through the whole cascade.
             return (0..self.images.len())
                 .into_par_iter()
-                .map(|i| self.accepted(&self.image(i), cascade))
+                .map(|i| {
+                    let iw = self.image(i);
+                    let mut alive = iw.eligible.clone();
+                    self.accepted_alive(&iw, &mut alive, cascade)
+                })
                 .collect();
         };
         let k = self.applied.len();
@@ -296,33 +301,6 @@ impl<'a> PyramidNegatives<'a> {
         self.alive = alive;
         self.applied = cascade.stages.clone();
         out
-    }
-
-    /// Positions of the eligible windows of `iw` that `cascade` accepts, and
-    /// the number of eligible windows.
-    fn accepted(&self, iw: &ImageWindows, cascade: &Cascade) -> (Vec<WindowPos>, u64) {
-        let mut out = Vec::new();
-        let mut examined = 0u64;
-        for (lev, l) in iw.pyramid.levels.iter().enumerate() {
-            let table = OffsetTable::new(&self.window, &l.grid);
-            if table.len() != cascade.n_features as usize {
-                continue;
-            }
-            let (nx, ny) = self.window.positions(&l.grid);
-            let elig = &iw.eligible[lev];
-            for cy in 0..ny {
-                for cx in 0..nx {
-                    if !elig[cy * nx + cx] {
-                        continue;
-                    }
-                    examined += 1;
-                    if cascade.accepts(&table.window(&l.grid, cx, cy)) {
-                        out.push(WindowPos { level: lev, cx, cy });
-                    }
-                }
-            }
-        }
-        (out, examined)
     }
 }
 
