@@ -2,6 +2,7 @@
 //!
 //! - [`hog`]: the dense HOG cell/block grid of one image;
 //! - [`pyramid`]: HOG grids of an image at several scales;
+//! - [`cache`]: the training images' pyramids kept between training passes;
 //! - [`window`]: sliding-window geometry (window <-> image box at a level);
 //! - [`mod@nms`]: non-maximum suppression suited to thin vertical posts;
 //! - [`regress`]: bounding-box regression from the window descriptor;
@@ -16,6 +17,7 @@
 //!
 //! The boosted cascade lives in `railwatch-cascade` and builds on these.
 
+pub mod cache;
 pub mod detector;
 pub mod error;
 pub mod gbt;
@@ -34,12 +36,13 @@ pub mod template;
 pub mod train;
 pub mod window;
 
+pub use cache::PyramidCache;
 pub use detector::Detector;
 pub use error::DetectError;
 pub use hog::{HogGrid, HogParams};
 pub use mining::{SampleConfig, WindowSamples};
 pub use nms::{nms, NmsConfig};
-pub use pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
+pub use pyramid::{CellPyramid, FeaturePyramid, PyramidConfig, PyramidLevel};
 pub use regress::{fit_box_regressor, BoxRegressor, RegressConfig};
 pub use svm_detector::{CvScore, SvmComponent, SvmDetector};
 pub use train::{train_svm, SvmTrainConfig, TrainReport};

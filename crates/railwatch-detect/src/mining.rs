@@ -23,8 +23,9 @@ use railwatch_core::{BBox, LabelledImage, Progress};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::cache::PyramidCache;
 use crate::hog::{HogGrid, HogParams};
-use crate::pyramid::{resize_crop_rgb, FeaturePyramid, PyramidConfig};
+use crate::pyramid::{resize_crop_rgb, FeaturePyramid};
 use crate::rng::SplitMix64;
 use crate::window::{WindowPos, WindowShape};
 
@@ -443,13 +444,12 @@ pub struct HardNegatives {
 
 /// Runs `score` over every window of every image's pyramid and returns the
 /// top [`SampleConfig::hard_per_image`] false positives per image scoring
-/// above `threshold`. Pyramids are built one image at a time (in parallel
-/// over images) and not kept. Reports one progress step per image.
-#[allow(clippy::too_many_arguments)]
+/// above `threshold`. Pyramids come from `pyramids` (image `i` of `images`
+/// is its index `i`), one image at a time in parallel over images. Reports
+/// one progress step per image.
 pub fn mine_hard_negatives<F>(
     images: &[LabelledImage],
-    hog: &HogParams,
-    pyramid: &PyramidConfig,
+    pyramids: &PyramidCache,
     window: &WindowShape,
     cfg: &SampleConfig,
     threshold: f32,
@@ -459,13 +459,13 @@ pub fn mine_hard_negatives<F>(
 where
     F: Fn(&HogGrid) -> Vec<f32> + Sync,
 {
-    let dim = window.descriptor_len(hog);
+    let dim = window.descriptor_len(pyramids.hog());
     type Part = (WindowSamples, Vec<f32>, Vec<WindowPos>, usize);
     let parts: Vec<Part> = images
         .par_iter()
         .enumerate()
         .map(|(i, li)| {
-            let pyr = FeaturePyramid::build(&li.image, hog, pyramid);
+            let pyr = pyramids.pyramid(i, &li.image);
             let (wins, count) = false_positive_windows(
                 li,
                 &pyr,
@@ -503,6 +503,7 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pyramid::PyramidConfig;
     use image::Rgb;
     use proptest::prelude::*;
 
@@ -641,8 +642,7 @@ mod tests {
         };
         let hn = mine_hard_negatives(
             &[li.clone(), li],
-            &hog,
-            &pc,
+            &PyramidCache::new(2, hog, pc, 0),
             &w,
             &cfg,
             -1.0,

@@ -136,6 +136,72 @@ impl PyramidConfig {
     }
 }
 
+/// The cell histograms of every level of a [`FeaturePyramid`], without the
+/// normalised blocks: about a quarter of the pyramid's memory (9 values per
+/// cell instead of 9 + 36), from which [`CellPyramid::to_pyramid`] gives back
+/// the very same pyramid by normalising the blocks again, which costs a
+/// fraction of resizing the image and computing the histograms. Training
+/// keeps these between its passes over the same images.
+#[derive(Debug, Clone)]
+pub struct CellPyramid {
+    image_width: u32,
+    image_height: u32,
+    hog: HogParams,
+    /// The levels, each with a cells-only grid.
+    levels: Vec<PyramidLevel>,
+}
+
+impl CellPyramid {
+    /// The cell histograms of `pyramid`.
+    pub fn of(pyramid: &FeaturePyramid) -> CellPyramid {
+        CellPyramid {
+            image_width: pyramid.image_width,
+            image_height: pyramid.image_height,
+            hog: pyramid.hog,
+            levels: pyramid
+                .levels
+                .iter()
+                .map(|l| PyramidLevel {
+                    grid: l.grid.cells_only_copy(),
+                    ..*l
+                })
+                .collect(),
+        }
+    }
+
+    /// The pyramid these histograms came from, block-normalised again: equal
+    /// to it value for value. Levels are normalised in parallel.
+    pub fn to_pyramid(&self) -> FeaturePyramid {
+        let levels = self
+            .levels
+            .par_iter()
+            .map(|l| PyramidLevel {
+                grid: HogGrid::from_cells(
+                    &self.hog,
+                    l.grid.cells_x(),
+                    l.grid.cells_y(),
+                    l.grid.cell_histograms().to_vec(),
+                ),
+                ..*l
+            })
+            .collect();
+        FeaturePyramid {
+            image_width: self.image_width,
+            image_height: self.image_height,
+            hog: self.hog,
+            levels,
+        }
+    }
+
+    /// Bytes held by the histograms.
+    pub fn bytes(&self) -> usize {
+        self.levels
+            .iter()
+            .map(|l| std::mem::size_of_val(l.grid.cell_histograms()))
+            .sum()
+    }
+}
+
 /// One level of a [`FeaturePyramid`].
 #[derive(Debug, Clone)]
 pub struct PyramidLevel {

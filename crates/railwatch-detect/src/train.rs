@@ -31,6 +31,7 @@ use railwatch_data::eval::{best_threshold, ImageEval};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::cache::PyramidCache;
 use crate::error::DetectError;
 use crate::hog::HogParams;
 use crate::mining::{
@@ -38,7 +39,7 @@ use crate::mining::{
 };
 use crate::mixture::{assign_by_slant, slant};
 use crate::nms::NmsConfig;
-use crate::pyramid::{FeaturePyramid, PyramidConfig};
+use crate::pyramid::PyramidConfig;
 use crate::regress::{fit_box_regressor, BoxRegressor, RegressConfig};
 use crate::rescore::{train_rescorer, CandidateSource, RescoreConfig, RescoreReport};
 use crate::rng::SplitMix64;
@@ -80,7 +81,12 @@ pub struct SvmTrainConfig {
     pub mining_stop_fraction: f32,
     /// Windows scoring above this margin are hard-negative candidates.
     pub hard_margin: f32,
-    /// Held-out detections are collected down to this score for threshold selection.
+    /// Held-out detections are collected down to this score for threshold
+    /// selection. Greedy NMS never lets a lower window suppress a higher one,
+    /// so the detections above any threshold above the floor are the same for
+    /// every floor: the floor only has to lie below the thresholds
+    /// cross-validation picks (0.12..0.27 on synthetic scenes) and below the
+    /// second stage's candidate floor (the threshold minus its margin).
     pub cv_floor: f32,
     pub nms: NmsConfig,
     /// IoU of the strict match used to judge C and the threshold.
@@ -101,6 +107,10 @@ pub struct SvmTrainConfig {
     pub min_component_positives: usize,
     /// The second stage that rescores the SVM's candidates (see [`crate::rescore`]).
     pub rescore: RescoreConfig,
+    /// Bytes of the training images' HOG cell histograms kept between the
+    /// passes over them (see [`crate::cache`]); what does not fit is
+    /// recomputed. Changes the training time only, never the model.
+    pub pyramid_cache_bytes: usize,
 }
 
 impl Default for SvmTrainConfig {
@@ -137,7 +147,9 @@ impl Default for SvmTrainConfig {
             mining_rounds: 3,
             mining_stop_fraction: 0.05,
             hard_margin: -1.0,
-            cv_floor: -1.0,
+            // -1.0 before: the same models on 30 and 50 scenes, and 0.8x the
+            // cross-validation detection time.
+            cv_floor: -0.6,
             nms: NmsConfig::default(),
             iou: 0.5,
             regress: RegressConfig::default(),
@@ -161,6 +173,8 @@ impl Default for SvmTrainConfig {
             components: 1,
             min_component_positives: 200,
             rescore: RescoreConfig::default(),
+            // 50 1080p scenes hold about 1.5 GiB.
+            pyramid_cache_bytes: 3 << 30,
         }
     }
 }
@@ -275,12 +289,13 @@ pub fn train_svm(
             parts.iter().map(WindowSamples::len).collect::<Vec<_>>()
         ));
     }
+    let pyramids = PyramidCache::new(images.len(), hog, pyramid, cfg.pyramid_cache_bytes);
     progress.start("random negatives", images.len() as u64);
     let neg_parts: Vec<WindowSamples> = images
         .par_iter()
         .enumerate()
         .map(|(i, li)| {
-            let pyr = FeaturePyramid::build(&li.image, &hog, &pyramid);
+            let pyr = pyramids.pyramid(i, &li.image);
             let n = random_negatives(li, i, &pyr, &window, &cfg.samples);
             progress.inc(1);
             n
@@ -311,8 +326,7 @@ pub fn train_svm(
         let score = |g: &crate::hog::HogGrid| det.score_map(g).scores;
         let hn = mine_hard_negatives(
             images,
-            &hog,
-            &pyramid,
+            &pyramids,
             &window,
             &cfg.samples,
             cfg.hard_margin,
@@ -360,7 +374,7 @@ pub fn train_svm(
         &Geometry {
             hog: &hog,
             window: &window,
-            pyramid: &pyramid,
+            pyramids: &pyramids,
             regressor: regressor.as_ref(),
         },
         progress,
@@ -402,8 +416,9 @@ pub fn train_svm(
                 .collect(),
             CandidateSource::InSample => images
                 .par_iter()
-                .map(|li| {
-                    let pyr = FeaturePyramid::build(&li.image, &hog, &pyramid);
+                .enumerate()
+                .map(|(i, li)| {
+                    let pyr = pyramids.pyramid(i, &li.image);
                     det.windows_with_threshold(&pyr, floor)
                 })
                 .collect(),
@@ -555,7 +570,7 @@ fn assemble(
 struct Geometry<'a> {
     hog: &'a HogParams,
     window: &'a WindowShape,
-    pyramid: &'a PyramidConfig,
+    pyramids: &'a PyramidCache,
     regressor: Option<&'a BoxRegressor>,
 }
 
@@ -570,7 +585,7 @@ fn cross_validate(
     geo: &Geometry,
     progress: &dyn Progress,
 ) -> (Vec<CvScore>, Vec<Vec<ImageEval>>) {
-    let (hog, window, pyramid) = (geo.hog, geo.window, geo.pyramid);
+    let (hog, window, pyramid) = (geo.hog, geo.window, geo.pyramids.config());
     let n = images.len();
     let k = cfg.folds.clamp(1, n.max(1));
     // Fold of every image: a seeded shuffle dealt round-robin.
@@ -612,7 +627,7 @@ fn cross_validate(
         .par_iter()
         .enumerate()
         .map(|(i, li)| {
-            let pyr = FeaturePyramid::build(&li.image, hog, pyramid);
+            let pyr = geo.pyramids.pyramid(i, &li.image);
             let f = fold[i];
             let out = (0..grid.len())
                 .map(|c| {
