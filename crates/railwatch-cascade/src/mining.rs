@@ -11,13 +11,20 @@
 //! scan cheap once a few stages exist), keeps the accepted positions, and
 //! draws the wanted number uniformly among all of them with a seeded
 //! generator; only those windows' descriptors are copied. Pyramids are built
-//! once and kept when `cache` is on (fast, memory-hungry), otherwise rebuilt
-//! for the scan and for the copy. With the cache, the source also remembers
-//! which windows the stages it has already seen rejected: stages are only
-//! ever appended, and a rejected window stays rejected, so each round
-//! evaluates only the new stages on the windows still alive (the same
-//! negatives as a full scan, at a fraction of the cost: on 50 1080p scenes
-//! a full scan examines 34 million windows every round).
+//! once and kept when `cache` is on, otherwise rebuilt for the scan and for
+//! the copy. With the cache, the source also remembers which windows the
+//! stages it has already seen rejected: stages are only ever appended, and a
+//! rejected window stays rejected, so each round evaluates only the new
+//! stages on the windows still alive (the same negatives as a full scan, at
+//! a fraction of the cost: on 50 1080p scenes a full scan examines 34
+//! million windows every round).
+//!
+//! What is kept of an image ([`PyramidKeeping`]) is its whole pyramid (up to
+//! a byte budget), or its cell histograms (a quarter of that; the blocks are
+//! normalised again for each scan, and a window's descriptor is normalised
+//! from its own cells), and, once the descriptors of its alive windows take
+//! less memory than that (after a few stages), only those descriptors.
+//! Every way gives the same negatives.
 //!
 //! This module does not train; see [`crate::train`] and [`crate::training`].
 
@@ -28,7 +35,7 @@ use railwatch_core::BBox;
 use railwatch_core::LabelledImage;
 use railwatch_detect::hog::HogParams;
 use railwatch_detect::mining::NegativeIndex;
-use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig};
+use railwatch_detect::pyramid::{CellPyramid, FeaturePyramid, PyramidConfig};
 use railwatch_detect::window::{WindowPos, WindowShape};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -147,6 +154,48 @@ impl ImageWindows {
     }
 }
 
+/// An image's windows as kept between rounds.
+#[derive(Debug, Clone)]
+enum Kept {
+    /// The whole pyramid.
+    Full(ImageWindows),
+    /// The cell histograms only (a quarter of the memory); the blocks are
+    /// normalised again when the image is scanned.
+    Cells {
+        cells: CellPyramid,
+        eligible: Vec<Vec<bool>>,
+    },
+    /// The descriptors of the windows every stage so far accepted, in scan
+    /// order (level, row, column), once they take less memory than the
+    /// above: after a few stages only a small share of the windows is left,
+    /// and each later round reads only them.
+    Windows {
+        positions: Vec<WindowPos>,
+        /// `positions.len()` descriptors laid end to end.
+        descriptors: Vec<f32>,
+    },
+}
+
+impl Kept {
+    fn bytes(&self) -> usize {
+        match self {
+            Kept::Full(iw) => pyramid_bytes(&iw.pyramid),
+            Kept::Cells { cells, .. } => cells.bytes(),
+            Kept::Windows { descriptors, .. } => std::mem::size_of_val(&descriptors[..]),
+        }
+    }
+}
+
+/// How [`PyramidNegatives`] keeps the training images' pyramids between rounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PyramidKeeping {
+    /// Keep anything at all (otherwise every round rebuilds every pyramid).
+    pub cache: bool,
+    /// Whole pyramids are kept up to this many bytes; the other images keep
+    /// their cell histograms only.
+    pub full_bytes: usize,
+}
+
 /// The [`NegativeSource`] over labelled training images.
 pub struct PyramidNegatives<'a> {
     images: &'a [LabelledImage],
@@ -154,7 +203,11 @@ pub struct PyramidNegatives<'a> {
     pyramid: PyramidConfig,
     window: WindowShape,
     rule: NegativeRule,
-    cached: Option<Vec<ImageWindows>>,
+    cached: Option<Vec<Kept>>,
+    /// With the cache: windows of each image on the levels the cascade can
+    /// read, as counted by its last scan (an image with no window alive is
+    /// not scanned again).
+    examined: Vec<Option<u64>>,
     /// With the cache: per image and level, the eligible windows that every
     /// stage of `applied` accepts.
     alive: Vec<Vec<Vec<bool>>>,
@@ -164,15 +217,17 @@ pub struct PyramidNegatives<'a> {
 }
 
 impl<'a> PyramidNegatives<'a> {
-    /// A source over `images`; with `cache`, every pyramid is built now (in
-    /// parallel) and kept.
+    /// A source over `images`; with `keep.cache`, every pyramid is built now
+    /// (in parallel) and kept, whole up to `keep.full_bytes` and as cell
+    /// histograms beyond. What is kept changes the time and memory of
+    /// mining, never the negatives it finds.
     pub fn new(
         images: &'a [LabelledImage],
         hog: HogParams,
         pyramid: PyramidConfig,
         window: WindowShape,
         rule: NegativeRule,
-        cache: bool,
+        keep: PyramidKeeping,
     ) -> Self {
         let mut s = Self {
             images,
@@ -181,18 +236,58 @@ impl<'a> PyramidNegatives<'a> {
             window,
             rule,
             cached: None,
+            examined: vec![None; images.len()],
             alive: Vec::new(),
             applied: Vec::new(),
         };
-        if cache {
+        if keep.cache {
+            let used = std::sync::atomic::AtomicUsize::new(0);
             s.cached = Some(
                 (0..images.len())
                     .into_par_iter()
-                    .map(|i| s.build(i))
+                    .map(|i| {
+                        let iw = s.build(i);
+                        let bytes = pyramid_bytes(&iw.pyramid);
+                        let total = used.fetch_add(bytes, std::sync::atomic::Ordering::Relaxed);
+                        if total + bytes <= keep.full_bytes {
+                            Kept::Full(iw)
+                        } else {
+                            used.fetch_sub(bytes, std::sync::atomic::Ordering::Relaxed);
+                            Kept::Cells {
+                                cells: CellPyramid::of(&iw.pyramid),
+                                eligible: iw.eligible,
+                            }
+                        }
+                    })
                     .collect(),
             );
         }
         s
+    }
+
+    /// Images kept whole, as cell histograms, and as their alive windows' descriptors.
+    pub fn kept(&self) -> (usize, usize, usize) {
+        let c = self.cached.as_deref().unwrap_or(&[]);
+        let count = |f: fn(&Kept) -> bool| c.iter().filter(|k| f(k)).count();
+        (
+            count(|k| matches!(k, Kept::Full(_))),
+            count(|k| matches!(k, Kept::Cells { .. })),
+            count(|k| matches!(k, Kept::Windows { .. })),
+        )
+    }
+
+    /// Bytes of features kept between rounds.
+    pub fn kept_bytes(&self) -> usize {
+        self.cached.iter().flatten().map(Kept::bytes).sum()
+    }
+
+    /// Image `i` as first kept: its pyramid as cell histograms.
+    fn keep_cells(&self, i: usize) -> Kept {
+        let iw = self.build(i);
+        Kept::Cells {
+            cells: CellPyramid::of(&iw.pyramid),
+            eligible: iw.eligible,
+        }
     }
 
     fn build(&self, i: usize) -> ImageWindows {
@@ -207,10 +302,118 @@ impl<'a> PyramidNegatives<'a> {
 
     /// Image `i`'s windows, cached or built now.
     pub fn image(&self, i: usize) -> Cow<'_, ImageWindows> {
-        match &self.cached {
-            Some(c) => Cow::Borrowed(&c[i]),
-            None => Cow::Owned(self.build(i)),
+        match self.cached.as_ref().map(|c| &c[i]) {
+            Some(Kept::Full(iw)) => Cow::Borrowed(iw),
+            Some(Kept::Cells { cells, eligible }) => Cow::Owned(ImageWindows {
+                pyramid: cells.to_pyramid(),
+                eligible: eligible.clone(),
+            }),
+            Some(Kept::Windows { .. }) | None => Cow::Owned(self.build(i)),
         }
+    }
+
+    /// The descriptors of windows `wins` of image `i`. Of an image kept as
+    /// cell histograms, only those windows' blocks are normalised; of one
+    /// kept as its windows, they are looked up (a window not kept, which the
+    /// last scan did not accept, gets an empty descriptor).
+    fn descriptors(&self, i: usize, wins: &[WindowPos]) -> Vec<Vec<f32>> {
+        let dim = self.window.descriptor_len(&self.hog);
+        match self.cached.as_ref().map(|c| &c[i]) {
+            Some(Kept::Cells { cells, .. }) => {
+                let (w, h) = (self.window.cells_w, self.window.cells_h);
+                wins.iter()
+                    .map(|p| {
+                        cells
+                            .window_grid(p.level, p.cx, p.cy, w, h)
+                            .map(|g| self.window.descriptor(&g, 0, 0))
+                            .unwrap_or_default()
+                    })
+                    .collect()
+            }
+            Some(Kept::Windows {
+                positions,
+                descriptors,
+            }) => wins
+                .iter()
+                .map(|p| {
+                    positions
+                        .binary_search_by_key(&scan_key(p), scan_key)
+                        .map(|k| descriptors[k * dim..(k + 1) * dim].to_vec())
+                        .unwrap_or_default()
+                })
+                .collect(),
+            _ => {
+                let iw = self.image(i);
+                wins.iter()
+                    .map(|p| {
+                        self.window
+                            .descriptor(&iw.pyramid.levels[p.level].grid, p.cx, p.cy)
+                    })
+                    .collect()
+            }
+        }
+    }
+
+    /// Scans image `kept` with `stages` (the stages it has not seen yet):
+    /// the positions it accepts and the eligible windows on the levels the
+    /// cascade reads. `alive` (per level) marks the windows earlier stages
+    /// accepted and is updated; once the accepted windows' descriptors take
+    /// less memory than what `kept` holds, `kept` becomes those descriptors
+    /// and `alive` is emptied. `examined` is the count of the last scan.
+    fn scan(
+        &self,
+        kept: &mut Kept,
+        alive: &mut Vec<Vec<bool>>,
+        examined: Option<u64>,
+        stages: &Cascade,
+    ) -> (Vec<WindowPos>, u64) {
+        if let Kept::Windows {
+            positions,
+            descriptors,
+        } = kept
+        {
+            let dim = self.window.descriptor_len(&self.hog);
+            let mut keep = 0;
+            for k in 0..positions.len() {
+                if stages.accepts(&descriptors[k * dim..(k + 1) * dim]) {
+                    positions[keep] = positions[k];
+                    descriptors.copy_within(k * dim..(k + 1) * dim, keep * dim);
+                    keep += 1;
+                }
+            }
+            positions.truncate(keep);
+            descriptors.truncate(keep * dim);
+            descriptors.shrink_to_fit();
+            return (positions.clone(), examined.unwrap_or(0));
+        }
+        let built;
+        let (pyramid, eligible) = match &*kept {
+            Kept::Full(iw) => (&iw.pyramid, &iw.eligible),
+            Kept::Cells { cells, eligible } => {
+                built = cells.to_pyramid();
+                (&built, eligible)
+            }
+            Kept::Windows { .. } => unreachable!("handled above"),
+        };
+        let (out, n) = self.accepted_alive(pyramid, eligible, alive, stages);
+        let dim = self.window.descriptor_len(&self.hog);
+        if out.len() * dim * 4 < kept.bytes() {
+            let mut descriptors = Vec::with_capacity(out.len() * dim);
+            for p in &out {
+                self.window.descriptor_into(
+                    &pyramid.levels[p.level].grid,
+                    p.cx,
+                    p.cy,
+                    &mut descriptors,
+                );
+            }
+            *kept = Kept::Windows {
+                positions: out.clone(),
+                descriptors,
+            };
+            *alive = Vec::new();
+        }
+        (out, n)
     }
 
     /// Number of images.
@@ -234,13 +437,14 @@ impl<'a> PyramidNegatives<'a> {
     /// eligible windows.
     fn accepted_alive(
         &self,
-        iw: &ImageWindows,
+        pyramid: &FeaturePyramid,
+        eligible: &[Vec<bool>],
         alive: &mut [Vec<bool>],
         stages: &Cascade,
     ) -> (Vec<WindowPos>, u64) {
         let mut out = Vec::new();
         let mut examined = 0u64;
-        for (lev, l) in iw.pyramid.levels.iter().enumerate() {
+        for (lev, l) in pyramid.levels.iter().enumerate() {
             let table = OffsetTable::new(&self.window, &l.grid);
             let (nx, ny) = self.window.positions(&l.grid);
             let al = &mut alive[lev];
@@ -248,7 +452,7 @@ impl<'a> PyramidNegatives<'a> {
                 al.iter_mut().for_each(|a| *a = false);
                 continue;
             }
-            examined += iw.eligible[lev].iter().filter(|&&e| e).count() as u64;
+            examined += eligible[lev].iter().filter(|&&e| e).count() as u64;
             for cy in 0..ny {
                 for cx in 0..nx {
                     let a = &mut al[cy * nx + cx];
@@ -270,22 +474,37 @@ impl<'a> PyramidNegatives<'a> {
     /// accepts, and the number of eligible windows. Uses and updates the
     /// alive windows when the pyramids are cached.
     fn accepted_all(&mut self, cascade: &Cascade) -> Vec<(Vec<WindowPos>, u64)> {
-        let Some(cached) = &self.cached else {
+        if self.cached.is_none() {
             // Rebuilt pyramids: every eligible window through the whole cascade.
             return (0..self.images.len())
                 .into_par_iter()
                 .map(|i| {
                     let iw = self.image(i);
                     let mut alive = iw.eligible.clone();
-                    self.accepted_alive(&iw, &mut alive, cascade)
+                    self.accepted_alive(&iw.pyramid, &iw.eligible, &mut alive, cascade)
                 })
                 .collect();
-        };
+        }
         let k = self.applied.len();
         let extends = cascade.stages.len() >= k && cascade.stages[..k] == self.applied[..];
+        let mut cached = self.cached.take().unwrap_or_default();
         if !extends || self.alive.len() != cached.len() {
-            self.alive = cached.iter().map(|iw| iw.eligible.clone()).collect();
+            // Start over: every window of every image is alive again.
+            for (i, kept) in cached.iter_mut().enumerate() {
+                if matches!(kept, Kept::Windows { .. }) {
+                    *kept = self.keep_cells(i);
+                }
+            }
+            self.alive = cached
+                .iter()
+                .map(|k| match k {
+                    Kept::Full(iw) => iw.eligible.clone(),
+                    Kept::Cells { eligible, .. } => eligible.clone(),
+                    Kept::Windows { .. } => Vec::new(),
+                })
+                .collect();
             self.applied.clear();
+            self.examined = vec![None; cached.len()];
         }
         let new_stages = Cascade {
             n_features: cascade.n_features,
@@ -293,11 +512,14 @@ impl<'a> PyramidNegatives<'a> {
         };
         let mut alive = std::mem::take(&mut self.alive);
         let this = &*self;
-        let out = cached
-            .par_iter()
+        let out: Vec<(Vec<WindowPos>, u64)> = cached
+            .par_iter_mut()
             .zip(alive.par_iter_mut())
-            .map(|(iw, al)| this.accepted_alive(iw, al, &new_stages))
+            .zip(&self.examined)
+            .map(|((kept, al), &ex)| this.scan(kept, al, ex, &new_stages))
             .collect();
+        self.cached = Some(cached);
+        self.examined = out.iter().map(|o| Some(o.1)).collect();
         self.alive = alive;
         self.applied = cascade.stages.clone();
         out
@@ -331,15 +553,7 @@ impl NegativeSource for PyramidNegatives<'_> {
         }
         let parts: Vec<Vec<Vec<f32>>> = groups
             .par_iter()
-            .map(|(i, wins)| {
-                let iw = self.image(*i);
-                wins.iter()
-                    .map(|w| {
-                        self.window
-                            .descriptor(&iw.pyramid.levels[w.level].grid, w.cx, w.cy)
-                    })
-                    .collect()
-            })
+            .map(|(i, wins)| self.descriptors(*i, wins))
             .collect();
         Ok(MinedNegatives {
             descriptors: parts.into_iter().flatten().collect(),
@@ -347,6 +561,21 @@ impl NegativeSource for PyramidNegatives<'_> {
             passed,
         })
     }
+}
+
+/// The order of a scan: level, then row, then column.
+fn scan_key(p: &WindowPos) -> (usize, usize, usize) {
+    (p.level, p.cy, p.cx)
+}
+
+/// Bytes of a pyramid's cells and blocks.
+fn pyramid_bytes(p: &FeaturePyramid) -> usize {
+    p.levels
+        .iter()
+        .map(|l| {
+            std::mem::size_of_val(l.grid.cell_histograms()) + std::mem::size_of_val(l.grid.blocks())
+        })
+        .sum()
 }
 
 #[cfg(test)]

@@ -34,7 +34,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::detector::CascadeDetector;
 use crate::error::CascadeError;
-use crate::mining::{NegativeRule, PyramidNegatives};
+use crate::mining::{NegativeRule, PyramidKeeping, PyramidNegatives};
 use crate::stage::StageConfig;
 use crate::train::{train_stages, StageLoopConfig, StagesReport};
 
@@ -78,8 +78,17 @@ pub struct CascadeTrainConfig {
     /// Windows rejected by at most this many of the last stages are candidates
     /// when choosing the threshold (0: only windows passing every stage).
     pub calibration_depth: usize,
-    /// Keep the training pyramids in memory between stages (faster, ~40 MB per 1080p image).
+    /// Keep the training pyramids in memory between stages (much faster than
+    /// rebuilding them every round).
     pub cache_pyramids: bool,
+    /// Of the kept pyramids, whole ones (cells and blocks: five times the
+    /// cells) are kept up to this many bytes; the other images keep their
+    /// cell histograms only (about 48 MB per 1080p image with the default
+    /// window), and their blocks are normalised again when a round scans
+    /// them. After a few stages each image keeps only its alive windows'
+    /// descriptors anyway (see [`crate::mining`]). Changes the training time
+    /// and memory only, never the cascade.
+    pub full_pyramid_bytes: usize,
     /// Bounding-box regression, fitted on the training images (not the
     /// calibration fold) before the threshold is chosen.
     pub regress: RegressConfig,
@@ -130,6 +139,9 @@ impl Default for CascadeTrainConfig {
             calibration_iou: 0.5,
             calibration_depth: 2,
             cache_pyramids: true,
+            // 50 1080p scenes, whole pyramids for all (13.5 GB peak) against
+            // none (6.2 GB): 107.2 and 108.8 s of cascade training.
+            full_pyramid_bytes: 0,
             regress: RegressConfig::default(),
             rescore: RescoreConfig::default(),
         }
@@ -263,8 +275,16 @@ pub fn train_cascade(
         pyramid,
         window,
         cfg.negatives,
-        cfg.cache_pyramids,
+        PyramidKeeping {
+            cache: cfg.cache_pyramids,
+            full_bytes: cfg.full_pyramid_bytes,
+        },
     );
+    let (full, cells, _) = source.kept();
+    progress.message(&format!(
+        "cascade: {full} training pyramids kept whole, {cells} as cell histograms ({:.1} GB)",
+        source.kept_bytes() as f64 / 1e9
+    ));
     let (cascade, stages) =
         train_stages(&positives, n_features, &mut source, &cfg.stages, progress)?;
     let mut det = CascadeDetector {
@@ -514,6 +534,13 @@ mod tests {
             ..base
         };
         let rescanned = train_cascade(&train, &cfg, &NoProgress).unwrap();
+        // Whole pyramids instead of cell histograms: the same again.
+        let whole = CascadeTrainConfig {
+            full_pyramid_bytes: usize::MAX,
+            ..base.clone()
+        };
+        let whole = train_cascade(&train, &whole, &NoProgress).unwrap();
+        assert_eq!(whole.0.cascade, cached.0.cascade);
         // Two stages: the second and the last round (which stops training) mine the alive windows.
         assert!(
             cached.0.cascade.len() >= 2,
@@ -530,6 +557,69 @@ mod tests {
                 .collect()
         };
         assert_eq!(examined(&cached.1), examined(&rescanned.1));
+        assert_eq!(examined(&whole.1), examined(&cached.1));
+    }
+
+    #[test]
+    fn every_way_of_keeping_the_pyramids_mines_the_same_negatives() {
+        use crate::cascade::Cascade;
+        use crate::train::NegativeSource;
+        // A trained cascade, and a sequence of cascades to mine for that does
+        // not only append stages: the sources must start over.
+        let train: Vec<LabelledImage> = (1..=2).map(scene).collect();
+        let base = CascadeTrainConfig {
+            stages: StageLoopConfig {
+                num_cascade_stages: 4,
+                target_false_alarm_rate: 0.0,
+                ..StageLoopConfig::default()
+            },
+            ..small_config()
+        };
+        let trained = train_cascade(&train, &base, &NoProgress).unwrap().0;
+        let (window, pyramid, n) = (trained.window, trained.pyramid, trained.cascade.n_features);
+        let full = trained.cascade.stages.clone();
+        assert!(full.len() >= 2, "{} stages", full.len());
+        let prefix = |k: usize| Cascade {
+            n_features: n,
+            stages: full[..k].to_vec(),
+        };
+        // After its first stage few windows are left (kept as descriptors);
+        // then a first stage that passes everything: all are back.
+        let mut changed = prefix(1);
+        changed.stages[0].threshold = f32::MIN;
+        let sequence = [prefix(0), prefix(1), changed, prefix(1), prefix(full.len())];
+        let mine_all = |keep: PyramidKeeping| {
+            let mut src =
+                PyramidNegatives::new(&train, base.hog, pyramid, window, base.negatives, keep);
+            sequence
+                .iter()
+                .map(|c| {
+                    let m = src.mine(c, 50, 3).unwrap();
+                    ((m.descriptors, m.examined, m.passed), src.kept().2)
+                })
+                .unzip::<_, _, Vec<_>, Vec<_>>()
+        };
+        let (rebuilt, _) = mine_all(PyramidKeeping {
+            cache: false,
+            full_bytes: 0,
+        });
+        let (cells, as_windows) = mine_all(PyramidKeeping {
+            cache: true,
+            full_bytes: 0,
+        });
+        let (whole, _) = mine_all(PyramidKeeping {
+            cache: true,
+            full_bytes: usize::MAX,
+        });
+        // Images went over to their windows' descriptors after the first
+        // stage, back to their histograms for the changed one, and over again.
+        assert_eq!(as_windows, [0, 2, 0, 2, 2]);
+        let passed: Vec<u64> = rebuilt.iter().map(|r| r.2).collect();
+        eprintln!("windows passed: {passed:?}");
+        assert!(passed[0] > passed[1] && passed[1] > 0, "{passed:?}");
+        assert_eq!((passed[2], passed[3]), (passed[0], passed[1]));
+        assert_eq!(cells, rebuilt);
+        assert_eq!(whole, rebuilt);
     }
 
     #[test]

@@ -157,4 +157,39 @@ mod tests {
         );
         assert_eq!(cache.cached(), 1);
     }
+
+    #[test]
+    fn a_window_grid_reads_the_level_s_blocks() {
+        use crate::window::WindowShape;
+        let hog = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let img = textured(160, 96, 4);
+        let pyr = FeaturePyramid::build(&img, &hog, &config());
+        let cells = CellPyramid::of(&pyr);
+        let w = WindowShape {
+            cells_w: 4,
+            cells_h: 12,
+            context: 1.0,
+            aspect: 0.15,
+        };
+        for (lev, l) in pyr.levels.iter().enumerate() {
+            let (nx, ny) = w.positions(&l.grid);
+            for (cx, cy) in [(0, 0), (nx / 2, ny / 3), (nx.max(1) - 1, ny.max(1) - 1)] {
+                if nx == 0 || ny == 0 {
+                    continue;
+                }
+                let g = cells
+                    .window_grid(lev, cx, cy, w.cells_w, w.cells_h)
+                    .unwrap();
+                assert_eq!(w.positions(&g), (1, 1));
+                assert_eq!(w.descriptor(&g, 0, 0), w.descriptor(&l.grid, cx, cy));
+            }
+            let g = &l.grid;
+            assert!(cells
+                .window_grid(lev, g.cells_x() - 1, 0, w.cells_w, w.cells_h)
+                .is_none());
+        }
+    }
 }

@@ -193,6 +193,44 @@ impl CellPyramid {
         }
     }
 
+    /// The number of levels.
+    pub fn len(&self) -> usize {
+        self.levels.len()
+    }
+
+    /// True when the pyramid has no level.
+    pub fn is_empty(&self) -> bool {
+        self.levels.is_empty()
+    }
+
+    /// The normalised grid of the `cells_w x cells_h` cells of level `level`
+    /// whose top-left cell is `(cx, cy)`: block normalisation reads only a
+    /// block's own cells, so its blocks are those of the whole level's grid
+    /// there, and the window of that size at `(0, 0)` of this grid reads what
+    /// the window at `(cx, cy)` of the level reads. `None` when the
+    /// rectangle is not inside the level.
+    pub fn window_grid(
+        &self,
+        level: usize,
+        cx: usize,
+        cy: usize,
+        cells_w: usize,
+        cells_h: usize,
+    ) -> Option<HogGrid> {
+        let g = &self.levels.get(level)?.grid;
+        if cx + cells_w > g.cells_x() || cy + cells_h > g.cells_y() {
+            return None;
+        }
+        let bins = self.hog.bins;
+        let all = g.cell_histograms();
+        let mut cells = Vec::with_capacity(cells_w * cells_h * bins);
+        for y in cy..cy + cells_h {
+            let start = (y * g.cells_x() + cx) * bins;
+            cells.extend_from_slice(&all[start..start + cells_w * bins]);
+        }
+        Some(HogGrid::from_cells(&self.hog, cells_w, cells_h, cells))
+    }
+
     /// Bytes held by the histograms.
     pub fn bytes(&self) -> usize {
         self.levels
