@@ -630,7 +630,9 @@ impl Detector for SvmDetector {
     }
 
     fn detect_pyramid(&self, img: &RgbImage, pyr: &FeaturePyramid) -> Vec<Detection> {
-        let cands = self.detect_with_threshold(pyr, self.candidate_threshold());
+        // The windows before NMS: `finish` applies it, after a second stage
+        // that rescores every window.
+        let cands = self.windows_with_threshold(pyr, self.candidate_threshold());
         self.finish(img, cands)
     }
 
@@ -867,6 +869,15 @@ mod tests {
         m.rescorer = Some(constant(-1.0));
         assert!(m.detect(&img).is_empty());
         assert_eq!(m.with_threshold(-2.0).detect(&img).len(), cands.len());
+        // A second stage before NMS sees every window, from a whole pyramid too.
+        let mut before = constant(1.0);
+        before.before_nms = true;
+        before.features = crate::rescore::FeatureSet::Support;
+        before.model.n_features = before.features.n_features();
+        m.rescorer = Some(before);
+        m.validate().unwrap();
+        let pyr = FeaturePyramid::build(&img, &hog, &m.pyramid);
+        assert_eq!(m.detect_pyramid(&img, &pyr), m.detect(&img));
     }
 
     #[test]
