@@ -24,7 +24,7 @@ use railwatch_core::{BBox, LabelledImage, Progress};
 use railwatch_data::eval::{best_threshold, ImageEval};
 use railwatch_detect::hog::HogParams;
 use railwatch_detect::mining::{positive_samples, SampleConfig};
-use railwatch_detect::nms::NmsConfig;
+use railwatch_detect::nms::{nms, NmsConfig};
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig};
 use railwatch_detect::regress::{fit_box_regressor, RegressConfig};
 use railwatch_detect::rescore::{train_rescorer, RescoreConfig, RescoreReport};
@@ -305,25 +305,27 @@ pub fn train_cascade(
 
     // Operating point.
     let min_score = det.cascade.len().saturating_sub(1 + cfg.calibration_depth) as f32;
-    progress.start("cascade threshold", 0);
-    let evals: Vec<ImageEval> = if calib.is_empty() {
-        (0..source.len())
-            .into_par_iter()
-            .map(|i| {
-                let iw = source.image(i);
-                image_eval(&train[i], det.detect_at(&iw.pyramid, min_score))
-            })
-            .collect()
-    } else {
-        calib
-            .par_iter()
-            .map(|li| {
-                let pyr = FeaturePyramid::build(&li.image, &det.hog, &det.pyramid);
-                image_eval(li, det.detect_at(&pyr, min_score))
-            })
-            .collect()
-    };
     drop(source);
+    // Every image's windows reaching the last few stages, from one pyramid
+    // each: the calibration fold's (without one, the training images') after
+    // NMS choose the threshold, and all of them are the second stage's
+    // candidates (the training images in-sample, see `CandidateSource`).
+    progress.start("cascade threshold", 0);
+    let windows: Vec<Vec<railwatch_core::Detection>> = images
+        .par_iter()
+        .map(|li| {
+            let pyr = FeaturePyramid::build(&li.image, &det.hog, &det.pyramid);
+            det.raw_windows(&pyr, min_score)
+        })
+        .collect();
+    let in_calib = calibration_fold(images.len(), cfg.calibration_fraction);
+    let evals: Vec<ImageEval> = images
+        .iter()
+        .zip(&windows)
+        .enumerate()
+        .filter(|(i, _)| calib.is_empty() || in_calib(*i))
+        .map(|(_, (li, w))| image_eval(li, nms(w.clone(), &det.nms)))
+        .collect();
     let (threshold, metrics) = best_threshold(&evals, cfg.calibration_iou);
     let any_tp = metrics.strict.tp > 0;
     if any_tp {
@@ -332,18 +334,9 @@ pub fn train_cascade(
     let mut rescore = None;
     if cfg.rescore.enabled {
         progress.start("second stage", 0);
-        // Candidates: windows reaching the last few stages, on every image
-        // (the training images in-sample, see `CandidateSource`).
-        let cands: Vec<Vec<railwatch_core::Detection>> = images
-            .par_iter()
-            .map(|li| {
-                let pyr = FeaturePyramid::build(&li.image, &det.hog, &det.pyramid);
-                det.raw_windows(&pyr, min_score)
-            })
-            .collect();
         let (r, rep) = train_rescorer(
             images,
-            &cands,
+            &windows,
             &det.nms,
             min_score,
             &cfg.rescore,
@@ -394,7 +387,19 @@ fn image_eval(li: &LabelledImage, dets: Vec<railwatch_core::Detection>) -> Image
     }
 }
 
-/// Splits off every k-th image (k = round(1 / fraction)) as the calibration fold.
+/// Whether image `i` of `n` is in the calibration fold of `fraction`: every
+/// k-th image (k = round(1 / fraction)); none for a fraction of 0 or fewer
+/// than two images.
+fn calibration_fold(n: usize, fraction: f64) -> impl Fn(usize) -> bool {
+    let k = if fraction <= 0.0 || n < 2 {
+        usize::MAX
+    } else {
+        ((1.0 / fraction).round() as usize).max(2)
+    };
+    move |i| k != usize::MAX && i % k == k - 1
+}
+
+/// Splits off the calibration fold (see [`calibration_fold`]).
 fn split_fold(
     images: &[LabelledImage],
     fraction: f64,
@@ -402,10 +407,10 @@ fn split_fold(
     if fraction <= 0.0 || images.len() < 2 {
         return (Cow::Borrowed(images), Vec::new());
     }
-    let k = ((1.0 / fraction).round() as usize).max(2);
+    let in_calib = calibration_fold(images.len(), fraction);
     let (mut train, mut calib) = (Vec::new(), Vec::new());
     for (i, li) in images.iter().enumerate() {
-        if i % k == k - 1 {
+        if in_calib(i) {
             calib.push(li.clone());
         } else {
             train.push(li.clone());
