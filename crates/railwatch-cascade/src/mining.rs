@@ -386,18 +386,32 @@ impl<'a> PyramidNegatives<'a> {
             descriptors.shrink_to_fit();
             return (positions.clone(), examined.unwrap_or(0));
         }
-        let built;
-        let (pyramid, eligible) = match &*kept {
-            Kept::Full(iw) => (&iw.pyramid, &iw.eligible),
-            Kept::Cells { cells, eligible } => {
-                built = cells.to_pyramid();
-                (&built, eligible)
-            }
-            Kept::Windows { .. } => unreachable!("handled above"),
+        // The histograms are moved into the pyramid and back, not copied.
+        let placeholder = Kept::Windows {
+            positions: Vec::new(),
+            descriptors: Vec::new(),
         };
-        let (out, n) = self.accepted_alive(pyramid, eligible, alive, stages);
+        let (pyramid, eligible, was_full) = match std::mem::replace(kept, placeholder) {
+            Kept::Full(iw) => (iw.pyramid, iw.eligible, true),
+            Kept::Cells { cells, eligible } => (cells.into_pyramid(), eligible, false),
+            windows @ Kept::Windows { .. } => {
+                // Handled above; put back as it was.
+                *kept = windows;
+                return (Vec::new(), examined.unwrap_or(0));
+            }
+        };
+        let (out, n) = self.accepted_alive(&pyramid, &eligible, alive, stages);
         let dim = self.window.descriptor_len(&self.hog);
-        if out.len() * dim * 4 < kept.bytes() {
+        let held = if was_full {
+            pyramid_bytes(&pyramid)
+        } else {
+            pyramid
+                .levels
+                .iter()
+                .map(|l| std::mem::size_of_val(l.grid.cell_histograms()))
+                .sum()
+        };
+        *kept = if out.len() * dim * 4 < held {
             let mut descriptors = Vec::with_capacity(out.len() * dim);
             for p in &out {
                 self.window.descriptor_into(
@@ -407,12 +421,19 @@ impl<'a> PyramidNegatives<'a> {
                     &mut descriptors,
                 );
             }
-            *kept = Kept::Windows {
+            *alive = Vec::new();
+            Kept::Windows {
                 positions: out.clone(),
                 descriptors,
-            };
-            *alive = Vec::new();
-        }
+            }
+        } else if was_full {
+            Kept::Full(ImageWindows { pyramid, eligible })
+        } else {
+            Kept::Cells {
+                cells: CellPyramid::from_pyramid(pyramid),
+                eligible,
+            }
+        };
         (out, n)
     }
 

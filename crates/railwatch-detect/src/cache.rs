@@ -135,6 +135,12 @@ mod tests {
             assert_eq!(cache.cached(), i + 1);
             // The second time it comes from the histograms.
             same(&cache.pyramid(i, img), &built);
+            // Moved instead of copied: the same again, and back.
+            let moved = CellPyramid::of(&built).into_pyramid();
+            same(&moved, &built);
+            let back = CellPyramid::from_pyramid(moved);
+            assert_eq!(back.bytes(), CellPyramid::of(&built).bytes());
+            same(&back.to_pyramid(), &built);
         }
         assert!(cache.bytes() > 0);
     }

@@ -175,6 +175,21 @@ impl HogGrid {
         }
     }
 
+    /// The grid's cell histograms only: its blocks are dropped, the cells moved.
+    pub(crate) fn into_cells_only(self) -> HogGrid {
+        HogGrid {
+            blocks_x: 0,
+            blocks_y: 0,
+            blocks: Vec::new(),
+            ..self
+        }
+    }
+
+    /// The grid's cell histograms, moved out.
+    pub(crate) fn into_cell_histograms(self) -> Vec<f32> {
+        self.cells
+    }
+
     /// A grid made from given cell histograms (`(cy * cells_x + cx) * bins + bin`,
     /// `cells.len() == cells_x * cells_y * bins`), block-normalised as in
     /// [`Self::compute`]. An inconsistent length or invalid parameters give

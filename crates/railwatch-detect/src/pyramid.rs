@@ -169,6 +169,50 @@ impl CellPyramid {
         }
     }
 
+    /// The cell histograms of `pyramid`, moved out of it (its blocks are dropped).
+    pub fn from_pyramid(pyramid: FeaturePyramid) -> CellPyramid {
+        CellPyramid {
+            image_width: pyramid.image_width,
+            image_height: pyramid.image_height,
+            hog: pyramid.hog,
+            levels: pyramid
+                .levels
+                .into_iter()
+                .map(|l| PyramidLevel {
+                    grid: l.grid.into_cells_only(),
+                    ..l
+                })
+                .collect(),
+        }
+    }
+
+    /// As [`Self::to_pyramid`], but moving the histograms instead of copying
+    /// them ([`Self::from_pyramid`] takes them back).
+    pub fn into_pyramid(self) -> FeaturePyramid {
+        let hog = self.hog;
+        let levels = self
+            .levels
+            .into_par_iter()
+            .map(|l| {
+                let (cx, cy) = (l.grid.cells_x(), l.grid.cells_y());
+                PyramidLevel {
+                    scale: l.scale,
+                    scale_x: l.scale_x,
+                    scale_y: l.scale_y,
+                    width: l.width,
+                    height: l.height,
+                    grid: HogGrid::from_cells(&hog, cx, cy, l.grid.into_cell_histograms()),
+                }
+            })
+            .collect();
+        FeaturePyramid {
+            image_width: self.image_width,
+            image_height: self.image_height,
+            hog,
+            levels,
+        }
+    }
+
     /// The pyramid these histograms came from, block-normalised again: equal
     /// to it value for value. Levels are normalised in parallel.
     pub fn to_pyramid(&self) -> FeaturePyramid {
