@@ -154,36 +154,37 @@ pub struct CellPyramid {
 impl CellPyramid {
     /// The cell histograms of `pyramid`.
     pub fn of(pyramid: &FeaturePyramid) -> CellPyramid {
+        let levels = pyramid
+            .levels
+            .iter()
+            .map(|l| PyramidLevel {
+                grid: l.grid.cells_only_copy(),
+                ..*l
+            })
+            .collect();
+        Self::with_levels(pyramid, levels)
+    }
+
+    /// The histograms `levels` of the image `pyramid` was built from.
+    fn with_levels(pyramid: &FeaturePyramid, levels: Vec<PyramidLevel>) -> CellPyramid {
         CellPyramid {
             image_width: pyramid.image_width,
             image_height: pyramid.image_height,
             hog: pyramid.hog,
-            levels: pyramid
-                .levels
-                .iter()
-                .map(|l| PyramidLevel {
-                    grid: l.grid.cells_only_copy(),
-                    ..*l
-                })
-                .collect(),
+            levels,
         }
     }
 
     /// The cell histograms of `pyramid`, moved out of it (its blocks are dropped).
-    pub fn from_pyramid(pyramid: FeaturePyramid) -> CellPyramid {
-        CellPyramid {
-            image_width: pyramid.image_width,
-            image_height: pyramid.image_height,
-            hog: pyramid.hog,
-            levels: pyramid
-                .levels
-                .into_iter()
-                .map(|l| PyramidLevel {
-                    grid: l.grid.into_cells_only(),
-                    ..l
-                })
-                .collect(),
-        }
+    pub fn from_pyramid(mut pyramid: FeaturePyramid) -> CellPyramid {
+        let levels = std::mem::take(&mut pyramid.levels)
+            .into_iter()
+            .map(|l| PyramidLevel {
+                grid: l.grid.into_cells_only(),
+                ..l
+            })
+            .collect();
+        Self::with_levels(&pyramid, levels)
     }
 
     /// As [`Self::to_pyramid`], but moving the histograms instead of copying
