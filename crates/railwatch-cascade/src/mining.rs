@@ -20,7 +20,7 @@
 //! million windows every round).
 //!
 //! What is kept of an image ([`PyramidKeeping`]) is its whole pyramid (up to
-//! a byte budget), or its cell histograms (a quarter of that; the blocks are
+//! a byte budget), or its cell histograms (a fifth of that; the blocks are
 //! normalised again for each scan, and a window's descriptor is normalised
 //! from its own cells), and, once the descriptors of its alive windows take
 //! less memory than that (after a few stages), only those descriptors.
@@ -159,7 +159,7 @@ impl ImageWindows {
 enum Kept {
     /// The whole pyramid.
     Full(ImageWindows),
-    /// The cell histograms only (a quarter of the memory); the blocks are
+    /// The cell histograms only (a fifth of the memory); the blocks are
     /// normalised again when the image is scanned.
     Cells {
         cells: CellPyramid,
@@ -204,9 +204,9 @@ pub struct PyramidNegatives<'a> {
     window: WindowShape,
     rule: NegativeRule,
     cached: Option<Vec<Kept>>,
-    /// With the cache: windows of each image on the levels the cascade can
-    /// read, as counted by its last scan (an image with no window alive is
-    /// not scanned again).
+    /// With the cache: eligible windows of each image on the levels the
+    /// cascade can read, as counted by its last scan of the image's levels
+    /// (the count an image kept as its windows' descriptors reports).
     examined: Vec<Option<u64>>,
     /// With the cache: per image and level, the eligible windows that every
     /// stage of `applied` accepts.

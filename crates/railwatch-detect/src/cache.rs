@@ -6,7 +6,7 @@
 //! cross-validation and the second stage's candidates. Resizing the image
 //! and computing its HOG histograms is most of each pass. A [`PyramidCache`]
 //! keeps each image's [`CellPyramid`] (the unnormalised cell histograms,
-//! a quarter of the pyramid's memory) up to a byte budget, and gives later
+//! a fifth of the pyramid's memory) up to a byte budget, and gives later
 //! passes the pyramid normalised again from them. The pyramid it gives is
 //! the one [`FeaturePyramid::build`] makes, value for value, cached or not:
 //! the budget changes only the time training takes, never what it learns.

@@ -137,7 +137,7 @@ impl PyramidConfig {
 }
 
 /// The cell histograms of every level of a [`FeaturePyramid`], without the
-/// normalised blocks: about a quarter of the pyramid's memory (9 values per
+/// normalised blocks: a fifth of the pyramid's memory (9 values per
 /// cell instead of 9 + 36), from which [`CellPyramid::to_pyramid`] gives back
 /// the very same pyramid by normalising the blocks again, which costs a
 /// fraction of resizing the image and computing the histograms. Training
