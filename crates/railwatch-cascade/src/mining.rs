@@ -556,22 +556,25 @@ impl NegativeSource for PyramidNegatives<'_> {
     ) -> Result<MinedNegatives, CascadeError> {
         let per_image = self.accepted_all(cascade);
         let examined: u64 = per_image.iter().map(|p| p.1).sum();
-        let all: Vec<(usize, WindowPos)> = per_image
-            .iter()
-            .enumerate()
-            .flat_map(|(i, (p, _))| p.iter().map(move |&w| (i, w)))
-            .collect();
-        let passed = all.len() as u64;
-        let picks = SplitMix64::new(seed).sample_indices(all.len(), wanted);
-        // Group the picks by image (they are in increasing order, so already grouped).
+        // The accepted windows of all images, numbered image after image.
+        let passed: usize = per_image.iter().map(|p| p.0.len()).sum();
+        let picks = SplitMix64::new(seed).sample_indices(passed, wanted);
+        // Group the picks by image (they are in increasing order, so already
+        // grouped), walking the images' counts instead of listing every window.
         let mut groups: Vec<(usize, Vec<WindowPos>)> = Vec::new();
+        let (mut image, mut first) = (0usize, 0usize);
         for &k in &picks {
-            let (i, w) = all[k];
+            while k >= first + per_image[image].0.len() {
+                first += per_image[image].0.len();
+                image += 1;
+            }
+            let w = per_image[image].0[k - first];
             match groups.last_mut() {
-                Some((gi, v)) if *gi == i => v.push(w),
-                _ => groups.push((i, vec![w])),
+                Some((gi, v)) if *gi == image => v.push(w),
+                _ => groups.push((image, vec![w])),
             }
         }
+        let passed = passed as u64;
         let parts: Vec<Vec<Vec<f32>>> = groups
             .par_iter()
             .map(|(i, wins)| self.descriptors(*i, wins))

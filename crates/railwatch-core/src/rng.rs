@@ -61,16 +61,36 @@ impl SplitMix64 {
     }
 
     /// `k` distinct indices of `0..n` (all when `k >= n`), increasing, by a partial shuffle.
+    ///
+    /// For `k` much smaller than `n` the shuffled array is kept sparse (only
+    /// the entries the swaps moved), so memory is `O(k)`; the indices are the
+    /// same either way.
     pub fn sample_indices(&mut self, n: usize, k: usize) -> Vec<usize> {
         if k >= n {
             return (0..n).collect();
         }
-        let mut idx: Vec<usize> = (0..n).collect();
-        for i in 0..k {
-            let j = i + self.below(n - i);
-            idx.swap(i, j);
-        }
-        idx.truncate(k);
+        let mut idx: Vec<usize> = if k < n / 8 {
+            // Entry `i` of the virtual array is `moved[i]`, or `i` if it never moved.
+            let mut moved: std::collections::HashMap<usize, usize> =
+                std::collections::HashMap::with_capacity(2 * k);
+            let mut out = Vec::with_capacity(k);
+            for i in 0..k {
+                let j = i + self.below(n - i);
+                let at_i = moved.get(&i).copied().unwrap_or(i);
+                let at_j = moved.get(&j).copied().unwrap_or(j);
+                moved.insert(j, at_i);
+                out.push(at_j);
+            }
+            out
+        } else {
+            let mut idx: Vec<usize> = (0..n).collect();
+            for i in 0..k {
+                let j = i + self.below(n - i);
+                idx.swap(i, j);
+            }
+            idx.truncate(k);
+            idx
+        };
         idx.sort_unstable();
         idx
     }
@@ -86,6 +106,36 @@ impl SplitMix64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sparse_and_dense_sampling_pick_the_same_indices() {
+        // The dense partial shuffle, as the reference.
+        fn dense(rng: &mut SplitMix64, n: usize, k: usize) -> Vec<usize> {
+            let mut idx: Vec<usize> = (0..n).collect();
+            for i in 0..k.min(n) {
+                let j = i + rng.below(n - i);
+                idx.swap(i, j);
+            }
+            idx.truncate(k.min(n));
+            idx.sort_unstable();
+            idx
+        }
+        for (n, k) in [
+            (1000, 3),
+            (1000, 124),
+            (1000, 125),
+            (100_000, 2000),
+            (17, 2),
+            (9, 9),
+        ] {
+            for seed in 0..5 {
+                let got = SplitMix64::new(seed).sample_indices(n, k);
+                assert_eq!(got, dense(&mut SplitMix64::new(seed), n, k), "n {n} k {k}");
+                assert_eq!(got.len(), k.min(n));
+                assert!(got.windows(2).all(|w| w[0] < w[1]));
+            }
+        }
+    }
 
     #[test]
     fn deterministic_and_in_range() {
