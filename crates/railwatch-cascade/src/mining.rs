@@ -177,6 +177,14 @@ enum Kept {
 }
 
 impl Kept {
+    /// `iw` kept as its cell histograms (moved, not copied).
+    fn cells_of(iw: ImageWindows) -> Kept {
+        Kept::Cells {
+            cells: CellPyramid::from_pyramid(iw.pyramid),
+            eligible: iw.eligible,
+        }
+    }
+
     fn bytes(&self) -> usize {
         match self {
             Kept::Full(iw) => pyramid_bytes(&iw.pyramid),
@@ -253,10 +261,7 @@ impl<'a> PyramidNegatives<'a> {
                             Kept::Full(iw)
                         } else {
                             used.fetch_sub(bytes, std::sync::atomic::Ordering::Relaxed);
-                            Kept::Cells {
-                                cells: CellPyramid::of(&iw.pyramid),
-                                eligible: iw.eligible,
-                            }
+                            Kept::cells_of(iw)
                         }
                     })
                     .collect(),
@@ -279,15 +284,6 @@ impl<'a> PyramidNegatives<'a> {
     /// Bytes of features kept between rounds.
     pub fn kept_bytes(&self) -> usize {
         self.cached.iter().flatten().map(Kept::bytes).sum()
-    }
-
-    /// Image `i` as first kept: its pyramid as cell histograms.
-    fn keep_cells(&self, i: usize) -> Kept {
-        let iw = self.build(i);
-        Kept::Cells {
-            cells: CellPyramid::of(&iw.pyramid),
-            eligible: iw.eligible,
-        }
     }
 
     fn build(&self, i: usize) -> ImageWindows {
@@ -367,26 +363,10 @@ impl<'a> PyramidNegatives<'a> {
         examined: Option<u64>,
         stages: &Cascade,
     ) -> (Vec<WindowPos>, u64) {
-        if let Kept::Windows {
-            positions,
-            descriptors,
-        } = kept
-        {
-            let dim = self.window.descriptor_len(&self.hog);
-            let mut keep = 0;
-            for k in 0..positions.len() {
-                if stages.accepts(&descriptors[k * dim..(k + 1) * dim]) {
-                    positions[keep] = positions[k];
-                    descriptors.copy_within(k * dim..(k + 1) * dim, keep * dim);
-                    keep += 1;
-                }
-            }
-            positions.truncate(keep);
-            descriptors.truncate(keep * dim);
-            descriptors.shrink_to_fit();
-            return (positions.clone(), examined.unwrap_or(0));
-        }
-        // The histograms are moved into the pyramid and back, not copied.
+        let dim = self.window.descriptor_len(&self.hog);
+        let held = kept.bytes();
+        // Taken out and put back: the histograms are moved into the pyramid
+        // and back, not copied.
         let placeholder = Kept::Windows {
             positions: Vec::new(),
             descriptors: Vec::new(),
@@ -394,23 +374,30 @@ impl<'a> PyramidNegatives<'a> {
         let (pyramid, eligible, was_full) = match std::mem::replace(kept, placeholder) {
             Kept::Full(iw) => (iw.pyramid, iw.eligible, true),
             Kept::Cells { cells, eligible } => (cells.into_pyramid(), eligible, false),
-            windows @ Kept::Windows { .. } => {
-                // Handled above; put back as it was.
-                *kept = windows;
-                return (Vec::new(), examined.unwrap_or(0));
+            Kept::Windows {
+                mut positions,
+                mut descriptors,
+            } => {
+                let mut keep = 0;
+                for k in 0..positions.len() {
+                    if stages.accepts(&descriptors[k * dim..(k + 1) * dim]) {
+                        positions[keep] = positions[k];
+                        descriptors.copy_within(k * dim..(k + 1) * dim, keep * dim);
+                        keep += 1;
+                    }
+                }
+                positions.truncate(keep);
+                descriptors.truncate(keep * dim);
+                descriptors.shrink_to_fit();
+                let out = positions.clone();
+                *kept = Kept::Windows {
+                    positions,
+                    descriptors,
+                };
+                return (out, examined.unwrap_or(0));
             }
         };
         let (out, n) = self.accepted_alive(&pyramid, &eligible, alive, stages);
-        let dim = self.window.descriptor_len(&self.hog);
-        let held = if was_full {
-            pyramid_bytes(&pyramid)
-        } else {
-            pyramid
-                .levels
-                .iter()
-                .map(|l| std::mem::size_of_val(l.grid.cell_histograms()))
-                .sum()
-        };
         *kept = if out.len() * dim * 4 < held {
             let mut descriptors = Vec::with_capacity(out.len() * dim);
             for p in &out {
@@ -513,7 +500,7 @@ impl<'a> PyramidNegatives<'a> {
             // Start over: every window of every image is alive again.
             for (i, kept) in cached.iter_mut().enumerate() {
                 if matches!(kept, Kept::Windows { .. }) {
-                    *kept = self.keep_cells(i);
+                    *kept = Kept::cells_of(self.build(i));
                 }
             }
             self.alive = cached
