@@ -65,7 +65,7 @@ fn run(det: &SvmDetector, images: &str, reps: usize) {
             let mut score_ms = 0.0;
             FeaturePyramid::for_each_level(&img, det.hog(), det.pyramid_config(), |l| {
                 let t = thread_cpu_ms();
-                cands.extend(det.level_detections(&l));
+                cands.extend(det.level_detections(l));
                 score_ms += thread_cpu_ms() - t;
             });
             let t1 = thread_cpu_ms();

@@ -163,7 +163,7 @@ fn eval(model: &Path, test: &Path, approx: &str, reps: usize) {
                 let t = Instant::now();
                 let mut cands = Vec::new();
                 FeaturePyramid::for_each_level(img, det.hog(), det.pyramid_config(), |l| {
-                    cands.extend(det.level_detections(&l))
+                    cands.extend(det.level_detections(l))
                 });
                 let d = nms(cands, det.nms_config());
                 times[k].push(t.elapsed().as_secs_f64() * 1e3);
@@ -273,7 +273,7 @@ fn corr(model: &Path, frame: &Path) {
                 }
             }),
             best_ms(&mut || {
-                std::hint::black_box(svm.level_detections(&l));
+                std::hint::black_box(svm.level_detections(l));
             }),
         ];
         println!(

@@ -162,7 +162,7 @@ fn split(path: &Path, det: &dyn Detector, cache: &Path) -> Split {
                     let img = image::open(ds.image_path(r)).expect("image").to_rgb8();
                     let mut w = Vec::new();
                     FeaturePyramid::for_each_level(&img, det.hog(), det.pyramid_config(), |l| {
-                        w.extend(det.level_detections(&l))
+                        w.extend(det.level_detections(l))
                     });
                     w
                 })

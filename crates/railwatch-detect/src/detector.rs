@@ -6,12 +6,14 @@
 //! [`PyramidConfig`]s, see [`PyramidConfig::union`]). A detector uses the
 //! levels it finds; levels outside its own range are its own business.
 
+use std::cell::Cell;
+
 use image::RgbImage;
 use railwatch_core::{Detection, DetectorKind};
 
 use crate::hog::HogParams;
 use crate::nms::{nms, NmsConfig};
-use crate::pyramid::{FeaturePyramid, PyramidConfig, PyramidLevel};
+use crate::pyramid::{FeaturePyramid, LevelBuffers, PyramidConfig, PyramidLevel};
 
 /// A trained sliding-window detector.
 pub trait Detector: Send + Sync {
@@ -62,11 +64,38 @@ pub trait Detector: Send + Sync {
     /// memory is one level, not the whole pyramid (plus, with
     /// [`PyramidConfig::approx_levels`], the cell histograms the approximated
     /// levels are resampled from).
+    ///
+    /// The levels are built in memory kept by the calling thread from one
+    /// call to the next (about one largest level: 100 MB for a 1080p frame
+    /// on a pyramid reaching 1.9x), since allocating it afresh for every
+    /// frame costs more than the HOG itself; [`Self::detect_with`] lets the
+    /// caller hold that memory instead.
     fn detect(&self, img: &RgbImage) -> Vec<Detection> {
+        THREAD_BUFFERS.with(|cell| {
+            // Taken out rather than borrowed: a nested call on this thread
+            // (rayon work stealing) gets fresh buffers instead of a panic.
+            let mut buffers = cell.take();
+            let out = self.detect_with(img, &mut buffers);
+            cell.set(buffers);
+            out
+        })
+    }
+
+    /// [`Self::detect`] building the levels in the memory of `buffers`.
+    fn detect_with(&self, img: &RgbImage, buffers: &mut LevelBuffers) -> Vec<Detection> {
         let mut cands = Vec::new();
-        FeaturePyramid::for_each_level(img, self.hog(), self.pyramid_config(), |level| {
-            cands.extend(self.level_detections(&level));
-        });
+        FeaturePyramid::for_each_level_reusing(
+            img,
+            self.hog(),
+            self.pyramid_config(),
+            buffers,
+            |level| cands.extend(self.level_detections(level)),
+        );
         self.finish(img, cands)
     }
+}
+
+thread_local! {
+    /// The pyramid memory [`Detector::detect`] keeps per thread.
+    static THREAD_BUFFERS: Cell<LevelBuffers> = Cell::new(LevelBuffers::default());
 }

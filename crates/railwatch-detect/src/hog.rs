@@ -50,6 +50,14 @@ pub struct HogParams {
     pub block: usize,
     /// L2-Hys clipping value applied to the normalised block vector.
     pub clip: f32,
+    /// Pyramid levels above scale 1 (and training crops that would be
+    /// upsampled) are computed from the image at half that scale with cells
+    /// of half the side (`cell` must be even), instead of from an upsampled
+    /// image: the same cells over the same image area, with gradients at
+    /// the image's own resolution, for a quarter of the pixels. Blocks are
+    /// normalised as for `cell`. `false`, what model files without the field
+    /// load as, upsamples.
+    pub half_cells_above_1x: bool,
 }
 
 impl Default for HogParams {
@@ -60,6 +68,7 @@ impl Default for HogParams {
             signed: false,
             block: 2,
             clip: 0.2,
+            half_cells_above_1x: false,
         }
     }
 }
@@ -70,9 +79,17 @@ impl HogParams {
         self.block * self.block * self.bins
     }
 
-    /// True when the parameters can make a grid (positive cell, bins and block).
+    /// True when levels above scale 1 are computed with half-size cells
+    /// (see [`Self::half_cells_above_1x`]; needs an even cell).
+    pub fn uses_half_cells(&self) -> bool {
+        self.half_cells_above_1x && self.cell % 2 == 0
+    }
+
+    /// True when the parameters can make a grid (positive cell, bins and
+    /// block; an even cell when [`Self::half_cells_above_1x`] is set).
     pub fn is_valid(&self) -> bool {
-        self.cell >= 1
+        (!self.half_cells_above_1x || self.cell % 2 == 0)
+            && self.cell >= 1
             && self.bins >= 2
             && self.block >= 1
             && self.clip.is_finite()
@@ -118,6 +135,31 @@ fn advise_huge_pages(ptr: *mut u8, len: usize) {
     }
 }
 
+/// The memory of a [`HogGrid`], kept to compute another grid into (see
+/// [`HogGrid::compute_reusing`]). Its contents mean nothing.
+#[derive(Debug, Default)]
+pub struct HogBuffers {
+    cells: Vec<f32>,
+    blocks: Vec<f32>,
+}
+
+impl HogBuffers {
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        (self.cells.capacity() + self.blocks.capacity()) * std::mem::size_of::<f32>()
+    }
+}
+
+/// Sets `v`'s length to `n`, zero-filling only what it did not hold: the
+/// caller overwrites every value.
+pub(crate) fn resize_without_clearing<T: Copy + Default>(v: &mut Vec<T>, n: usize) {
+    if v.len() >= n {
+        v.truncate(n);
+    } else {
+        v.resize(n, T::default());
+    }
+}
+
 /// A dense grid of HOG cells and L2-Hys normalised blocks of one image.
 ///
 /// Layout: block `(bx, by)` occupies `block_len` consecutive `f32` starting
@@ -154,12 +196,60 @@ impl HogGrid {
     /// assert_eq!(g.block(0, 0).len(), 36);
     /// ```
     pub fn compute(img: &RgbImage, p: &HogParams) -> HogGrid {
+        Self::compute_reusing(img, p, HogBuffers::default())
+    }
+
+    /// [`Self::compute`] writing into the memory of `buffers` (taken from an
+    /// earlier grid with [`Self::into_buffers`]) instead of allocating: the
+    /// same grid, value for value.
+    ///
+    /// A grid of a 1080p image upsampled twice takes about 80 MB; allocating
+    /// it afresh for every pyramid level costs a page fault per 4 KiB touched,
+    /// which took longer than computing the grid. Buffers that are large
+    /// enough are reused without being cleared (every value is written).
+    ///
+    /// ```
+    /// use railwatch_detect::hog::{HogBuffers, HogGrid, HogParams};
+    /// let p = HogParams::default();
+    /// let big = image::RgbImage::from_fn(96, 64, |x, y| image::Rgb([(x * y) as u8; 3]));
+    /// let small = image::RgbImage::from_fn(64, 32, |x, _| image::Rgb([(x * 4) as u8; 3]));
+    /// let buffers = HogGrid::compute(&big, &p).into_buffers();
+    /// assert_eq!(HogGrid::compute_reusing(&small, &p, buffers), HogGrid::compute(&small, &p));
+    /// ```
+    pub fn compute_reusing(img: &RgbImage, p: &HogParams, buffers: HogBuffers) -> HogGrid {
         let (w, h) = (img.width() as usize, img.height() as usize);
         let valid = p.is_valid();
         let cells_x = if valid { w / p.cell } else { 0 };
         let cells_y = if valid { h / p.cell } else { 0 };
-        let cells = compute_cells(img, p, cells_x, cells_y, false);
-        Self::from_cells(p, cells_x, cells_y, cells)
+        let cells = compute_cells_into(img, p, cells_x, cells_y, false, buffers.cells);
+        Self::from_cells_reusing(p, cells_x, cells_y, cells, buffers.blocks)
+    }
+
+    /// The grid of `p` over an image at twice the scale of `img`, computed
+    /// from `img` with cells of `p.cell / 2` pixels (see
+    /// [`HogParams::half_cells_above_1x`]): `img.width() / (p.cell / 2)`
+    /// cells per row, blocks normalised as for `p`, labelled with `p`.
+    /// Falls back to [`Self::compute_reusing`] for an odd cell.
+    pub fn compute_half_cells(img: &RgbImage, p: &HogParams, buffers: HogBuffers) -> HogGrid {
+        if !p.is_valid() || p.cell % 2 != 0 {
+            return Self::compute_reusing(img, p, buffers);
+        }
+        let half = HogParams {
+            cell: p.cell / 2,
+            ..*p
+        };
+        let cells_x = img.width() as usize / half.cell;
+        let cells_y = img.height() as usize / half.cell;
+        let cells = compute_cells_into(img, &half, cells_x, cells_y, false, buffers.cells);
+        Self::from_cells_reusing(p, cells_x, cells_y, cells, buffers.blocks)
+    }
+
+    /// The grid's memory, for [`Self::compute_reusing`].
+    pub fn into_buffers(self) -> HogBuffers {
+        HogBuffers {
+            cells: self.cells,
+            blocks: self.blocks,
+        }
     }
 
     /// A copy of the grid's cell histograms only (no blocks).
@@ -200,6 +290,17 @@ impl HogGrid {
         cells_y: usize,
         cells: Vec<f32>,
     ) -> HogGrid {
+        Self::from_cells_reusing(p, cells_x, cells_y, cells, Vec::new())
+    }
+
+    /// [`Self::from_cells`] writing the blocks into the memory of `blocks`.
+    fn from_cells_reusing(
+        p: &HogParams,
+        cells_x: usize,
+        cells_y: usize,
+        cells: Vec<f32>,
+        blocks: Vec<f32>,
+    ) -> HogGrid {
         let (cells_x, cells_y, cells) = if p.is_valid() && cells.len() == cells_x * cells_y * p.bins
         {
             (cells_x, cells_y, cells)
@@ -220,7 +321,7 @@ impl HogGrid {
             blocks_x,
             blocks_y,
             cells,
-            blocks: Vec::new(),
+            blocks,
         };
         grid.normalise_blocks();
         grid
@@ -299,6 +400,7 @@ impl HogGrid {
         let p = self.params;
         let (bx_n, by_n) = (self.blocks_x, self.blocks_y);
         if bx_n == 0 || by_n == 0 {
+            self.blocks.clear();
             return;
         }
         let l = p.block_len();
@@ -307,11 +409,15 @@ impl HogGrid {
         let cells = &self.cells;
         let cells_x = self.cells_x;
         let n = bx_n * by_n * l;
+        let mut blocks = std::mem::take(&mut self.blocks);
+        blocks.clear();
+        if blocks.capacity() < n {
+            blocks = Vec::with_capacity(n);
+            advise_huge_pages(blocks.as_mut_ptr() as *mut u8, n * 4);
+        }
         #[cfg(target_arch = "x86_64")]
         {
             if p.bins == 9 && p.block == 2 && crate::simd::has_avx2() {
-                let mut blocks: Vec<f32> = Vec::with_capacity(n);
-                advise_huge_pages(blocks.as_mut_ptr() as *mut u8, n * 4);
                 blocks.spare_capacity_mut()[..n]
                     .par_chunks_mut(bx_n * l)
                     .enumerate()
@@ -337,7 +443,7 @@ impl HogGrid {
                 return;
             }
         }
-        let mut blocks = vec![0f32; n];
+        blocks.resize(n, 0.0);
         blocks
             .par_chunks_mut(bx_n * l)
             .enumerate()
@@ -462,6 +568,7 @@ struct Orient {
 
 /// Computes all cell histograms (`cells_y * cells_x * bins`); `portable`
 /// forces the portable path (tests compare the two).
+#[cfg(test)]
 fn compute_cells(
     img: &RgbImage,
     p: &HogParams,
@@ -469,8 +576,21 @@ fn compute_cells(
     cells_y: usize,
     portable: bool,
 ) -> Vec<f32> {
+    compute_cells_into(img, p, cells_x, cells_y, portable, Vec::new())
+}
+
+/// [`compute_cells`] into the memory of `out` (every value is written, so
+/// it is not cleared first).
+fn compute_cells_into(
+    img: &RgbImage,
+    p: &HogParams,
+    cells_x: usize,
+    cells_y: usize,
+    portable: bool,
+    mut out: Vec<f32>,
+) -> Vec<f32> {
     let bins = p.bins;
-    let mut out = vec![0f32; cells_x * cells_y * bins];
+    resize_without_clearing(&mut out, cells_x * cells_y * bins);
     if cells_x == 0 || cells_y == 0 {
         return out;
     }

@@ -42,7 +42,7 @@ pub use error::DetectError;
 pub use hog::{HogGrid, HogParams};
 pub use mining::{SampleConfig, WindowSamples};
 pub use nms::{nms, NmsConfig};
-pub use pyramid::{CellPyramid, FeaturePyramid, PyramidConfig, PyramidLevel};
+pub use pyramid::{CellPyramid, FeaturePyramid, LevelBuffers, PyramidConfig, PyramidLevel};
 pub use regress::{fit_box_regressor, BoxRegressor, RegressConfig};
 pub use svm_detector::{CvScore, SvmComponent, SvmDetector};
 pub use train::{train_svm, SvmTrainConfig, TrainReport};

@@ -236,11 +236,18 @@ pub fn descriptor_for_box(
     }
     let cw = ((window.cells_w + 2 * MARGIN) * hog.cell) as u32;
     let ch = ((window.cells_h + 2 * MARGIN) * hog.cell) as u32;
+    // A crop that would be upsampled is made as its pyramid level would be.
+    let half = hog.uses_half_cells() && ch as f64 > h * (1.0 + 1e-4);
+    let (cw, ch) = if half { (cw / 2, ch / 2) } else { (cw, ch) };
     let mut crop = resize_crop_rgb(img, Some((l, t, w, h)), cw, ch).ok()?;
     if mirror {
         image::imageops::flip_horizontal_in_place(&mut crop);
     }
-    let g = HogGrid::compute(&crop, hog);
+    let g = if half {
+        HogGrid::compute_half_cells(&crop, hog, Default::default())
+    } else {
+        HogGrid::compute(&crop, hog)
+    };
     let (nx, ny) = window.positions(&g);
     (nx > MARGIN && ny > MARGIN).then(|| window.descriptor(&g, MARGIN, MARGIN))
 }
@@ -579,6 +586,33 @@ mod tests {
         assert_eq!(s.dim, w.descriptor_len(&hog4()));
         // The exact positive's descriptor is strongest where the bar is.
         assert!(s.row(0).iter().any(|&v| v > 0.1));
+    }
+
+    #[test]
+    fn crops_that_would_be_upsampled_take_half_cells_when_asked() {
+        let posts = [
+            BBox::new(60.0, 30.0, 2.0, 10.0),
+            BBox::new(100.0, 40.0, 6.0, 40.0),
+        ];
+        let li = scene(180, 140, &posts);
+        let w = WindowShape::default();
+        let up = hog4();
+        let half = HogParams {
+            half_cells_above_1x: true,
+            ..up
+        };
+        let d = |b: &BBox, p: &HogParams| descriptor_for_box(&li.image, b, p, &w, false).unwrap();
+        // A post taller than the window's object box is shrunk: no change.
+        assert!(w.scale_for(4, &posts[1]) < 1.0 && w.scale_for(4, &posts[0]) > 1.0);
+        assert_eq!(d(&posts[1], &up), d(&posts[1], &half));
+        // A small one is cut at half the window size with 2-px cells: the
+        // same length and nearly the same descriptor, but not the same.
+        let (a, b) = (d(&posts[0], &up), d(&posts[0], &half));
+        assert_eq!(a.len(), b.len());
+        assert_ne!(a, b);
+        let dot: f32 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+        let n = |v: &[f32]| v.iter().map(|x| x * x).sum::<f32>().sqrt();
+        assert!(dot / (n(&a) * n(&b)) > 0.9);
     }
 
     #[test]

@@ -40,7 +40,7 @@ use image::RgbImage;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::hog::{HogGrid, HogParams};
+use crate::hog::{resize_without_clearing, HogBuffers, HogGrid, HogParams};
 
 /// Which scales a pyramid holds. Stored in model files.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -342,15 +342,32 @@ impl FeaturePyramid {
     /// building them one source at a time: peak memory is one level plus,
     /// with [`PyramidConfig::approx_levels`], the cell histograms it is
     /// approximated from. The levels are those of [`Self::build`].
+    ///
+    /// Each level is lent to `f` and its memory then reused for the next
+    /// (smaller) one, so the whole pass allocates about one level's worth
+    /// (see [`LevelBuffers`]).
     pub fn for_each_level(
         img: &RgbImage,
         hog: &HogParams,
         cfg: &PyramidConfig,
-        mut f: impl FnMut(PyramidLevel),
+        mut f: impl FnMut(&PyramidLevel),
+    ) {
+        let mut buffers = LevelBuffers::default();
+        Self::for_each_level_reusing(img, hog, cfg, &mut buffers, &mut f);
+    }
+
+    /// [`Self::for_each_level`] reusing `buffers` (left holding the memory
+    /// of the largest level, for the next image).
+    pub fn for_each_level_reusing(
+        img: &RgbImage,
+        hog: &HogParams,
+        cfg: &PyramidConfig,
+        buffers: &mut LevelBuffers,
+        mut f: impl FnMut(&PyramidLevel),
     ) {
         let (w, h) = img.dimensions();
         for g in plan(w, h, hog, cfg) {
-            g.for_each(img, hog, &mut f);
+            g.for_each(img, hog, buffers, &mut f);
         }
     }
 
@@ -369,20 +386,112 @@ impl FeaturePyramid {
     /// levels one at a time, and dropping each when done, keeps only one
     /// level in memory (see [`crate::Detector::detect`]).
     pub fn level(img: &RgbImage, hog: &HogParams, scale: f32) -> Option<PyramidLevel> {
+        Self::level_reusing(img, hog, scale, &mut LevelBuffers::default())
+    }
+
+    /// [`Self::level`] in the memory of `buffers` (give the level back with
+    /// [`LevelBuffers::recycle`] when done): the same level, value for value.
+    pub fn level_reusing(
+        img: &RgbImage,
+        hog: &HogParams,
+        scale: f32,
+        buffers: &mut LevelBuffers,
+    ) -> Option<PyramidLevel> {
         let (w, h) = img.dimensions();
+        if hog.uses_half_cells() && scale > 1.0 + SCALE_EPS {
+            return Self::half_cell_level(img, hog, scale, buffers);
+        }
         let lw = ((w as f32 * scale).round() as u32).max(1);
         let lh = ((h as f32 * scale).round() as u32).max(1);
+        let hog_buffers = std::mem::take(&mut buffers.hog);
         let grid = if (lw, lh) == (w, h) {
-            HogGrid::compute(img, hog)
+            HogGrid::compute_reusing(img, hog, hog_buffers)
         } else {
-            match resize_rgb(img, lw, lh) {
-                Ok(r) => HogGrid::compute(&r, hog),
+            let rgb = std::mem::take(&mut buffers.rgb);
+            match resize_crop_rgb_into(img, None, lw, lh, rgb) {
+                Ok(r) => {
+                    let grid = HogGrid::compute_reusing(&r, hog, hog_buffers);
+                    buffers.rgb = r.into_raw();
+                    grid
+                }
                 Err(e) => {
+                    buffers.hog = hog_buffers;
                     tracing::warn!("pyramid level {scale} skipped: {e}");
                     return None;
                 }
             }
         };
+        Some(PyramidLevel {
+            scale,
+            scale_x: lw as f32 / w as f32,
+            scale_y: lh as f32 / h as f32,
+            width: lw,
+            height: lh,
+            grid,
+        })
+    }
+}
+
+/// Memory kept from one pyramid level to the next: the resized image and
+/// the HOG grid's arrays. Levels come largest first, so after the first
+/// level of the first image nothing more is allocated; a fresh allocation
+/// of a 4K-sized level costs a page fault per 4 KiB, which took longer than
+/// computing its HOG (about 150 of 300 ms of HOG and 40 of 175 ms of resizing
+/// per 1080p frame on the cascade's pyramid, measured by
+/// `examples/level_profile.rs` of the `railwatch` crate).
+#[derive(Debug, Default)]
+pub struct LevelBuffers {
+    rgb: Vec<u8>,
+    hog: HogBuffers,
+}
+
+impl LevelBuffers {
+    /// Takes back the memory of `level`, keeping whichever of its arrays
+    /// and those held is larger.
+    pub fn recycle(&mut self, level: PyramidLevel) {
+        let b = level.grid.into_buffers();
+        if b.bytes() > self.hog.bytes() {
+            self.hog = b;
+        }
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        self.rgb.capacity() + self.hog.bytes()
+    }
+}
+
+/// Scales within this of 1 are the image itself.
+const SCALE_EPS: f32 = 1e-4;
+
+impl FeaturePyramid {
+    /// The level at `scale > 1` computed from the image at `scale / 2` with
+    /// half-size cells ([`HogParams::half_cells_above_1x`]); its nominal size
+    /// is twice that image's.
+    fn half_cell_level(
+        img: &RgbImage,
+        hog: &HogParams,
+        scale: f32,
+        buffers: &mut LevelBuffers,
+    ) -> Option<PyramidLevel> {
+        let (w, h) = img.dimensions();
+        let hw = ((w as f32 * scale * 0.5).round() as u32).max(1);
+        let hh = ((h as f32 * scale * 0.5).round() as u32).max(1);
+        let hog_buffers = std::mem::take(&mut buffers.hog);
+        let rgb = std::mem::take(&mut buffers.rgb);
+        let grid = match resize_crop_rgb_into(img, None, hw, hh, rgb) {
+            Ok(r) => {
+                let grid = HogGrid::compute_half_cells(&r, hog, hog_buffers);
+                buffers.rgb = r.into_raw();
+                grid
+            }
+            Err(e) => {
+                buffers.hog = hog_buffers;
+                tracing::warn!("pyramid level {scale} skipped: {e}");
+                return None;
+            }
+        };
+        let (lw, lh) = (2 * hw, 2 * hh);
         Some(PyramidLevel {
             scale,
             scale_x: lw as f32 / w as f32,
@@ -436,11 +545,40 @@ fn plan(w: u32, h: u32, hog: &HogParams, cfg: &PyramidConfig) -> Vec<Group> {
 }
 
 impl Group {
-    fn for_each(&self, img: &RgbImage, hog: &HogParams, f: &mut impl FnMut(PyramidLevel)) {
+    /// Lends the group's levels to `f`, exact level first, each one's memory
+    /// going back to `buffers` once `f` is done with it.
+    fn for_each(
+        &self,
+        img: &RgbImage,
+        hog: &HogParams,
+        buffers: &mut LevelBuffers,
+        f: &mut impl FnMut(&PyramidLevel),
+    ) {
+        if let Some(first) = FeaturePyramid::level_reusing(img, hog, self.exact, buffers) {
+            self.each_from(img, hog, first, &mut |l| {
+                f(&l);
+                buffers.recycle(l);
+            });
+        }
+    }
+
+    fn levels(&self, img: &RgbImage, hog: &HogParams) -> Vec<PyramidLevel> {
+        let mut out = Vec::with_capacity(1 + self.approx.len());
+        if let Some(first) = FeaturePyramid::level(img, hog, self.exact) {
+            self.each_from(img, hog, first, &mut |l| out.push(l));
+        }
+        out
+    }
+
+    /// Gives `f` the exact level `first`, then the levels approximated from it.
+    fn each_from(
+        &self,
+        img: &RgbImage,
+        hog: &HogParams,
+        first: PyramidLevel,
+        f: &mut impl FnMut(PyramidLevel),
+    ) {
         let (w, h) = img.dimensions();
-        let Some(first) = FeaturePyramid::level(img, hog, self.exact) else {
-            return;
-        };
         if self.approx.is_empty() {
             f(first);
             return;
@@ -450,12 +588,6 @@ impl Group {
         for &t in &self.approx {
             f(approximate_level(&src.0, src.1, src.2, w, h, hog, t));
         }
-    }
-
-    fn levels(&self, img: &RgbImage, hog: &HogParams) -> Vec<PyramidLevel> {
-        let mut out = Vec::with_capacity(1 + self.approx.len());
-        self.for_each(img, hog, &mut |l| out.push(l));
-        out
     }
 }
 
@@ -639,9 +771,21 @@ pub fn resize_crop_rgb(
     w: u32,
     h: u32,
 ) -> Result<RgbImage, String> {
+    resize_crop_rgb_into(img, crop, w, h, Vec::new())
+}
+
+/// [`resize_crop_rgb`] into the memory of `buf` (whose contents do not
+/// matter: every pixel is written).
+fn resize_crop_rgb_into(
+    img: &RgbImage,
+    crop: Option<(f64, f64, f64, f64)>,
+    w: u32,
+    h: u32,
+    mut buf: Vec<u8>,
+) -> Result<RgbImage, String> {
     let src = TypedImageRef::<U8x3>::from_buffer(img.width(), img.height(), img.as_raw())
         .map_err(|e| e.to_string())?;
-    let mut buf = vec![0u8; w as usize * h as usize * 3];
+    resize_without_clearing(&mut buf, w as usize * h as usize * 3);
     {
         let mut dst = TypedImage::<U8x3>::from_buffer(w, h, &mut buf).map_err(|e| e.to_string())?;
         let mut opts = ResizeOptions::new().resize_alg(ResizeAlg::Convolution(RESIZE_FILTER));
@@ -743,12 +887,94 @@ mod tests {
         for a in [0, 3] {
             let built = FeaturePyramid::build(&img, &hog, &cfg(a));
             let mut streamed = Vec::new();
-            FeaturePyramid::for_each_level(&img, &hog, &cfg(a), |l| streamed.push(l));
+            FeaturePyramid::for_each_level(&img, &hog, &cfg(a), |l| streamed.push(l.clone()));
             assert_eq!(built.levels.len(), streamed.len());
             for (x, y) in built.levels.iter().zip(&streamed) {
                 assert_eq!((x.scale, x.width, &x.grid), (y.scale, y.width, &y.grid));
             }
         }
+    }
+
+    /// Cosine similarity of two equally long vectors.
+    fn cosine(a: &[f32], b: &[f32]) -> f32 {
+        let dot: f32 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+        let na: f32 = a.iter().map(|x| x * x).sum::<f32>().sqrt();
+        let nb: f32 = b.iter().map(|x| x * x).sum::<f32>().sqrt();
+        dot / (na * nb).max(1e-12)
+    }
+
+    #[test]
+    fn half_cells_replace_upsampled_levels_with_close_features() {
+        let img = multiscale(200, 150, 3);
+        let up = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let half = HogParams {
+            half_cells_above_1x: true,
+            ..up
+        };
+        // Levels at or below 1x do not change.
+        for s in [1.0, 0.8] {
+            let a = FeaturePyramid::level(&img, &up, s).unwrap();
+            let b = FeaturePyramid::level(&img, &half, s).unwrap();
+            assert_eq!(a.grid.blocks(), b.grid.blocks(), "scale {s}");
+        }
+        for s in [1.3, 1.8] {
+            let a = FeaturePyramid::level(&img, &up, s).unwrap();
+            let b = FeaturePyramid::level(&img, &half, s).unwrap();
+            // The nominal level: the same parameters, cells and image mapping
+            // (to a pixel), and every value is written.
+            assert_eq!(b.grid.params(), &half);
+            assert!(a.grid.cells_x().abs_diff(b.grid.cells_x()) <= 1);
+            assert!(a.grid.cells_y().abs_diff(b.grid.cells_y()) <= 1);
+            assert!((a.scale_x - b.scale_x).abs() * 200.0 <= 1.0);
+            assert!(b.width % 2 == 0 && b.height % 2 == 0);
+            assert_eq!(
+                b.grid.blocks().len(),
+                b.grid.blocks_x() * b.grid.blocks_y() * half.block_len()
+            );
+            // The same image structure block for block, computed from a
+            // quarter of the pixels.
+            let (bx, by) = (
+                a.grid.blocks_x().min(b.grid.blocks_x()),
+                a.grid.blocks_y().min(b.grid.blocks_y()),
+            );
+            let rows = |g: &HogGrid| -> Vec<f32> {
+                (0..by)
+                    .flat_map(|y| g.block_run(0, y, bx).to_vec())
+                    .collect()
+            };
+            let c = cosine(&rows(&a.grid), &rows(&b.grid));
+            assert!(c > 0.9, "scale {s}: cosine {c}");
+        }
+        // An odd cell cannot be halved.
+        assert!(!HogParams { cell: 5, ..half }.is_valid());
+    }
+
+    #[test]
+    fn levels_built_in_the_memory_of_a_larger_image_are_the_same() {
+        let hog = HogParams {
+            cell: 4,
+            ..HogParams::default()
+        };
+        let big = multiscale(240, 180, 5);
+        let small = multiscale(160, 120, 0);
+        let mut buffers = LevelBuffers::default();
+        FeaturePyramid::for_each_level_reusing(&big, &hog, &cfg(0), &mut buffers, |_| {});
+        let held = buffers.bytes();
+        assert!(held > 0);
+        let built = FeaturePyramid::build(&small, &hog, &cfg(0));
+        let mut streamed = Vec::new();
+        FeaturePyramid::for_each_level_reusing(&small, &hog, &cfg(0), &mut buffers, |l| {
+            streamed.push(l.clone())
+        });
+        assert_eq!(built.levels.len(), streamed.len());
+        for (x, y) in built.levels.iter().zip(&streamed) {
+            assert_eq!((x.scale, x.width, &x.grid), (y.scale, y.width, &y.grid));
+        }
+        // Nothing larger was needed, so nothing more was allocated.
+        assert_eq!(buffers.bytes(), held);
     }
 
     #[test]

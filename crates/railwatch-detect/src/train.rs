@@ -118,6 +118,7 @@ impl Default for SvmTrainConfig {
         Self {
             hog: HogParams {
                 cell: 4,
+                half_cells_above_1x: true,
                 ..HogParams::default()
             },
             window: None,

@@ -22,8 +22,13 @@ use railwatch_spacing::SpacingModel;
 
 /// The `format` field of every railwatch model file.
 pub const FORMAT_NAME: &str = "railwatch-model";
-/// The format version this build reads and writes.
-pub const FORMAT_VERSION: u32 = 1;
+/// The format version this build writes. Version 2 added
+/// `hog.half_cells_above_1x`, which version-1 readers would ignore (and so
+/// compute other features than the model was trained on).
+pub const FORMAT_VERSION: u32 = 2;
+/// The oldest format version this build reads: a version-1 file loads with
+/// the defaults of the fields added since, which are what version 1 meant.
+pub const OLDEST_FORMAT_VERSION: u32 = 1;
 
 /// How a model was trained: recorded in the file for reproducibility.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
@@ -82,7 +87,7 @@ pub enum ModelError {
     },
     #[error("{path}: not a railwatch model file: {reason}")]
     NotAModel { path: PathBuf, reason: String },
-    #[error("{path}: model format version {found} (written by railwatch {writer}), but this railwatch {ours} reads format version {expected}; retrain with `railwatch train`")]
+    #[error("{path}: model format version {found} (written by railwatch {writer}), but this railwatch {ours} reads format versions {OLDEST_FORMAT_VERSION} to {expected}; retrain with `railwatch train`")]
     Version {
         path: PathBuf,
         found: u64,
@@ -170,7 +175,7 @@ impl Model {
                 path: p(),
                 reason: "no numeric \"format_version\" field".into(),
             })?;
-        if found != u64::from(FORMAT_VERSION) {
+        if !(u64::from(OLDEST_FORMAT_VERSION)..=u64::from(FORMAT_VERSION)).contains(&found) {
             return Err(ModelError::Version {
                 path: p(),
                 found,
@@ -338,10 +343,18 @@ mod tests {
             Err(ModelError::Truncated { .. })
         ));
 
-        let other = text.replace("\"format_version\":1", "\"format_version\":7");
+        let other = text.replace("\"format_version\":2", "\"format_version\":7");
         let e = Model::from_slice(other.as_bytes(), path()).unwrap_err();
         assert!(matches!(e, ModelError::Version { found: 7, .. }), "{e}");
-        assert!(e.to_string().contains("version 7") && e.to_string().contains("version 1"));
+        assert!(e.to_string().contains("version 7") && e.to_string().contains("versions 1 to 2"));
+        // Version 1 files still load.
+        let old = text.replace("\"format_version\":2", "\"format_version\":1");
+        assert_eq!(
+            Model::from_slice(old.as_bytes(), path())
+                .unwrap()
+                .format_version,
+            1
+        );
 
         let foreign = br#"{"format": "something-else", "format_version": 1}"#;
         assert!(matches!(
