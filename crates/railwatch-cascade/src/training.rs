@@ -107,7 +107,8 @@ impl Default for CascadeTrainConfig {
             // F1 rose from 0.25 (8-px cells, 8-cell window) to 0.34.
             hog: HogParams {
                 cell: 4,
-                half_cells_above_1x: true,
+                // As the SVM's (see `SvmTrainConfig::default`).
+                half_cells_from: Some(1.0),
                 ..HogParams::default()
             },
             window_cells_h: 12,

@@ -66,10 +66,10 @@ pub trait Detector: Send + Sync {
     /// levels are resampled from).
     ///
     /// The levels are built in memory kept by the calling thread from one
-    /// call to the next (about one largest level: 100 MB for a 1080p frame
-    /// on a pyramid reaching 1.9x), since allocating it afresh for every
-    /// frame costs more than the HOG itself; [`Self::detect_with`] lets the
-    /// caller hold that memory instead.
+    /// call to the next (about one largest level: 90 MB for a 1080p frame
+    /// on a pyramid reaching 1.9x, most of it the level's blocks), since
+    /// allocating it afresh costs a page fault per 4 KiB;
+    /// [`Self::detect_with`] lets the caller hold that memory instead.
     fn detect(&self, img: &RgbImage) -> Vec<Detection> {
         THREAD_BUFFERS.with(|cell| {
             // Taken out rather than borrowed: a nested call on this thread

@@ -50,14 +50,15 @@ pub struct HogParams {
     pub block: usize,
     /// L2-Hys clipping value applied to the normalised block vector.
     pub clip: f32,
-    /// Pyramid levels above scale 1 (and training crops that would be
-    /// upsampled) are computed from the image at half that scale with cells
-    /// of half the side (`cell` must be even), instead of from an upsampled
-    /// image: the same cells over the same image area, with gradients at
-    /// the image's own resolution, for a quarter of the pixels. Blocks are
-    /// normalised as for `cell`. `false`, what model files without the field
-    /// load as, upsamples.
-    pub half_cells_above_1x: bool,
+    /// `Some(t)`: pyramid levels of scale `s >= t` (`t >= 1`; and training
+    /// crops that would be upsampled by as much) are computed from the
+    /// image at half that scale with cells of half the side (`cell` must be
+    /// even), instead of from an upsampled image: the same cells over the
+    /// same image area, for a quarter of the pixels, with gradients at the
+    /// resolution of the image at `s / 2` (close to its own when `s` is
+    /// near 2; coarser when `s` is near 1). Blocks are normalised as for
+    /// `cell`. `None`, what model files without the field load as, upsamples.
+    pub half_cells_from: Option<f32>,
 }
 
 impl Default for HogParams {
@@ -68,7 +69,7 @@ impl Default for HogParams {
             signed: false,
             block: 2,
             clip: 0.2,
-            half_cells_above_1x: false,
+            half_cells_from: None,
         }
     }
 }
@@ -79,16 +80,18 @@ impl HogParams {
         self.block * self.block * self.bins
     }
 
-    /// True when levels above scale 1 are computed with half-size cells
-    /// (see [`Self::half_cells_above_1x`]; needs an even cell).
-    pub fn uses_half_cells(&self) -> bool {
-        self.half_cells_above_1x && self.cell % 2 == 0
+    /// True when the level at `scale` is computed with half-size cells
+    /// (see [`Self::half_cells_from`]; needs an even cell).
+    pub fn half_cells_at(&self, scale: f64) -> bool {
+        self.cell % 2 == 0 && self.half_cells_from.is_some_and(|t| scale >= f64::from(t))
     }
 
     /// True when the parameters can make a grid (positive cell, bins and
-    /// block; an even cell when [`Self::half_cells_above_1x`] is set).
+    /// block; an even cell and a finite threshold of at least 1 when
+    /// [`Self::half_cells_from`] is set).
     pub fn is_valid(&self) -> bool {
-        (!self.half_cells_above_1x || self.cell % 2 == 0)
+        self.half_cells_from
+            .is_none_or(|t| t.is_finite() && t >= 1.0 && self.cell % 2 == 0)
             && self.cell >= 1
             && self.bins >= 2
             && self.block >= 1
@@ -203,10 +206,10 @@ impl HogGrid {
     /// earlier grid with [`Self::into_buffers`]) instead of allocating: the
     /// same grid, value for value.
     ///
-    /// A grid of a 1080p image upsampled twice takes about 80 MB; allocating
-    /// it afresh for every pyramid level costs a page fault per 4 KiB touched,
-    /// which took longer than computing the grid. Buffers that are large
-    /// enough are reused without being cleared (every value is written).
+    /// The grid of a 1080p level at 1.9x with 4-px cells takes about 80 MB;
+    /// allocating it afresh for every level costs a page fault per 4 KiB
+    /// touched. Buffers that are large enough are reused without being
+    /// cleared (every value is written).
     ///
     /// ```
     /// use railwatch_detect::hog::{HogBuffers, HogGrid, HogParams};
@@ -227,7 +230,7 @@ impl HogGrid {
 
     /// The grid of `p` over an image at twice the scale of `img`, computed
     /// from `img` with cells of `p.cell / 2` pixels (see
-    /// [`HogParams::half_cells_above_1x`]): `img.width() / (p.cell / 2)`
+    /// [`HogParams::half_cells_from`]): `img.width() / (p.cell / 2)`
     /// cells per row, blocks normalised as for `p`, labelled with `p`.
     /// Falls back to [`Self::compute_reusing`] for an odd cell.
     pub fn compute_half_cells(img: &RgbImage, p: &HogParams, buffers: HogBuffers) -> HogGrid {

@@ -237,7 +237,7 @@ pub fn descriptor_for_box(
     let cw = ((window.cells_w + 2 * MARGIN) * hog.cell) as u32;
     let ch = ((window.cells_h + 2 * MARGIN) * hog.cell) as u32;
     // A crop that would be upsampled is made as its pyramid level would be.
-    let half = hog.uses_half_cells() && ch as f64 > h * (1.0 + 1e-4);
+    let half = ch as f64 > h && hog.half_cells_at(ch as f64 / h);
     let (cw, ch) = if half { (cw / 2, ch / 2) } else { (cw, ch) };
     let mut crop = resize_crop_rgb(img, Some((l, t, w, h)), cw, ch).ok()?;
     if mirror {
@@ -598,7 +598,7 @@ mod tests {
         let w = WindowShape::default();
         let up = hog4();
         let half = HogParams {
-            half_cells_above_1x: true,
+            half_cells_from: Some(1.0),
             ..up
         };
         let d = |b: &BBox, p: &HogParams| descriptor_for_box(&li.image, b, p, &w, false).unwrap();

@@ -398,7 +398,7 @@ impl FeaturePyramid {
         buffers: &mut LevelBuffers,
     ) -> Option<PyramidLevel> {
         let (w, h) = img.dimensions();
-        if hog.uses_half_cells() && scale > 1.0 + SCALE_EPS {
+        if scale > 1.0 && hog.half_cells_at(f64::from(scale)) {
             return Self::half_cell_level(img, hog, scale, buffers);
         }
         let lw = ((w as f32 * scale).round() as u32).max(1);
@@ -434,11 +434,11 @@ impl FeaturePyramid {
 
 /// Memory kept from one pyramid level to the next: the resized image and
 /// the HOG grid's arrays. Levels come largest first, so after the first
-/// level of the first image nothing more is allocated; a fresh allocation
-/// of a 4K-sized level costs a page fault per 4 KiB, which took longer than
-/// computing its HOG (about 150 of 300 ms of HOG and 40 of 175 ms of resizing
-/// per 1080p frame on the cascade's pyramid, measured by
-/// `examples/level_profile.rs` of the `railwatch` crate).
+/// level of the first image nothing more is allocated. A fresh allocation
+/// of tens of megabytes costs a page fault and a cleared page per 4 KiB:
+/// in perf samples of the cascade detecting the 10 1080p test frames of
+/// d1080, the kernel's page clearing fell from 4.7 % to 2.0 % of the time
+/// with these buffers (the frames' own decoding and the report are the rest).
 #[derive(Debug, Default)]
 pub struct LevelBuffers {
     rgb: Vec<u8>,
@@ -461,12 +461,9 @@ impl LevelBuffers {
     }
 }
 
-/// Scales within this of 1 are the image itself.
-const SCALE_EPS: f32 = 1e-4;
-
 impl FeaturePyramid {
     /// The level at `scale > 1` computed from the image at `scale / 2` with
-    /// half-size cells ([`HogParams::half_cells_above_1x`]); its nominal size
+    /// half-size cells ([`HogParams::half_cells_from`]); its nominal size
     /// is twice that image's.
     fn half_cell_level(
         img: &RgbImage,
@@ -911,7 +908,7 @@ mod tests {
             ..HogParams::default()
         };
         let half = HogParams {
-            half_cells_above_1x: true,
+            half_cells_from: Some(1.0),
             ..up
         };
         // Levels at or below 1x do not change.
@@ -948,8 +945,22 @@ mod tests {
             let c = cosine(&rows(&a.grid), &rows(&b.grid));
             assert!(c > 0.9, "scale {s}: cosine {c}");
         }
-        // An odd cell cannot be halved.
+        // Only levels from the threshold on take half cells.
+        let from = HogParams {
+            half_cells_from: Some(1.5),
+            ..up
+        };
+        let level = |p: &HogParams, s: f32| FeaturePyramid::level(&img, p, s).unwrap().grid;
+        assert_eq!(level(&from, 1.3).blocks(), level(&up, 1.3).blocks());
+        assert_eq!(level(&from, 1.8).blocks(), level(&half, 1.8).blocks());
+        assert_ne!(level(&from, 1.8).blocks(), level(&up, 1.8).blocks());
+        // An odd cell cannot be halved, and the threshold is at least 1.
         assert!(!HogParams { cell: 5, ..half }.is_valid());
+        assert!(!HogParams {
+            half_cells_from: Some(0.5),
+            ..up
+        }
+        .is_valid());
     }
 
     #[test]

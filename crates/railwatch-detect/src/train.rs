@@ -116,9 +116,16 @@ pub struct SvmTrainConfig {
 impl Default for SvmTrainConfig {
     fn default() -> Self {
         Self {
+            // Levels above 1x from the image at half the scale with 2-px
+            // cells (`HogParams::half_cells_from`). Strict F1 of the SVM /
+            // cascade trained on d1080 (tested on d1080, d1080h) and on 30
+            // 1280x720 scenes (seed 31, tested on 12): upsampling 0.608 /
+            // 0.616, 0.457 / 0.456, 0.611 / 0.630 (means 0.559 / 0.567);
+            // from 1x 0.622 / 0.641, 0.463 / 0.468, 0.609 / 0.618 (0.565 /
+            // 0.576); from 1.3x 0.556 / 0.566, from 1.5x 0.560 / 0.561 (means).
             hog: HogParams {
                 cell: 4,
-                half_cells_above_1x: true,
+                half_cells_from: Some(1.0),
                 ..HogParams::default()
             },
             window: None,

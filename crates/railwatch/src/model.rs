@@ -23,7 +23,7 @@ use railwatch_spacing::SpacingModel;
 /// The `format` field of every railwatch model file.
 pub const FORMAT_NAME: &str = "railwatch-model";
 /// The format version this build writes. Version 2 added
-/// `hog.half_cells_above_1x`, which version-1 readers would ignore (and so
+/// `hog.half_cells_from`, which version-1 readers would ignore (and so
 /// compute other features than the model was trained on).
 pub const FORMAT_VERSION: u32 = 2;
 /// The oldest format version this build reads: a version-1 file loads with
