@@ -68,21 +68,35 @@ pub trait Detector: Send + Sync {
     /// The levels are built in memory kept by the calling thread from one
     /// call to the next (about one largest level: 90 MB for a 1080p frame
     /// on a pyramid reaching 1.9x, most of it the level's blocks), since
-    /// allocating it afresh costs a page fault per 4 KiB;
-    /// [`Self::detect_with`] lets the caller hold that memory instead.
+    /// allocating it afresh costs a page fault per 4 KiB. Memory beyond
+    /// [`KEEP_BYTES`] (a 4K frame's levels) is freed once the levels are
+    /// scored, before [`Self::finish`], so that it does not add to what the
+    /// second stage allocates. [`Self::detect_with`] lets the caller hold
+    /// that memory instead.
     fn detect(&self, img: &RgbImage) -> Vec<Detection> {
-        THREAD_BUFFERS.with(|cell| {
+        let cands = THREAD_BUFFERS.with(|cell| {
             // Taken out rather than borrowed: a nested call on this thread
             // (rayon work stealing) gets fresh buffers instead of a panic.
             let mut buffers = cell.take();
-            let out = self.detect_with(img, &mut buffers);
-            cell.set(buffers);
-            out
-        })
+            let cands = self.candidates_with(img, &mut buffers);
+            if buffers.bytes() <= KEEP_BYTES {
+                cell.set(buffers);
+            }
+            cands
+        });
+        self.finish(img, cands)
     }
 
     /// [`Self::detect`] building the levels in the memory of `buffers`.
     fn detect_with(&self, img: &RgbImage, buffers: &mut LevelBuffers) -> Vec<Detection> {
+        let cands = self.candidates_with(img, buffers);
+        self.finish(img, cands)
+    }
+
+    /// The candidates of every level of the detector's pyramid of `img`
+    /// ([`Self::level_detections`]), the levels built in the memory of
+    /// `buffers`: what [`Self::finish`] turns into detections.
+    fn candidates_with(&self, img: &RgbImage, buffers: &mut LevelBuffers) -> Vec<Detection> {
         let mut cands = Vec::new();
         FeaturePyramid::for_each_level_reusing(
             img,
@@ -91,9 +105,12 @@ pub trait Detector: Send + Sync {
             buffers,
             |level| cands.extend(self.level_detections(level)),
         );
-        self.finish(img, cands)
+        cands
     }
 }
+
+/// Most pyramid memory [`Detector::detect`] keeps per thread between calls.
+pub const KEEP_BYTES: usize = 192 << 20;
 
 thread_local! {
     /// The pyramid memory [`Detector::detect`] keeps per thread.
