@@ -399,36 +399,45 @@ impl FeaturePyramid {
     ) -> Option<PyramidLevel> {
         let (w, h) = img.dimensions();
         if scale > 1.0 && hog.half_cells_at(f64::from(scale)) {
-            return Self::half_cell_level(img, hog, scale, buffers);
+            // The image at half the scale, with half-size cells; the level's
+            // nominal size is twice that image's.
+            let hw = ((w as f32 * scale * 0.5).round() as u32).max(1);
+            let hh = ((h as f32 * scale * 0.5).round() as u32).max(1);
+            let grid = buffers.resized_grid(img, hw, hh, scale, |r, b| {
+                HogGrid::compute_half_cells(r, hog, b)
+            })?;
+            return Some(PyramidLevel::of_image(
+                scale,
+                (w, h),
+                (2 * hw, 2 * hh),
+                grid,
+            ));
         }
         let lw = ((w as f32 * scale).round() as u32).max(1);
         let lh = ((h as f32 * scale).round() as u32).max(1);
-        let hog_buffers = std::mem::take(&mut buffers.hog);
         let grid = if (lw, lh) == (w, h) {
-            HogGrid::compute_reusing(img, hog, hog_buffers)
+            HogGrid::compute_reusing(img, hog, std::mem::take(&mut buffers.hog))
         } else {
-            let rgb = std::mem::take(&mut buffers.rgb);
-            match resize_crop_rgb_into(img, None, lw, lh, rgb) {
-                Ok(r) => {
-                    let grid = HogGrid::compute_reusing(&r, hog, hog_buffers);
-                    buffers.rgb = r.into_raw();
-                    grid
-                }
-                Err(e) => {
-                    buffers.hog = hog_buffers;
-                    tracing::warn!("pyramid level {scale} skipped: {e}");
-                    return None;
-                }
-            }
+            buffers.resized_grid(img, lw, lh, scale, |r, b| {
+                HogGrid::compute_reusing(r, hog, b)
+            })?
         };
-        Some(PyramidLevel {
+        Some(PyramidLevel::of_image(scale, (w, h), (lw, lh), grid))
+    }
+}
+
+impl PyramidLevel {
+    /// The level at nominal `scale` of an `image` (width, height) whose
+    /// grid covers `level` (width, height) pixels.
+    fn of_image(scale: f32, image: (u32, u32), level: (u32, u32), grid: HogGrid) -> Self {
+        PyramidLevel {
             scale,
-            scale_x: lw as f32 / w as f32,
-            scale_y: lh as f32 / h as f32,
-            width: lw,
-            height: lh,
+            scale_x: level.0 as f32 / image.0 as f32,
+            scale_y: level.1 as f32 / image.1 as f32,
+            width: level.0,
+            height: level.1,
             grid,
-        })
+        }
     }
 }
 
@@ -459,44 +468,31 @@ impl LevelBuffers {
     pub fn bytes(&self) -> usize {
         self.rgb.capacity() + self.hog.bytes()
     }
-}
 
-impl FeaturePyramid {
-    /// The level at `scale > 1` computed from the image at `scale / 2` with
-    /// half-size cells ([`HogParams::half_cells_from`]); its nominal size
-    /// is twice that image's.
-    fn half_cell_level(
+    /// `compute` on `img` resized to `w x h` in the held image memory,
+    /// given the held grid memory; `None` (with a warning naming the
+    /// level's `scale`) when the resize fails.
+    fn resized_grid(
+        &mut self,
         img: &RgbImage,
-        hog: &HogParams,
+        w: u32,
+        h: u32,
         scale: f32,
-        buffers: &mut LevelBuffers,
-    ) -> Option<PyramidLevel> {
-        let (w, h) = img.dimensions();
-        let hw = ((w as f32 * scale * 0.5).round() as u32).max(1);
-        let hh = ((h as f32 * scale * 0.5).round() as u32).max(1);
-        let hog_buffers = std::mem::take(&mut buffers.hog);
-        let rgb = std::mem::take(&mut buffers.rgb);
-        let grid = match resize_crop_rgb_into(img, None, hw, hh, rgb) {
+        compute: impl FnOnce(&RgbImage, HogBuffers) -> HogGrid,
+    ) -> Option<HogGrid> {
+        let hog = std::mem::take(&mut self.hog);
+        match resize_crop_rgb_into(img, None, w, h, std::mem::take(&mut self.rgb)) {
             Ok(r) => {
-                let grid = HogGrid::compute_half_cells(&r, hog, hog_buffers);
-                buffers.rgb = r.into_raw();
-                grid
+                let grid = compute(&r, hog);
+                self.rgb = r.into_raw();
+                Some(grid)
             }
             Err(e) => {
-                buffers.hog = hog_buffers;
+                self.hog = hog;
                 tracing::warn!("pyramid level {scale} skipped: {e}");
-                return None;
+                None
             }
-        };
-        let (lw, lh) = (2 * hw, 2 * hh);
-        Some(PyramidLevel {
-            scale,
-            scale_x: lw as f32 / w as f32,
-            scale_y: lh as f32 / h as f32,
-            width: lw,
-            height: lh,
-            grid,
-        })
+        }
     }
 }
 
