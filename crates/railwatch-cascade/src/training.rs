@@ -55,8 +55,8 @@ pub struct CascadeTrainConfig {
     /// Pyramid levels per octave when the range is derived.
     pub scales_per_octave: usize,
     /// Upper bound of a derived scale range: posts so small that they would
-    /// need more upsampling are not searched (upsampled levels cost the square
-    /// of the scale in time and memory).
+    /// need larger levels are not searched (a level costs the square of its
+    /// scale in windows scored and grid memory).
     pub max_scale_cap: f32,
     /// A derived pyramid covers the post heights between this quantile and
     /// its complement (0: every post; the smallest need the largest levels).

@@ -3,8 +3,11 @@
 //! Level `k` holds the image resized by `scale_k = max_scale * 2^(-k / scales_per_octave)`
 //! (down to `min_scale`), resized with `fast_image_resize` (bilinear
 //! convolution, which low-passes when shrinking) and its [`HogGrid`]. Scales
-//! above 1 upsample, so that posts smaller than the detection window can be
-//! found. Levels too small to hold one HOG block are left out.
+//! above 1 let posts smaller than the detection window be found: the image
+//! is upsampled, or, with [`HogParams::half_cells_from`] (what training
+//! sets), resized to half the scale and given cells of half the side,
+//! which makes a grid of the same cells from a quarter of the pixels.
+//! Levels too small to hold one HOG block are left out.
 //!
 //! **Approximated levels** ([`PyramidConfig::approx_levels`] `= n > 0`, after
 //! Dollár et al., "Fast Feature Pyramids"): only every `(n + 1)`-th level,
@@ -48,7 +51,7 @@ use crate::hog::{resize_without_clearing, HogBuffers, HogGrid, HogParams};
 pub struct PyramidConfig {
     /// Smallest level scale (level size / image size).
     pub min_scale: f32,
-    /// Largest level scale; above 1 upsamples.
+    /// Largest level scale; above 1 finds posts smaller than the window.
     pub max_scale: f32,
     /// Levels per factor of two in scale.
     pub scales_per_octave: usize,
