@@ -1,12 +1,15 @@
-//! Where a detector's time goes, level by level: building the level (resize and HOG
-//! grid, in reused memory) and window scoring per pyramid level, and for the cascade how many windows
-//! pass each stage.
+//! Where a detector's time goes, level by level: building each pyramid level
+//! (resize and HOG grid, in reused memory) and scoring its windows; for the
+//! cascade also how many windows pass its first stages.
 //!
 //! ```text
 //! RAYON_NUM_THREADS=1 cargo run --release -p railwatch --example level_profile -- MODEL IMAGE...
 //! ```
-//! Prints one table per detector: per level its scale, windows, and the
-//! median milliseconds of each part over the images.
+//! Prints one table per detector: per level its scale, its windows (cascade),
+//! the median milliseconds of each part over the images, and for the cascade
+//! the mean number of windows per image that pass at least 1, 2, 3, 5, 10 and
+//! 17 stages (counted in an untimed pass over every window). The second
+//! stage, which runs after all levels, is not timed.
 
 use std::path::Path;
 use std::time::Instant;
@@ -33,7 +36,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let scales = FeaturePyramid::scales_for(w, h, &c.hog, &c.pyramid);
         let n_st = c.cascade.stages.len();
         println!("cascade: {} levels, {} stages", scales.len(), n_st);
-        println!("| scale | windows | level ms | score ms | reach stage 1,2,3,5,10,17 |");
+        println!("| scale | windows | level ms | score ms | passing 1, 2, 3, 5, 10, 17 stages |");
         let (mut th, mut ts) = (0.0, 0.0);
         let mut buffers = LevelBuffers::default();
         for &s in &scales {
@@ -45,12 +48,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 let level = FeaturePyramid::level_reusing(img, &c.hog, s, &mut buffers)
                     .ok_or("resize failed")?;
                 g.push(t.elapsed().as_secs_f64() * 1e3);
-                let min = c
-                    .rescorer
-                    .as_ref()
-                    .map_or(c.score_threshold, |r| r.candidate_threshold);
                 let t = Instant::now();
-                let kept = c.level_windows(&level, min);
+                let kept = c.level_windows(&level, c.candidate_threshold());
                 e.push(t.elapsed().as_secs_f64() * 1e3);
                 std::hint::black_box(kept);
                 let d = c.level_windows(&level, f32::NEG_INFINITY);
@@ -60,7 +59,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     reach[(x.score.floor().max(0.0) as usize).min(n_st)] += 1;
                 }
             }
-            // reach[k] = windows whose last evaluated stage index is k.
+            // reach[k]: windows that passed k stages (all of them: the last).
             let n = imgs.len().max(1);
             let at_least = |k: usize| reach[k..].iter().sum::<usize>() / n;
             let (mg, me) = (median(&mut g), median(&mut e));
