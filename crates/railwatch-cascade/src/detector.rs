@@ -288,10 +288,9 @@ impl CascadeDetector {
     /// # Errors
     /// [`CascadeError::Config`] or [`CascadeError::FeatureOutOfRange`] naming the problem.
     pub fn validate(&self) -> Result<(), CascadeError> {
-        if !self.hog.is_valid() {
+        if let Some(why) = self.hog.problem() {
             return Err(CascadeError::Config(format!(
-                "invalid HOG parameters {:?}",
-                self.hog
+                "invalid HOG parameters: {why}"
             )));
         }
         if !self.window.is_valid(&self.hog) {

@@ -195,10 +195,9 @@ pub fn train_cascade(
     progress: &dyn Progress,
 ) -> Result<(CascadeDetector, CascadeReport), CascadeError> {
     let t0 = Instant::now();
-    if !cfg.hog.is_valid() {
+    if let Some(why) = cfg.hog.problem() {
         return Err(CascadeError::Config(format!(
-            "invalid HOG parameters {:?}",
-            cfg.hog
+            "invalid HOG parameters: {why}"
         )));
     }
     if !(0.0..0.9).contains(&cfg.calibration_fraction) {

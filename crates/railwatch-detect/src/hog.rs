@@ -90,13 +90,38 @@ impl HogParams {
     /// block; an even cell and a finite threshold of at least 1 when
     /// [`Self::half_cells_from`] is set).
     pub fn is_valid(&self) -> bool {
-        self.half_cells_from
-            .is_none_or(|t| t.is_finite() && t >= 1.0 && self.cell % 2 == 0)
-            && self.cell >= 1
-            && self.bins >= 2
-            && self.block >= 1
-            && self.clip.is_finite()
-            && self.clip > 0.0
+        self.problem().is_none()
+    }
+
+    /// What makes the parameters unable to make a grid, for error
+    /// messages; `None` when they are valid.
+    ///
+    /// ```
+    /// use railwatch_detect::hog::HogParams;
+    /// let p = HogParams { cell: 5, half_cells_from: Some(1.0), ..HogParams::default() };
+    /// assert!(p.problem().unwrap().contains("even cell"));
+    /// assert_eq!(HogParams::default().problem(), None);
+    /// ```
+    pub fn problem(&self) -> Option<String> {
+        if self.cell < 1 || self.bins < 2 || self.block < 1 {
+            return Some(format!(
+                "cell {}, bins {} and block {} must be at least 1, 2 and 1",
+                self.cell, self.bins, self.block
+            ));
+        }
+        if !(self.clip.is_finite() && self.clip > 0.0) {
+            return Some(format!("clip {} must be a positive number", self.clip));
+        }
+        match self.half_cells_from {
+            Some(t) if !(t.is_finite() && t >= 1.0) => {
+                Some(format!("half_cells_from {t} must be a scale of at least 1"))
+            }
+            Some(_) if self.cell % 2 != 0 => Some(format!(
+                "half_cells_from needs an even cell, not {}",
+                self.cell
+            )),
+            _ => None,
+        }
     }
 }
 

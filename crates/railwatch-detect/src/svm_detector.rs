@@ -167,10 +167,9 @@ impl SvmDetector {
     /// # Errors
     /// [`DetectError::InvalidModel`] naming the first mismatch.
     pub fn validate(&self) -> Result<(), DetectError> {
-        if !self.hog.is_valid() {
+        if let Some(why) = self.hog.problem() {
             return Err(DetectError::InvalidModel(format!(
-                "invalid HOG parameters {:?}",
-                self.hog
+                "invalid HOG parameters: {why}"
             )));
         }
         if !self.window.is_valid(&self.hog) {
