@@ -458,8 +458,9 @@ pub struct LevelBuffers {
 }
 
 impl LevelBuffers {
-    /// Takes back the memory of `level`, keeping whichever of its arrays
-    /// and those held is larger.
+    /// Takes back the grid memory of `level`, keeping it when it is larger
+    /// than the grid memory held (the image memory comes back when the
+    /// level is built).
     pub fn recycle(&mut self, level: PyramidLevel) {
         let b = level.grid.into_buffers();
         if b.bytes() > self.hog.bytes() {

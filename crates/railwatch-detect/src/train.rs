@@ -123,6 +123,9 @@ impl Default for SvmTrainConfig {
             // 0.616, 0.457 / 0.456, 0.611 / 0.630 (means 0.559 / 0.567);
             // from 1x 0.622 / 0.641, 0.463 / 0.468, 0.609 / 0.618 (0.565 /
             // 0.576); from 1.3x 0.556 / 0.566, from 1.5x 0.560 / 0.561 (means).
+            // Those were measured before crops upsampled by less than 1e-4
+            // took half cells too; with that, the d1080 cascade gives 0.645 /
+            // 0.470 (the SVM is unchanged).
             hog: HogParams {
                 cell: 4,
                 half_cells_from: Some(1.0),
