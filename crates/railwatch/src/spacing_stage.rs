@@ -10,7 +10,8 @@
 //! candidates below its threshold (`reserve`, what its second stage scored):
 //! one scoring at least the detector's tuned recover score is a post the
 //! detector missed and is kept ([`SpacingOutput::recovered`]); only an empty
-//! slot is reported as a missing post.
+//! slot is reported as a missing post, and a slot where a kept post stands (on
+//! the slab's other edge line, or on no line) is not empty.
 //!
 //! [`fit_spacing`] builds the training floors (labelled `floor_lines` when the
 //! data set has them, detected floors otherwise), fits the mixture, fits the
@@ -210,6 +211,15 @@ pub fn run(
     // Posts on no floor line: the floor stage kept them, spacing has no say.
     out.kept.extend((0..dets.len()).filter(|i| !on_floor[*i]));
     out.kept.sort_unstable();
+    // A slot holding a kept post is not missing one: the post stands nearer the
+    // slab's other edge (a slab shows two or three lines a few pixels apart, and
+    // each post goes to the nearest), or on no line at all.
+    let kept_dets: Vec<Detection> = out.kept.iter().map(|&i| dets[i]).collect();
+    let occupied = |b: &BBox| {
+        recover_candidate(b, &kept_dets).is_some() || recover_candidate(b, &out.recovered).is_some()
+    };
+    out.missing_posts.retain(|b| !occupied(b));
+    out.missing_candidates.retain(|(b, _)| !occupied(b));
     out
 }
 
@@ -765,5 +775,39 @@ mod tests {
         let strict = run_with(Some(0.0));
         assert!(strict.recovered.is_empty());
         assert!(strict.missing_posts.iter().any(near_220));
+    }
+
+    #[test]
+    fn a_post_on_the_slabs_other_edge_fills_the_gap() {
+        let img = RgbImage::new(1000, 400);
+        // The slab's top and bottom edges, 6 px apart; the post at 220 stands
+        // nearer the top one, its neighbours nearer the bottom one.
+        let bottom = FloorLine::new(Point::new(0.0, 300.0), Point::new(1000.0, 300.0), 2.0);
+        let top = FloorLine::new(Point::new(0.0, 294.0), Point::new(1000.0, 294.0), 1.0);
+        let mut dets: Vec<Detection> = [100.0, 140.0, 180.0, 260.0, 300.0, 340.0]
+            .iter()
+            .map(|&x| det(x, 1.0))
+            .collect();
+        let tol = FloorTolerance::default();
+        let near_220 = |b: &BBox| (b.bottom_center().x - 220.0).abs() < 4.0;
+        let alone = run(&model(None), &img, &[bottom, top], None, &dets, &[], &tol);
+        assert!(alone.missing_posts.iter().any(near_220), "{alone:?}");
+
+        dets.push(Detection::new(
+            post(220.0, 295.0, 18.0),
+            1.0,
+            DetectorKind::Svm,
+        ));
+        let groups =
+            railwatch_spacing::group_by_floor(&dets, &[bottom, top], |d| tol.tol_px(d.bbox.h));
+        assert_eq!(
+            groups[1],
+            vec![6],
+            "the test needs the post on the other line"
+        );
+        let out = run(&model(None), &img, &[bottom, top], None, &dets, &[], &tol);
+        assert!(out.kept.contains(&6), "{out:?}");
+        assert!(!out.missing_posts.iter().any(near_220), "{out:?}");
+        assert!(!out.missing_candidates.iter().any(|(b, _)| near_220(b)));
     }
 }

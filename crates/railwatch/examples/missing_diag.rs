@@ -1,0 +1,182 @@
+//! Why missing posts are missed or falsely reported: a per-slot breakdown.
+//!
+//! `cargo run --release -p railwatch --example missing_diag -- MODEL TEST.json [cascade|svm]`
+//!
+//! Runs the detector (with every candidate its second stage scored), the floors
+//! and the spacing stage on each image of TEST, as the pipeline does, and sorts
+//! every slot the spacing stage proposed as a missing post (before the evidence
+//! rule) by what is really there: a labelled missing post, a labelled post the
+//! detector did not report, or neither. For each it prints the slot's evidence
+//! ratio and the best candidate score in the slot (relative to the detector's
+//! threshold), so that rules separating the three can be judged. It then counts
+//! the labelled missing posts no slot found, by whether their floor line was
+//! detected and how many of their labelled neighbours the detector reported.
+//! `SHOW=1` also lists where each found missing post is, and each unfound one
+//! whose floor and both neighbours were detected.
+
+use std::path::PathBuf;
+
+use railwatch::model::Model;
+use railwatch::spacing_stage::{horizontal_vp, recover_candidate, run, split_reserve};
+use railwatch::training::load_labelled;
+use railwatch_core::image_io::DecodeLimits;
+use railwatch_core::{BBox, DetectorKind, NoProgress};
+use railwatch_data::LoadOptions;
+
+/// A centre within one post height of the labelled one (the evaluation's hit).
+fn near(a: &BBox, b: &BBox) -> bool {
+    let (ca, cb) = (a.center(), b.center());
+    ca.distance(cb) <= b.h.max(1.0)
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.len() < 2 {
+        return Err("usage: missing_diag MODEL TEST.json [cascade|svm]".into());
+    }
+    let model = Model::load(&PathBuf::from(&args[0]))?;
+    let kind = match args.get(2).map(String::as_str) {
+        Some("svm") => DetectorKind::Svm,
+        _ => DetectorKind::Cascade,
+    };
+    let spacing = model
+        .spacing
+        .as_ref()
+        .ok_or("the model has no spacing model")?;
+    let det = model.detector(kind, &PathBuf::from(&args[0]))?;
+    let all = model
+        .candidate_detector(kind)
+        .ok_or("the detector has no second stage")?;
+    let ds = railwatch_data::format::load_any(args[1].as_ref(), None, &LoadOptions::default())?;
+    let (images, _) = load_labelled(&ds.dataset, &DecodeLimits::default(), &NoProgress);
+    let tol = model.floors.tolerance;
+    let thr = det.threshold();
+    // (kind, reported, ratio, best candidate score - thr)
+    let mut slots: Vec<(&str, bool, Option<f32>, Option<f32>)> = Vec::new();
+    let mut unfound: std::collections::BTreeMap<(bool, usize), usize> = Default::default();
+    let mut n_truth = 0;
+    for li in &images {
+        let Some(rec) = ds.dataset.images.iter().find(|r| r.id == li.image_id) else {
+            continue;
+        };
+        let truth = rec.missing_posts().unwrap_or_default();
+        n_truth += truth.len();
+        let (dets, reserve) = split_reserve(all.detect(&li.image), thr);
+        let a = railwatch_floors::analyze(&li.image, &model.floors, None)?;
+        let (kept, _) = railwatch_floors::floor_filter(dets, &a.floors, &tol);
+        let vp = horizontal_vp(&a);
+        let out = run(
+            spacing,
+            &li.image,
+            &a.floors,
+            vp.as_ref(),
+            &kept,
+            &reserve,
+            &tol,
+        );
+        let posts: Vec<BBox> = li.posts.iter().chain(&li.ignored).copied().collect();
+        let mut found = vec![false; truth.len()];
+        for (b, ratio) in &out.missing_candidates {
+            let what = if let Some(k) = truth.iter().position(|t| near(b, t)) {
+                found[k] = true;
+                if std::env::var_os("SHOW").is_some() {
+                    println!(
+                        "  found missing post in image {} at ({:.0}, {:.0})",
+                        li.image_id,
+                        b.x,
+                        b.y2()
+                    );
+                }
+                "missing"
+            } else if posts.iter().any(|p| near(b, p)) {
+                "post"
+            } else {
+                "nothing"
+            };
+            let best = recover_candidate(b, &reserve)
+                .map(|c| c.score)
+                .into_iter()
+                .chain(kept.iter().filter(|d| near(&d.bbox, b)).map(|d| d.score))
+                .fold(None, |m: Option<f32>, s| Some(m.map_or(s, |m| m.max(s))));
+            let reported = out.missing_posts.contains(b);
+            let in_slot: Vec<usize> = (0..kept.len())
+                .filter(|&i| recover_candidate(b, &kept[i..=i]).is_some())
+                .collect();
+            let dropped = in_slot.iter().filter(|i| !out.kept.contains(i)).count();
+            if !in_slot.is_empty() {
+                println!(
+                    "  {what}: {} detections in the slot, {dropped} dropped by spacing",
+                    in_slot.len()
+                );
+            }
+            slots.push((what, reported, *ratio, best.map(|s| s - thr)));
+        }
+        for (t, f) in truth.iter().zip(&found) {
+            if *f {
+                continue;
+            }
+            let foot = t.bottom_center();
+            let on_floor = a.floors.iter().any(|l| {
+                l.y_at(foot.x)
+                    .is_some_and(|y| (y - foot.y).abs() <= 0.3 * t.h)
+            });
+            // Labelled neighbours: the nearest post left and right standing at the same height.
+            let row: Vec<&BBox> = posts
+                .iter()
+                .filter(|p| (p.y2() - t.y2()).abs() < 0.4 * t.h && (p.h - t.h).abs() < 0.5 * t.h)
+                .collect();
+            let cx = t.center().x;
+            let left = row
+                .iter()
+                .filter(|p| p.center().x < cx)
+                .max_by(|a, b| a.x.total_cmp(&b.x));
+            let right = row
+                .iter()
+                .filter(|p| p.center().x > cx)
+                .min_by(|a, b| a.x.total_cmp(&b.x));
+            let detected =
+                |p: Option<&&BBox>| p.is_some_and(|p| kept.iter().any(|d| d.bbox.iou(p) >= 0.3));
+            let n = usize::from(detected(left)) + usize::from(detected(right));
+            *unfound.entry((on_floor, n)).or_default() += 1;
+            if std::env::var_os("SHOW").is_some() && on_floor && n == 2 {
+                println!(
+                    "  unfound with both neighbours detected: image {} at ({:.0}, {:.0}), neighbours at {:?} {:?}",
+                    li.image_id,
+                    t.center().x,
+                    t.y2(),
+                    left.map(|b| (b.center().x as i32, b.y2() as i32)),
+                    right.map(|b| (b.center().x as i32, b.y2() as i32)),
+                );
+            }
+        }
+    }
+    println!(
+        "{n_truth} labelled missing posts; {} slots proposed",
+        slots.len()
+    );
+    for what in ["missing", "post", "nothing"] {
+        let s: Vec<_> = slots.iter().filter(|x| x.0 == what).collect();
+        let rep = s.iter().filter(|x| x.1).count();
+        println!("slot holds {what}: {} ({rep} reported)", s.len());
+        for x in &s {
+            println!(
+                "    reported {} ratio {} best candidate {}",
+                x.1,
+                x.2.map_or("-".into(), |r| format!("{r:.2}")),
+                x.3.map_or("-".into(), |r| format!("{r:+.2}"))
+            );
+        }
+    }
+    let tp = slots.iter().filter(|x| x.0 == "missing" && x.1).count();
+    let rep = slots.iter().filter(|x| x.1).count();
+    println!(
+        "SUMMARY reported {rep}, hits {tp}: P {:.3} R {:.3}",
+        tp as f64 / rep.max(1) as f64,
+        tp as f64 / n_truth.max(1) as f64
+    );
+    println!("labelled missing posts no slot found, by (floor detected, neighbours detected):");
+    for (k, v) in &unfound {
+        println!("    {k:?}: {v}");
+    }
+    Ok(())
+}
