@@ -6,6 +6,14 @@
 //! buffer over the samples its unoccluded silhouette (the convex hull of its
 //! projected corners, unclipped) would cover, so posts cut by the border or
 //! hidden behind rails, scaffolds or trees count as partly visible.
+//!
+//! A floor line carries its viewing geometry at the middle of its visible image
+//! segment ([`view_geometry`]): `grazing_deg`, the angle between the viewing ray
+//! and the facade plane, and `foreshortening`, the sine of the angle between the
+//! ray and the edge (the line's image length over what it would be seen
+//! square-on at the same distance). A line seen at a grazing angle below
+//! [`LabelParams::min_grazing_deg`] is marked `"ignore": true`, a don't-care
+//! like an ignored post: neither found nor missed.
 
 use railwatch_core::dataset::{EdgeState, LabelledFloor};
 use railwatch_core::geometry::{BBox, Point};
@@ -26,6 +34,15 @@ pub struct LabelParams {
     pub min_visible: f32,
     /// Floor lines shorter than this (pixels) are not reported.
     pub min_line_px: f32,
+    /// Floor lines seen at a grazing angle (viewing ray to facade plane, at the
+    /// middle of the visible line) below this many degrees are don't-care
+    /// (`"ignore": true`); 0 ignores none. 5, from looking at the 12 test views
+    /// of seed 1: the side facades at 1.1-2.6 degrees (test 8 and 10) are
+    /// slivers 20-80 px wide whose slab edges are steep streaks merging with
+    /// the rails and the facade's silhouette, which a person cannot trace one by
+    /// one; those at 6-11 degrees (test 2 and 9, 110-260 px wide) show each
+    /// slab edge as a clear slanted line. No test line lies between 2.6 and 6.
+    pub min_grazing_deg: f32,
 }
 
 impl Default for LabelParams {
@@ -34,6 +51,7 @@ impl Default for LabelParams {
             min_post_px: 6.0,
             min_visible: 0.5,
             min_line_px: 20.0,
+            min_grazing_deg: 5.0,
         }
     }
 }
@@ -153,6 +171,28 @@ pub fn project_segment(cam: &Camera, a: V3, b: V3) -> Option<[Point; 2]> {
     })
 }
 
+/// How a slab edge is seen at the image point `at` on its image.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ViewGeometry {
+    /// Angle between the viewing ray through `at` and the facade plane (spanned
+    /// by the edge direction and the vertical), degrees in `[0, 90]`.
+    pub grazing_deg: f32,
+    /// Sine of the angle between the viewing ray and the edge direction.
+    pub foreshortening: f32,
+}
+
+/// The viewing geometry of an edge with unit direction `dir` and outward unit
+/// normal `out` (horizontal, perpendicular to `dir`) at the image point `at`.
+pub fn view_geometry(cam: &Camera, dir: V3, out: V3, at: Point) -> ViewGeometry {
+    // The ray through the pixel, in world coordinates: R^T K^-1 (x, y, 1).
+    let q = crate::math::v3((at.x - cam.cx) / cam.f, (at.y - cam.cy) / cam.f, 1.0);
+    let ray = cam.r.transpose().mul_v(q).norm();
+    ViewGeometry {
+        grazing_deg: ray.dot(out).abs().min(1.0).asin().to_degrees(),
+        foreshortening: ray.cross(dir).len().min(1.0),
+    }
+}
+
 /// Labels everything in `scene` seen by `cam`, using the rendered `frame`'s id buffer.
 pub fn label(scene: &Scene, cam: &Camera, frame: &Frame, p: &LabelParams) -> Labels {
     let mut out = Labels::default();
@@ -190,6 +230,19 @@ pub fn label(scene: &Scene, cam: &Camera, frame: &Frame, p: &LabelParams) -> Lab
         let mut extra = Map::new();
         extra.insert("facade".into(), json!(e.facade));
         extra.insert("floor".into(), json!(e.floor));
+        let mid = Point::new(0.5 * (seg[0].x + seg[1].x), 0.5 * (seg[0].y + seg[1].y));
+        let g = view_geometry(cam, e.dir, e.out, mid);
+        extra.insert(
+            "grazing_deg".into(),
+            json!((g.grazing_deg * 100.0).round() / 100.0),
+        );
+        extra.insert(
+            "foreshortening".into(),
+            json!((g.foreshortening * 1000.0).round() / 1000.0),
+        );
+        if g.grazing_deg < p.min_grazing_deg {
+            extra.insert("ignore".into(), json!(true));
+        }
         edge_floor[ei] = Some(out.floors.len());
         out.floors.push(LabelledFloor {
             p1: seg[0],
@@ -252,6 +305,38 @@ pub fn label(scene: &Scene, cam: &Camera, frame: &Frame, p: &LabelParams) -> Lab
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grazing_angle_and_foreshortening_of_an_edge() {
+        use crate::math::v3;
+        // Square-on: the ray through the image centre meets the main facade
+        // (plane z = 0, outward +z) at right angles.
+        let cam = Camera::look(v3(0.0, 5.0, 20.0), 0.0, 0.0, 0.0, 1.2, 640, 480);
+        let (x, y, _) = cam.project(v3(0.0, 5.0, 0.0)).unwrap();
+        let g = view_geometry(&cam, v3(1.0, 0.0, 0.0), v3(0.0, 0.0, 1.0), Point::new(x, y));
+        assert!((g.grazing_deg - 90.0).abs() < 0.01, "{g:?}");
+        assert!((g.foreshortening - 1.0).abs() < 1e-4, "{g:?}");
+        // A side facade (plane x = 0, outward +x, edge along -z) seen from 2 m
+        // outside its plane and 10 m above the point, looking down and across.
+        let (c, p) = (v3(2.0, 10.0, 20.0), v3(0.0, 0.0, -10.0));
+        let cam = Camera::look(c, -0.07, -0.3, 0.1, 1.2, 640, 480);
+        let (x, y, _) = cam.project(p).unwrap();
+        let g = view_geometry(
+            &cam,
+            v3(0.0, 0.0, -1.0),
+            v3(1.0, 0.0, 0.0),
+            Point::new(x, y),
+        );
+        let r = p - c;
+        let want = (2.0 / r.len()).asin().to_degrees();
+        assert!((g.grazing_deg - want).abs() < 0.01, "{g:?} vs {want}");
+        assert!((want - 3.619).abs() < 0.001, "{want}");
+        let want_f = (4.0f32 + 100.0).sqrt() / r.len();
+        assert!(
+            (g.foreshortening - want_f).abs() < 1e-4,
+            "{g:?} vs {want_f}"
+        );
+    }
 
     #[test]
     fn hull_of_square_with_inner_point() {

@@ -11,7 +11,7 @@
 //!
 //! Labels come from the 3-D ground truth: one box per visible post (ignored
 //! when less than half visible or too small), the slab-edge lines with their
-//! state, missing-post boxes, the facade's horizontal vanishing point and the
+//! state and viewing angle (don't-care when seen at a grazing angle), missing-post boxes, the facade's horizontal vanishing point and the
 //! camera. Everything is deterministic in `(seed, split, index)`.
 //!
 //! ```no_run
