@@ -9,6 +9,9 @@
 //!   (vertical distance, sampled every 8 px in x); next to it a variant with the
 //!   perpendicular distance (sampled every 8 px along the line), which does not
 //!   count a steep line's vertical offset `1 / cos(angle)` times;
+//! - the same share over the lines the labels do not mark don't-care
+//!   (`"ignore": true`: a facade seen at a grazing angle, see
+//!   `railwatch_synth::labels`), and by grazing-angle bins (`grazing_deg`);
 //! - the floor filter's tolerance fitted on the training posts and the share of
 //!   test posts it drops.
 
@@ -91,6 +94,45 @@ fn decoys(
     out
 }
 const SAMPLE_STEP_PX: f32 = 8.0;
+
+/// Upper ends of the grazing-angle bins (degrees) of the recall table.
+const GRAZING_BINS: [f32; 6] = [5.0, 10.0, 15.0, 30.0, 60.0, 90.01];
+
+/// Found / all labelled floor lines, over all lines, the non-ignored ones and
+/// per grazing-angle bin (the last bin: lines without a `grazing_deg`).
+#[derive(Debug, Default, Clone)]
+struct Tally {
+    found: usize,
+    total: usize,
+    found_perp: usize,
+    found_kept: usize,
+    total_kept: usize,
+    bins: [(usize, usize); GRAZING_BINS.len() + 1],
+}
+
+impl Tally {
+    fn add(&mut self, ok: bool, ok_perp: bool, ignored: bool, grazing: Option<f32>) {
+        self.total += 1;
+        self.found += usize::from(ok);
+        self.found_perp += usize::from(ok_perp);
+        if !ignored {
+            self.total_kept += 1;
+            self.found_kept += usize::from(ok);
+        }
+        let b = grazing.map_or(GRAZING_BINS.len(), |g| {
+            GRAZING_BINS
+                .iter()
+                .position(|&hi| g < hi)
+                .unwrap_or(GRAZING_BINS.len() - 1)
+        });
+        self.bins[b].1 += 1;
+        self.bins[b].0 += usize::from(ok);
+    }
+}
+
+fn pct(a: usize, b: usize) -> f64 {
+    100.0 * a as f64 / b.max(1) as f64
+}
 
 /// Why a labelled floor line was missed (`BREAKDOWN=1`), first cause that applies.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -242,12 +284,14 @@ fn run(
     n: u64,
     cfg: &SynthConfig,
     params: &FloorParams,
-) -> (usize, usize, usize, Vec<FitSample>, Vec<FitSample>, f64) {
+) -> (Tally, Vec<FitSample>, Vec<FitSample>, f64) {
     let mut decoy_samples = Vec::new();
-    let (mut found, mut total, mut found_perp) = (0usize, 0usize, 0usize);
+    let mut tally = Tally::default();
     let mut samples = Vec::new();
     let mut ms = 0.0;
+    // Misses of non-ignored lines by cause (ignored lines' misses apart).
     let mut causes: std::collections::BTreeMap<Miss, usize> = Default::default();
+    let mut causes_ignored: std::collections::BTreeMap<Miss, usize> = Default::default();
     // Misses by (main facade = facade 0 or side facade, short = visible x-extent
     // under 5 % of the width or steeper than 45 degrees).
     let mut kinds: std::collections::BTreeMap<(&str, &str), usize> = Default::default();
@@ -265,19 +309,24 @@ fn run(
         let mut f_here = 0;
         let mut found_flags = Vec::with_capacity(gts.len());
         for g in &gts {
-            total += 1;
+            let ignored = g.extra.get("ignore").and_then(|v| v.as_bool()) == Some(true);
+            let grazing = g
+                .extra
+                .get("grazing_deg")
+                .and_then(|v| v.as_f64())
+                .map(|v| v as f32);
             let ok = a
                 .floors
                 .iter()
                 .filter_map(|d| mean_distance((g.p1, g.p2), d))
                 .any(|m| m <= FOUND_MEAN_PX);
             found_flags.push(ok);
-            found_perp += usize::from(
-                a.floors
-                    .iter()
-                    .filter_map(|d| mean_perp_distance((g.p1, g.p2), d))
-                    .any(|m| m <= FOUND_MEAN_PX),
-            );
+            let ok_perp = a
+                .floors
+                .iter()
+                .filter_map(|d| mean_perp_distance((g.p1, g.p2), d))
+                .any(|m| m <= FOUND_MEAN_PX);
+            tally.add(ok, ok_perp, ignored, grazing);
             if std::env::var_os("VERBOSE").is_some() {
                 let best = a
                     .floors
@@ -288,8 +337,10 @@ fn run(
                     (m, mid_offset((g.p1, g.p2), d).unwrap_or(f32::NAN))
                 });
                 println!(
-                    "    GT ({:.0},{:.0})-({:.0},{:.0}) best mean dist {dist:.1} (offset at middle {off:+.1})",
-                    g.p1.x, g.p1.y, g.p2.x, g.p2.y
+                    "    GT ({:.0},{:.0})-({:.0},{:.0}) best mean dist {dist:.1} (offset at middle {off:+.1}) grazing {:.1}{}",
+                    g.p1.x, g.p1.y, g.p2.x, g.p2.y,
+                    grazing.unwrap_or(f32::NAN),
+                    if ignored { " ignored" } else { "" }
                 );
             }
             let side = g.extra.get("facade").and_then(|v| v.as_u64()).unwrap_or(0) > 0;
@@ -299,17 +350,22 @@ fn run(
                 if side { "side facade" } else { "main facade" },
                 if short { "short or steep" } else { "long" },
             );
-            *kind_totals.entry(kind).or_default() += 1;
+            if !ignored {
+                *kind_totals.entry(kind).or_default() += 1;
+            }
             if ok {
-                found += 1;
                 f_here += 1;
             } else if std::env::var_os("BREAKDOWN").is_some() {
                 let cause = miss_cause((g.p1, g.p2), &a, &s.image, params);
-                *causes.entry(cause).or_default() += 1;
-                *kinds.entry(kind).or_default() += 1;
+                if ignored {
+                    *causes_ignored.entry(cause).or_default() += 1;
+                } else {
+                    *causes.entry(cause).or_default() += 1;
+                    *kinds.entry(kind).or_default() += 1;
+                }
                 if std::env::var_os("BREAKDOWN").is_some_and(|v| v == "2") {
                     println!(
-                        "  miss {split} {i} {cause:?} ({:.0},{:.0})-({:.0},{:.0}) len {:.0} facade {} floor {}",
+                        "  miss {split} {i} {cause:?} ({:.0},{:.0})-({:.0},{:.0}) len {:.0} facade {} floor {} grazing {:.1}{}",
                         g.p1.x,
                         g.p1.y,
                         g.p2.x,
@@ -317,6 +373,8 @@ fn run(
                         g.p1.distance(g.p2),
                         g.extra.get("facade").map_or("?".into(), |v| v.to_string()),
                         g.extra.get("floor").map_or("?".into(), |v| v.to_string()),
+                        grazing.unwrap_or(f32::NAN),
+                        if ignored { " ignored" } else { "" },
                     );
                 }
             }
@@ -422,18 +480,31 @@ fn run(
         post_floor.1,
         100.0 * post_floor.0 as f64 / post_floor.1.max(1) as f64
     );
-    if !causes.is_empty() {
-        println!("{split}: missed GT floor lines by first cause: {causes:?}");
-        println!("{split}: missed / all GT floor lines by kind: {kinds:?} / {kind_totals:?}");
+    if !causes.is_empty() || !causes_ignored.is_empty() {
+        println!("{split}: missed non-ignored GT floor lines by first cause: {causes:?}");
+        println!(
+            "{split}: missed / all non-ignored GT floor lines by kind: {kinds:?} / {kind_totals:?}"
+        );
+        println!("{split}: missed ignored GT floor lines by first cause: {causes_ignored:?}");
     }
-    (
-        found,
-        total,
-        found_perp,
-        samples,
-        decoy_samples,
-        ms / n.max(1) as f64,
-    )
+    let bins: Vec<String> = tally
+        .bins
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| b.1 > 0)
+        .map(|(k, &(f, t))| {
+            let name = match GRAZING_BINS.get(k) {
+                Some(&hi) => {
+                    let lo_k = if k == 0 { 0.0 } else { GRAZING_BINS[k - 1] };
+                    format!("{lo_k:.0}-{:.0}", hi.floor())
+                }
+                None => "unknown".into(),
+            };
+            format!("{name} deg {f}/{t} = {:.0}%", pct(f, t))
+        })
+        .collect();
+    println!("{split}: found by grazing angle: {}", bins.join(", "));
+    (tally, samples, decoy_samples, ms / n.max(1) as f64)
 }
 
 fn main() {
@@ -447,19 +518,28 @@ fn main() {
         .ok()
         .and_then(|j| serde_json::from_str(&j).ok())
         .unwrap_or_default();
-    let (f1, t1, p1, train, _, ms1) = run(Split::Train, n_train, &cfg, &params);
-    let (f2, t2, p2, test, test_decoys, ms2) = run(Split::Test, n_test, &cfg, &params);
+    let (a, train, _, ms1) = run(Split::Train, n_train, &cfg, &params);
+    let (b, test, test_decoys, ms2) = run(Split::Test, n_test, &cfg, &params);
     println!(
-        "synthetic {}x{}: GT floor lines found (mean dist <= {FOUND_MEAN_PX} px): train {f1}/{t1} = {:.1}%, test {f2}/{t2} = {:.1}%; analyze {:.0} / {:.0} ms per image",
+        "synthetic {}x{}: GT floor lines found (mean dist <= {FOUND_MEAN_PX} px), all lines: train {}/{} = {:.1}%, test {}/{} = {:.1}%; analyze {ms1:.0} / {ms2:.0} ms per image",
         cfg.width, cfg.height,
-        100.0 * f1 as f64 / t1.max(1) as f64,
-        100.0 * f2 as f64 / t2.max(1) as f64,
-        ms1, ms2
+        a.found, a.total, pct(a.found, a.total),
+        b.found, b.total, pct(b.found, b.total),
     );
     println!(
-        "  variant, mean perpendicular distance <= {FOUND_MEAN_PX} px (sampled along the GT line): train {p1}/{t1} = {:.1}%, test {p2}/{t2} = {:.1}%",
-        100.0 * p1 as f64 / t1.max(1) as f64,
-        100.0 * p2 as f64 / t2.max(1) as f64,
+        "  non-ignored lines (grazing angle >= {} deg): train {}/{} = {:.1}%, test {}/{} = {:.1}%",
+        cfg.labels.min_grazing_deg,
+        a.found_kept,
+        a.total_kept,
+        pct(a.found_kept, a.total_kept),
+        b.found_kept,
+        b.total_kept,
+        pct(b.found_kept, b.total_kept),
+    );
+    println!(
+        "  variant, all lines, mean perpendicular distance <= {FOUND_MEAN_PX} px (sampled along the GT line): train {}/{} = {:.1}%, test {}/{} = {:.1}%",
+        a.found_perp, a.total, pct(a.found_perp, a.total),
+        b.found_perp, b.total, pct(b.found_perp, b.total),
     );
     let posts = |s: &[FitSample]| s.iter().map(|x| x.1.len()).sum::<usize>();
     println!(
