@@ -20,13 +20,14 @@
 //! Conventions: a ratio with an empty denominator is 0 (no detections gives
 //! precision 0; no ground truth gives recall 0). A NaN score ranks below every
 //! other score. This module also matches predicted missing posts to labelled
-//! ones ([`match_points`]). It does not run detectors or read files other than
+//! ones ([`match_points`]) and predicted unprotected edges to labelled open
+//! spans ([`match_segments`]). It does not run detectors or read files other than
 //! through [`evaluate_dataset`]'s in-memory [`Dataset`].
 
 use std::collections::HashMap;
 
 use railwatch_core::dataset::POST_CATEGORY;
-use railwatch_core::{BBox, Dataset};
+use railwatch_core::{BBox, Dataset, Point};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{DataError, MAX_LISTED};
@@ -574,6 +575,116 @@ pub fn match_points(pred: &[BBox], gt: &[BBox]) -> PointMatch {
         }
     }
     PointMatch::from_counts(tp, pred.len() - tp, gt.len() - tp)
+}
+
+/// Result of matching predicted unprotected edges to labelled open spans, by length.
+///
+/// Lengths are in pixels along the segments. Precision is the share of the
+/// predicted length that lies on a labelled open span, recall the share of the
+/// labelled open-span length that a prediction covers.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct SegmentMatch {
+    pub predicted_px: f64,
+    pub predicted_on_truth_px: f64,
+    pub truth_px: f64,
+    pub truth_covered_px: f64,
+}
+
+impl SegmentMatch {
+    pub fn precision(&self) -> f64 {
+        if self.predicted_px > 0.0 {
+            self.predicted_on_truth_px / self.predicted_px
+        } else {
+            0.0
+        }
+    }
+
+    pub fn recall(&self) -> f64 {
+        if self.truth_px > 0.0 {
+            self.truth_covered_px / self.truth_px
+        } else {
+            0.0
+        }
+    }
+}
+
+impl std::ops::AddAssign for SegmentMatch {
+    /// Pools the lengths of another image.
+    fn add_assign(&mut self, o: SegmentMatch) {
+        self.predicted_px += o.predicted_px;
+        self.predicted_on_truth_px += o.predicted_on_truth_px;
+        self.truth_px += o.truth_px;
+        self.truth_covered_px += o.truth_covered_px;
+    }
+}
+
+/// Distance from `p` to the segment `s`.
+fn to_segment(p: Point, s: &[Point; 2]) -> f32 {
+    let (dx, dy) = (s[1].x - s[0].x, s[1].y - s[0].y);
+    let l2 = dx * dx + dy * dy;
+    let t = if l2 > 0.0 {
+        (((p.x - s[0].x) * dx + (p.y - s[0].y) * dy) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    p.distance(Point::new(s[0].x + t * dx, s[0].y + t * dy))
+}
+
+/// Length of `from` (sampled every `step` pixels) lying within `tol` pixels of some segment of `to`.
+fn length_near(from: &[[Point; 2]], to: &[[Point; 2]], tol: f32, step: f32) -> (f64, f64) {
+    let (mut total, mut near) = (0.0f64, 0.0f64);
+    for s in from {
+        let len = s[0].distance(s[1]);
+        if !len.is_finite() || len <= 0.0 {
+            continue;
+        }
+        let n = (len / step).ceil().max(1.0) as usize;
+        let piece = f64::from(len) / n as f64;
+        for i in 0..n {
+            let t = (i as f32 + 0.5) / n as f32;
+            let p = Point::new(
+                s[0].x + t * (s[1].x - s[0].x),
+                s[0].y + t * (s[1].y - s[0].y),
+            );
+            total += piece;
+            if to.iter().any(|q| to_segment(p, q) <= tol) {
+                near += piece;
+            }
+        }
+    }
+    (total, near)
+}
+
+/// Matches predicted unprotected edges to labelled open spans of one image by
+/// length: a point of a predicted edge is right when it lies within `tol_px`
+/// of a labelled open span, a point of a labelled span is found when it lies
+/// within `tol_px` of a prediction (both sampled every 4 px).
+///
+/// ```
+/// use railwatch_core::Point;
+/// use railwatch_data::eval::match_segments;
+///
+/// let truth = [[Point::new(0.0, 100.0), Point::new(400.0, 100.0)]];
+/// // Half of it found, plus as much again on an enclosed floor.
+/// let pred = [
+///     [Point::new(0.0, 103.0), Point::new(200.0, 103.0)],
+///     [Point::new(0.0, 300.0), Point::new(200.0, 300.0)],
+/// ];
+/// let m = match_segments(&pred, &truth, 8.0);
+/// assert!((m.precision() - 0.5).abs() < 0.01);
+/// // The tolerance reaches a few pixels past the found half.
+/// assert!(m.recall() > 0.5 && m.recall() < 0.53);
+/// ```
+pub fn match_segments(pred: &[[Point; 2]], truth: &[[Point; 2]], tol_px: f32) -> SegmentMatch {
+    const STEP_PX: f32 = 4.0;
+    let (predicted_px, predicted_on_truth_px) = length_near(pred, truth, tol_px, STEP_PX);
+    let (truth_px, truth_covered_px) = length_near(truth, pred, tol_px, STEP_PX);
+    SegmentMatch {
+        predicted_px,
+        predicted_on_truth_px,
+        truth_px,
+        truth_covered_px,
+    }
 }
 
 #[cfg(test)]

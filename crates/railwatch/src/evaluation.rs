@@ -5,7 +5,8 @@
 //! posts are the kept ones plus everything a later stage removed, the floor
 //! stage's are the kept ones plus what spacing removed. Missing posts are
 //! scored against the ground truth's `missing_posts` (a hit is a centre within
-//! one post height).
+//! one post height), unprotected edges by length against the open spans of its
+//! labelled `floor_lines` ([`edge_match`]).
 //!
 //! The matching itself is `railwatch_data::eval`; this module only feeds it.
 
@@ -15,8 +16,8 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use railwatch_core::image_io::{self, DecodeLimits};
-use railwatch_core::{BBox, Dataset, DetectorKind, Inspection, Progress, Stage};
-use railwatch_data::eval::{self, EvalMetrics, ImageEval, PointMatch};
+use railwatch_core::{BBox, Dataset, DetectorKind, Inspection, Point, Progress, Stage};
+use railwatch_data::eval::{self, EvalMetrics, ImageEval, PointMatch, SegmentMatch};
 
 use crate::inputs::Failure;
 use crate::model::{Model, ModelError};
@@ -43,6 +44,10 @@ pub struct TableRow {
     /// Missing-post precision and recall (rows of the spacing stage only).
     pub missing_precision: Option<f64>,
     pub missing_recall: Option<f64>,
+    /// Unprotected-edge precision and recall by length against the labelled
+    /// open spans (rows of the spacing stage of data sets that label floors).
+    pub edge_precision: Option<f64>,
+    pub edge_recall: Option<f64>,
     /// Strict precision-recall curve as (recall, precision) points, for plotting.
     #[serde(skip)]
     pub curve: Vec<(f32, f32)>,
@@ -67,6 +72,8 @@ impl TableRow {
             fn_: m.strict.fn_,
             missing_precision: missing.map(|p| p.precision),
             missing_recall: missing.map(|p| p.recall),
+            edge_precision: None,
+            edge_recall: None,
             curve: m
                 .strict
                 .curve
@@ -228,9 +235,37 @@ pub fn score_stages(
         let mut row = TableRow::from_metrics(&row_name(kind, stage), &m, missing);
         row.detector = Some(kind);
         row.stage = Some(stage);
+        if stage == Stage::Spacing {
+            if let Some(e) = edge_match(gt, inspected) {
+                row.edge_precision = Some(e.precision());
+                row.edge_recall = Some(e.recall());
+            }
+        }
         rows.push(row);
     }
     rows
+}
+
+/// Unprotected edges are matched to labelled open spans within this fraction
+/// of the image height (11 px at 1080p: a slab's two edges are a few pixels
+/// apart, and either is the edge).
+pub const EDGE_TOLERANCE_FRAC: f32 = 0.01;
+
+/// The inspections' unprotected edges against the labelled open spans, pooled
+/// over the images whose records label floor lines; `None` when none does.
+pub fn edge_match(gt: &Dataset, inspected: &[(usize, &Inspection)]) -> Option<SegmentMatch> {
+    let mut total = SegmentMatch::default();
+    let mut any = false;
+    for (i, insp) in inspected {
+        let Some(lines) = gt.images.get(*i).and_then(|r| r.floor_lines()) else {
+            continue;
+        };
+        any = true;
+        let truth: Vec<[Point; 2]> = lines.iter().flat_map(|l| l.open_spans.clone()).collect();
+        let tol = EDGE_TOLERANCE_FRAC * insp.height.max(1) as f32;
+        total += eval::match_segments(&insp.unprotected_edges, &truth, tol);
+    }
+    any.then_some(total)
 }
 
 fn ratio(a: usize, b: usize) -> f64 {

@@ -152,13 +152,23 @@ fn flat_json(m: &EvalMetrics) -> serde_json::Value {
 /// Prints table 7 (also used by `demo`).
 pub(crate) fn print_table(rows: &[TableRow]) {
     println!(
-        "{:<34} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8} {:>9} {:>9}",
-        "pipeline", "P", "R", "F1", "AP", "loose P", "loose R", "missing P", "missing R"
+        "{:<34} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8} {:>9} {:>9} {:>6} {:>6}",
+        "pipeline",
+        "P",
+        "R",
+        "F1",
+        "AP",
+        "loose P",
+        "loose R",
+        "missing P",
+        "missing R",
+        "edge P",
+        "edge R"
     );
     for r in rows {
         let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
         println!(
-            "{:<34} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>8.3} {:>8.3} {:>9} {:>9}",
+            "{:<34} {:>6.3} {:>6.3} {:>6.3} {:>6.3} {:>8.3} {:>8.3} {:>9} {:>9} {:>6} {:>6}",
             r.name,
             r.precision,
             r.recall,
@@ -167,7 +177,9 @@ pub(crate) fn print_table(rows: &[TableRow]) {
             r.loose_precision,
             r.loose_recall,
             opt(r.missing_precision),
-            opt(r.missing_recall)
+            opt(r.missing_recall),
+            opt(r.edge_precision),
+            opt(r.edge_recall)
         );
     }
 }

@@ -467,3 +467,28 @@ fn next_above_is_the_next_float() {
     }
     assert_eq!(next_above(f32::MAX), f32::MAX);
 }
+
+#[test]
+fn edges_are_matched_by_length_within_the_tolerance() {
+    use railwatch_core::Point;
+    let seg = |x0: f32, y0: f32, x1: f32, y1: f32| [Point::new(x0, y0), Point::new(x1, y1)];
+    let truth = [
+        seg(100.0, 200.0, 500.0, 200.0),
+        seg(0.0, 600.0, 100.0, 600.0),
+    ];
+    // On the first span but 6 px off and overhanging it by 100 px; nothing on the second.
+    let pred = [seg(300.0, 206.0, 600.0, 206.0)];
+    let m = match_segments(&pred, &truth, 8.0);
+    assert!((m.predicted_px - 300.0).abs() < 1e-3 && (m.truth_px - 500.0).abs() < 1e-3);
+    // 200 of the 300 px lie on the span (the tolerance reaches ~8 px past its end).
+    assert!((m.precision() - 0.68).abs() < 0.03, "{m:?}");
+    assert!((m.recall() - 0.41).abs() < 0.03, "{m:?}");
+    // Out of tolerance: nothing matches.
+    let far = match_segments(&[seg(100.0, 220.0, 500.0, 220.0)], &truth, 8.0);
+    assert_eq!((far.precision(), far.recall()), (0.0, 0.0));
+    // Pooled over images.
+    let mut total = m;
+    total += far;
+    assert!((total.predicted_px - 700.0).abs() < 1e-3 && (total.truth_px - 1000.0).abs() < 1e-3);
+    assert_eq!(match_segments(&[], &[], 8.0).precision(), 0.0);
+}
