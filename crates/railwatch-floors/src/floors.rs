@@ -32,7 +32,8 @@ pub struct FloorLineParams {
     /// below: floors found 40.0% -> 60.0% (test 33.1% -> 48.0%); with more posts
     /// near a found floor the fitted filter tolerance fell from 3.7 to 0.52 box
     /// heights. (32: 49.5% / 47.2%, tolerance 2.6; 64: 61.9% / 48.0%, but the
-    /// test split's posts kept fell below 96%.)
+    /// test split's posts kept fell below 96%.) 64 (was 48) with the closer
+    /// `min_separation_frac` below, whose edge pairs share the limit: see there.
     pub max_floors: usize,
     /// A floor line must cover at least this fraction of the image width,
     /// measured along the line (steep, converging floors count fully).
@@ -41,6 +42,17 @@ pub struct FloorLineParams {
     /// the middle of the weaker) are one: the weaker is dropped. 0.003 (about
     /// 6 px at 1080p; was 0.006): a slab's face is often only ~10 px tall, and
     /// the wider gap dropped the top edge whenever the bottom edge ranked first.
+    /// 0.0015 (about 3 px, the merge tolerance; was 0.003) with `max_floors`
+    /// 64 (was 48): a toe board (0.15 m) or the strip of a slab's top surface
+    /// seen from above puts a stronger edge 3-6 px above the slab's front top
+    /// edge, and the 6 px gap dropped the front edge whenever that edge ranked
+    /// first. Synthetic floors found (12 + 12 scenes, non-ignored lines): train
+    /// 75 -> 82 of 100, test 76 -> 78 of 110; every line gained had been a
+    /// `Selection` miss and none was lost; the fitted filter tolerance 0.26 ->
+    /// 0.23 box heights, test posts kept 93.1 -> 93.2 %, decoys removed 43.0 ->
+    /// 44.8 %. At 0.0015 the limit must grow with it: with 48 the pairs crowd
+    /// out other floors (train 80, test 76, tolerance 0.48, decoys removed 29 %;
+    /// 56: train 82, test 76, tolerance 0.48); 80 gave train 83, test 78.
     pub min_separation_frac: f32,
     /// Floors are also taken from the second horizontal VP when its support is at
     /// least this fraction of the first's (a second facade at a corner; 0.2, was
@@ -92,9 +104,9 @@ impl Default for FloorLineParams {
     fn default() -> Self {
         Self {
             merge_tol_frac: 0.0015,
-            max_floors: 48,
+            max_floors: 64,
             min_coverage_frac: 0.03,
-            min_separation_frac: 0.003,
+            min_separation_frac: 0.0015,
             second_vp_support_ratio: 0.2,
             fallback_horizontal_deg: 10.0,
             infinity_diagonals: 200.0,
