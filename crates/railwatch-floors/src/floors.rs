@@ -34,6 +34,8 @@ pub struct FloorLineParams {
     /// heights. (32: 49.5% / 47.2%, tolerance 2.6; 64: 61.9% / 48.0%, but the
     /// test split's posts kept fell below 96%.) 64 (was 48) with the closer
     /// `min_separation_frac` below, whose edge pairs share the limit: see there.
+    /// 80 (was 64) for the lower edges of thin bands the refinement adds
+    /// (`RefineParams::lower_px`, see there).
     pub max_floors: usize,
     /// A floor line must cover at least this fraction of the image width,
     /// measured along the line (steep, converging floors count fully).
@@ -104,7 +106,7 @@ impl Default for FloorLineParams {
     fn default() -> Self {
         Self {
             merge_tol_frac: 0.0015,
-            max_floors: 64,
+            max_floors: 80,
             min_coverage_frac: 0.03,
             min_separation_frac: 0.0015,
             second_vp_support_ratio: 0.2,
@@ -774,14 +776,15 @@ fn select(
         if is_dup(&kept, &c.line) {
             continue;
         }
-        let mut upper = None;
+        let (mut upper, mut lower) = (None, None);
         if let Some(img) = img {
             if let Some(r) = refine_line(img, &c.line, &params.refine) {
                 c.line = r.line;
                 upper = r.upper;
+                lower = r.lower;
             }
         }
-        for line in std::iter::once(c.line).chain(upper) {
+        for line in std::iter::once(c.line).chain(upper).chain(lower) {
             if !is_dup(&kept, &line) && counts[c.group] < caps[c.group] {
                 kept.push((line, c.group));
                 counts[c.group] += 1;

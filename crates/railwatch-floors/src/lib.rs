@@ -10,7 +10,8 @@
 //! 3. [`floors`]: segments of the dominant horizontal VP merged by their line
 //!    through the VP, ranked by x-coverage; the top ones are the floors, each
 //!    re-fitted on the full-resolution image by [`refine`] (and the upper edge of
-//!    a slab-face band added as a floor of its own).
+//!    a slab-face band, or the lower edge of a thin band such as a toe board,
+//!    added as a floor of its own).
 //!
 //! Then [`floor_filter`] drops detections whose box bottom is farther than
 //! [`FloorTolerance`] from the nearest floor; [`fit_tolerance`] fits it on labelled
