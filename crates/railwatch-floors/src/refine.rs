@@ -13,9 +13,9 @@
 //! found edge is its lower one, and the lower edge of a thin band (a toe board,
 //! the strip of slab top seen from above) when the found edge is its top.
 //!
-//! It does not find lines (see [`crate::floors`]); steep lines (more than 45
-//! degrees from the image horizontal) are left alone, their vertical profile
-//! being meaningless.
+//! Steep lines (more than 45 degrees from the image horizontal) are refined
+//! on the horizontal profile instead (the same steps in the transposed image),
+//! without band edges. It does not find lines (see [`crate::floors`]).
 
 use image::RgbImage;
 use railwatch_core::{FloorLine, Point};
@@ -59,6 +59,19 @@ pub struct RefineParams {
     pub column_step_px: f32,
     /// Columns per chunk for the slope re-fit.
     pub chunk_columns: usize,
+    /// Lines steeper than 45 degrees are refined too, on the horizontal
+    /// profile (in the transposed image), snap and re-fit only: no band edges.
+    /// On (was off: steep lines were left as merged at the working scale):
+    /// synthetic non-ignored floors found, 36 training-split scenes 240 -> 246
+    /// of 334 (all six gained are steep side-facade lines, now 0.6-3.0 px off
+    /// instead of 3.9-15.9; none lost), the 12 test scenes 80 -> 80 of 110
+    /// (their steep lines have no candidate to refine); filter tolerance fitted
+    /// on 12 training scenes 0.23 -> 0.25 box heights, test posts kept 93.8 ->
+    /// 94.4 %, decoys removed 44.6 -> 42.8 % (fitted on 36: 0.52 -> 0.52,
+    /// 97.6 % and 24.9 -> 25.1 %). Real drone frames: the same lines but one.
+    /// One core, divan medians at load 4: 640x480 10.2 -> 10.6 ms, 3840x2160
+    /// 35.4 -> 37.6 ms.
+    pub steep: bool,
 }
 
 impl Default for RefineParams {
@@ -71,6 +84,7 @@ impl Default for RefineParams {
             lower_min_ratio: 0.25,
             column_step_px: 2.0,
             chunk_columns: 24,
+            steep: true,
         }
     }
 }
@@ -133,7 +147,38 @@ pub struct Refined {
 /// when it cannot be refined (steep, outside the image, no edge in reach), in
 /// which case the caller keeps the line as it is.
 pub fn refine_line(img: &RgbImage, line: &FloorLine, p: &RefineParams) -> Option<Refined> {
-    let (w, h) = img.dimensions();
+    let (dx, dy) = (line.p2.x - line.p1.x, line.p2.y - line.p1.y);
+    if dy.abs() <= dx.abs() || !p.steep {
+        return refine_oriented(img, line, p, false);
+    }
+    // A steep line: the same in the transposed image (x and y swapped), where
+    // it is flat; only the snap and re-fit, no band edges (their side of the
+    // line is not "above" there).
+    let swap = |q: Point| Point::new(q.y, q.x);
+    let t = FloorLine::new(swap(line.p1), swap(line.p2), line.support);
+    let pt = RefineParams {
+        band_px: 0.0,
+        lower_px: 0.0,
+        ..p.clone()
+    };
+    let r = refine_oriented(img, &t, &pt, true)?;
+    Some(Refined {
+        line: FloorLine::new(swap(r.line.p1), swap(r.line.p2), line.support),
+        upper: None,
+        lower: None,
+    })
+}
+
+/// [`refine_line`] on the image or, `transposed`, on its transpose (`line`
+/// then in swapped coordinates).
+fn refine_oriented(
+    img: &RgbImage,
+    line: &FloorLine,
+    p: &RefineParams,
+    transposed: bool,
+) -> Option<Refined> {
+    let (iw, ih) = img.dimensions();
+    let (w, h) = if transposed { (ih, iw) } else { (iw, ih) };
     let scale = w.max(h) as f32 / 1920.0;
     let search = p.search_px * scale;
     if search.is_nan() || search < 1.0 || w < 2 || h < 3 {
@@ -178,7 +223,11 @@ pub fn refine_line(img: &RgbImage, line: &FloorLine, p: &RefineParams) -> Option
             continue;
         }
         col.clear();
-        col.extend((lo..=hi).map(|y| luma(raw, w, xi, y as u32)));
+        if transposed {
+            col.extend((lo..=hi).map(|y| luma(raw, iw, y as u32, xi)));
+        } else {
+            col.extend((lo..=hi).map(|y| luma(raw, iw, xi, y as u32)));
+        }
         let c = j / chunk;
         let pc = &mut prof[c * nbins..(c + 1) * nbins];
         for (k, pair) in col.windows(2).enumerate() {
@@ -438,7 +487,38 @@ mod tests {
     }
 
     #[test]
-    fn steep_or_flat_input_is_left_alone() {
+    fn a_steep_line_snaps_on_the_horizontal_profile() {
+        // A bright face right of x = 300 + 0.5 (y - 100): a line at 63 degrees.
+        let img = RgbImage::from_fn(640, 480, |x, y| {
+            if x as f32 + 0.5 >= 300.0 + 0.5 * (y as f32 + 0.5 - 100.0) {
+                image::Rgb([200, 200, 200])
+            } else {
+                image::Rgb([60, 60, 60])
+            }
+        });
+        let edge_x = |y: f32| 300.0 + 0.5 * (y - 100.0);
+        // The merged line is 1.5 px right of the edge (3 px vertically).
+        let l = FloorLine::new(
+            Point::new(edge_x(100.0) + 1.5, 100.0),
+            Point::new(edge_x(400.0) + 1.5, 400.0),
+            1.0,
+        );
+        let r = refine_line(&img, &l, &RefineParams::default()).unwrap();
+        assert!(r.upper.is_none() && r.lower.is_none());
+        for y in [120.0, 250.0, 380.0] {
+            let x = r.line.p1.x
+                + (y - r.line.p1.y) * (r.line.p2.x - r.line.p1.x) / (r.line.p2.y - r.line.p1.y);
+            assert!((x - edge_x(y)).abs() < 0.4, "{y} {x} {r:?}");
+        }
+        let off = RefineParams {
+            steep: false,
+            ..RefineParams::default()
+        };
+        assert!(refine_line(&img, &l, &off).is_none());
+    }
+
+    #[test]
+    fn featureless_input_is_left_alone() {
         let img = RgbImage::from_pixel(640, 480, image::Rgb([90, 90, 90]));
         let l = FloorLine::new(Point::new(10.0, 200.0), Point::new(500.0, 220.0), 1.0);
         assert!(refine_line(&img, &l, &RefineParams::default()).is_none());
