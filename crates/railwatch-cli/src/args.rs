@@ -179,6 +179,12 @@ pub struct TrainArgs {
     /// Focal length in pixels of the camera, when known (helps the vanishing points).
     #[arg(long, value_name = "F")]
     pub focal_px: Option<f32>,
+    /// Images (files or folders of JPEG/PNG) known to hold no unprotected edge, such as
+    /// finished facades or fully guarded floors of your own sites: every edge the spacing
+    /// stage would flag in them teaches the unprotected-edge classifier what is not a hazard.
+    /// Synthetic training alone flags the ledges and sills of real finished buildings
+    #[arg(long, value_name = "PATH", num_args = 1..)]
+    pub enclosed_images: Vec<PathBuf>,
     /// Replace an existing model file.
     #[arg(long)]
     pub overwrite: bool,

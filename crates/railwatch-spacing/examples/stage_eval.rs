@@ -178,7 +178,7 @@ fn eval(args: &[String]) -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         model.spacing = Some(spacing_stage::fit_spacing_with(
-            &train_ds, &images, &analyses, &model, &runs, &Print,
+            &train_ds, &images, &analyses, &model, &runs, None, &Print,
         )?);
         let tol = model.floors.tolerance;
         train_cases = Some(

@@ -245,11 +245,13 @@ pub fn open_spans(
     out
 }
 
-/// The open spans of a floor behind which the floor is open (not enclosed by a facade).
+/// Every open span of a floor with the openness of the floor behind it,
+/// whether or not it is judged open (what [`unprotected_edges`] chooses from,
+/// and what the edge classifier is fitted on).
 ///
 /// `post_h_px` is the post height near the line (e.g. the median height of the
 /// floor's detections, or of the image's when the floor has none).
-pub fn unprotected_edges(
+pub fn edge_candidates(
     model: &SpacingModel,
     img: &RgbImage,
     line: &FloorLine,
@@ -260,11 +262,28 @@ pub fn unprotected_edges(
 ) -> Vec<UnprotectedEdge> {
     open_spans(model, line, vp, posts, module_px)
         .into_iter()
-        .filter_map(|span| {
+        .map(|span| {
             let sub = FloorLine::new(span.segment[0], span.segment[1], line.support);
             let openness = edge_openness(&model.openness, img, &sub, post_h_px);
-            openness.open.then_some(UnprotectedEdge { span, openness })
+            UnprotectedEdge { span, openness }
         })
+        .collect()
+}
+
+/// The open spans of a floor behind which the floor is open (not enclosed by
+/// a facade): the [`edge_candidates`] judged open.
+pub fn unprotected_edges(
+    model: &SpacingModel,
+    img: &RgbImage,
+    line: &FloorLine,
+    vp: Option<&VanishingPoint>,
+    posts: &[BBox],
+    module_px: f32,
+    post_h_px: f32,
+) -> Vec<UnprotectedEdge> {
+    edge_candidates(model, img, line, vp, posts, module_px, post_h_px)
+        .into_iter()
+        .filter(|e| e.openness.open)
         .collect()
 }
 

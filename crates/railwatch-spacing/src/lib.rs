@@ -27,11 +27,13 @@ pub mod ubiquity;
 pub use gaps::{normalised_gaps, FloorPosts, LineFrame, Normalisation};
 pub use gmm::{BicFit, Component, Gmm, GmmConfig, GmmError};
 pub use hazards::{
-    missing_posts, open_spans, post_evidence, unprotected_edges, HazardConfig, MissingPost,
-    OpenSpan, UnprotectedEdge,
+    edge_candidates, missing_posts, open_spans, post_evidence, unprotected_edges, HazardConfig,
+    MissingPost, OpenSpan, UnprotectedEdge,
 };
 pub use model::{DetectorTuning, PlotData, SpacingConfig, SpacingError, SpacingModel};
-pub use openness::{edge_openness, fit_openness, EdgeFeatures, Openness, OpennessModel};
+pub use openness::{
+    edge_openness, fit_openness, fit_openness_weighted, EdgeFeatures, Openness, OpennessModel,
+};
 pub use select::{group_by_floor, select, select_fixed_module, SelectConfig, Selection};
 pub use tune::{evaluate, tune, tune_detector, DetectorGrid, TuneCase, TuneScore};
 pub use ubiquity::{TableConfig, UbiquityTable};

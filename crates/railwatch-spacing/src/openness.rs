@@ -44,6 +44,10 @@
 //! When too little of the band is inside the image the answer is "open"
 //! (flag rather than miss a hazard) with `reliable = false`.
 //!
+//! `railwatch train` refits the model on the open spans the spacing stage
+//! considers on its training images (most lie on lines that are no slab edge
+//! at all), weighted by length ([`fit_openness_weighted`]).
+//!
 //! This module does not look at posts; [`crate::hazards`] combines the two.
 
 use image::RgbImage;
@@ -427,33 +431,53 @@ pub fn edge_openness(
 /// a rare class (enclosed floors are few on a construction site) is not
 /// simply voted down. Band geometry is copied from `base`. With fewer
 /// than one sample of each class `base` is returned unchanged.
-#[allow(clippy::needless_range_loop)] // small dense matrix arithmetic
 pub fn fit_openness(
     base: &OpennessModel,
     samples: &[(EdgeFeatures, bool)],
     l2: f32,
 ) -> OpennessModel {
-    let n_open = samples.iter().filter(|s| s.1).count();
-    if n_open == 0 || n_open == samples.len() {
+    let weighted: Vec<(EdgeFeatures, bool, f32)> =
+        samples.iter().map(|&(f, open)| (f, open, 1.0)).collect();
+    fit_openness_weighted(base, &weighted, l2)
+}
+
+/// [`fit_openness`] with a weight per sample `(features, open, weight)` (for
+/// example an edge's length, so that long edges count more). The classes are
+/// balanced by their total weight, the standardisation uses the weighted
+/// moments. Samples of weight zero or less are left out.
+#[allow(clippy::needless_range_loop)] // small dense matrix arithmetic
+pub fn fit_openness_weighted(
+    base: &OpennessModel,
+    samples: &[(EdgeFeatures, bool, f32)],
+    l2: f32,
+) -> OpennessModel {
+    let samples: Vec<(EdgeFeatures, bool, f64)> = samples
+        .iter()
+        .filter(|s| s.2 > 0.0 && s.2.is_finite())
+        .map(|&(f, open, w)| (f, open, f64::from(w)))
+        .collect();
+    let w_open_total: f64 = samples.iter().filter(|s| s.1).map(|s| s.2).sum();
+    let w_closed_total: f64 = samples.iter().filter(|s| !s.1).map(|s| s.2).sum();
+    if w_open_total <= 0.0 || w_closed_total <= 0.0 {
         return base.clone();
     }
-    let n = samples.len() as f64;
+    let n = w_open_total + w_closed_total;
     let mut mean = [0.0f64; N_FEATURES];
     let mut sd = [0.0f64; N_FEATURES];
-    for (f, _) in samples {
+    for (f, _, w) in &samples {
         for (m, x) in mean.iter_mut().zip(f.to_array()) {
-            *m += f64::from(x) / n;
+            *m += w * f64::from(x) / n;
         }
     }
-    for (f, _) in samples {
+    for (f, _, w) in &samples {
         for i in 0..N_FEATURES {
-            sd[i] += (f64::from(f.to_array()[i]) - mean[i]).powi(2) / n;
+            sd[i] += w * (f64::from(f.to_array()[i]) - mean[i]).powi(2) / n;
         }
     }
     let sd: Vec<f64> = sd.iter().map(|v| v.sqrt().max(1e-6)).collect();
     let xs: Vec<[f64; N_FEATURES + 1]> = samples
         .iter()
-        .map(|(f, _)| {
+        .map(|(f, _, _)| {
             let a = f.to_array();
             let mut x = [1.0; N_FEATURES + 1];
             for i in 0..N_FEATURES {
@@ -463,16 +487,18 @@ pub fn fit_openness(
         })
         .collect();
     const D: usize = N_FEATURES + 1;
-    let w_open = 0.5 * n / n_open as f64;
-    let w_closed = 0.5 * n / (samples.len() - n_open) as f64;
+    // Each class gets half the total weight, in units where a sample weighs one on average.
+    let per = samples.len() as f64 / n;
+    let w_open = 0.5 * n / w_open_total * per;
+    let w_closed = 0.5 * n / w_closed_total * per;
     let mut w = [0.0f64; D];
     for _ in 0..50 {
         let mut grad = [0.0f64; D];
         let mut hess = [[0.0f64; D]; D];
-        for (x, (_, y)) in xs.iter().zip(samples) {
+        for (x, (_, y, sw)) in xs.iter().zip(&samples) {
             let z: f64 = (0..D).map(|i| w[i] * x[i]).sum();
             let p = 1.0 / (1.0 + (-z).exp());
-            let cw = if *y { w_open } else { w_closed };
+            let cw = sw * if *y { w_open } else { w_closed };
             let r = cw * (p - f64::from(u8::from(*y)));
             let s = cw * (p * (1.0 - p)).max(1e-9);
             for i in 0..D {
@@ -634,5 +660,26 @@ pub(crate) mod tests {
             base,
             "one class: unchanged"
         );
+    }
+
+    #[test]
+    fn sample_weights_count_and_weightless_samples_do_not() {
+        let line = FloorLine::new(Point::new(10.0, 190.0), Point::new(390.0, 190.0), 1.0);
+        let base = OpennessModel::default();
+        let fac = base.features(&facade(400, 200), &line, 40.0).0;
+        let int = base.features(&interior(400, 200, 3), &line, 40.0).0;
+        // Facade and interior, plus one interior labelled enclosed (a wrong label).
+        let one = |w: f32| vec![(fac, false, 1.0), (int, true, 1.0), (int, false, w)];
+        let p = |m: &OpennessModel| m.p_open(&int);
+        let light = fit_openness_weighted(&base, &one(0.1), 1.0);
+        let heavy = fit_openness_weighted(&base, &one(10.0), 1.0);
+        assert!(p(&light) > p(&heavy), "{} vs {}", p(&light), p(&heavy));
+        // A weight of zero is no sample: the same as leaving it out.
+        let none = fit_openness_weighted(&base, &one(0.0), 1.0);
+        let two = fit_openness_weighted(&base, &one(0.0)[..2], 1.0);
+        assert_eq!(none, two);
+        // Unit weights are the unweighted fit.
+        let plain = fit_openness(&base, &[(fac, false), (int, true)], 1.0);
+        assert_eq!(two, plain);
     }
 }

@@ -236,7 +236,7 @@ pub fn score_stages(
         row.detector = Some(kind);
         row.stage = Some(stage);
         if stage == Stage::Spacing {
-            if let Some(e) = edge_match(gt, inspected) {
+            if let Some(e) = edge_match(gt, gt_evals, inspected) {
                 row.edge_precision = Some(e.precision());
                 row.edge_recall = Some(e.recall());
             }
@@ -246,14 +246,36 @@ pub fn score_stages(
     rows
 }
 
-/// Unprotected edges are matched to labelled open spans within this fraction
-/// of the image height (11 px at 1080p: a slab's two edges are a few pixels
-/// apart, and either is the edge).
-pub const EDGE_TOLERANCE_FRAC: f32 = 0.01;
+/// Unprotected edges are matched to labelled open spans within this many post
+/// heights: a slab shows its top and bottom edges (and an edge beam) up to
+/// about 0.75 post heights apart, and the edge found on any of them marks the
+/// same hazard.
+pub const EDGE_TOLERANCE_POST_HEIGHTS: f32 = 0.5;
+
+/// The matching tolerance of [`edge_match`] in pixels for an image with these
+/// labelled posts: [`EDGE_TOLERANCE_POST_HEIGHTS`] of their median height, or
+/// 1 % of the image height without posts.
+pub fn edge_tolerance_px(posts: &[BBox], image_height: u32) -> f32 {
+    let mut h: Vec<f32> = posts
+        .iter()
+        .map(|b| b.h)
+        .filter(|h| h.is_finite())
+        .collect();
+    h.sort_by(f32::total_cmp);
+    match h.get(h.len() / 2) {
+        Some(m) => EDGE_TOLERANCE_POST_HEIGHTS * m,
+        None => 0.01 * image_height.max(1) as f32,
+    }
+}
 
 /// The inspections' unprotected edges against the labelled open spans, pooled
 /// over the images whose records label floor lines; `None` when none does.
-pub fn edge_match(gt: &Dataset, inspected: &[(usize, &Inspection)]) -> Option<SegmentMatch> {
+/// `gt_evals` holds each image's labelled posts (for the tolerance).
+pub fn edge_match(
+    gt: &Dataset,
+    gt_evals: &[ImageEval],
+    inspected: &[(usize, &Inspection)],
+) -> Option<SegmentMatch> {
     let mut total = SegmentMatch::default();
     let mut any = false;
     for (i, insp) in inspected {
@@ -262,7 +284,11 @@ pub fn edge_match(gt: &Dataset, inspected: &[(usize, &Inspection)]) -> Option<Se
         };
         any = true;
         let truth: Vec<[Point; 2]> = lines.iter().flat_map(|l| l.open_spans.clone()).collect();
-        let tol = EDGE_TOLERANCE_FRAC * insp.height.max(1) as f32;
+        let posts: Vec<BBox> = gt_evals
+            .get(*i)
+            .map(|e| e.gt.iter().chain(&e.ignored).copied().collect())
+            .unwrap_or_default();
+        let tol = edge_tolerance_px(&posts, insp.height);
         total += eval::match_segments(&insp.unprotected_edges, &truth, tol);
     }
     any.then_some(total)

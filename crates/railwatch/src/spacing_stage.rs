@@ -22,9 +22,16 @@
 //! setting that keeps the most detections (so a stage that cannot help on the
 //! training images does nothing). It then tunes the post-evidence rule for
 //! missing posts (a slot as post-like as its neighbours is more likely a missed
-//! detection) on the training images' labelled missing posts, and last the
+//! detection) on the training images' labelled missing posts, then the
 //! recover score, by the summed post F1 and missing-post F1 on the training
-//! images.
+//! images. Last it refits the open/enclosed classifier on the spans the stage
+//! really considers on the training images (labelled by the open spans they lie
+//! on), with those of images known to hold no unprotected edge as negatives
+//! ([`EnclosedImages`]), and picks its threshold by length F1.
+//!
+//! Unprotected edges are searched with every kept post standing on the slab
+//! (a line's own group may hold none of them), and never on a line that runs
+//! through kept posts above their feet: that is a rail of their guardrail.
 
 use image::RgbImage;
 use rayon::prelude::*;
@@ -51,6 +58,13 @@ const OPEN_EDGE_THRESHOLD: f32 = 0.4;
 const HAZARD_MIN_SUPPORT_SHARE: f32 = 0.3;
 /// Lines closer than this many post heights to an already searched line are the same slab.
 const TWIN_LINE_POST_HEIGHTS: f32 = 0.75;
+/// A floor line crossing at least this many kept posts between these shares of
+/// their height below the top and above the foot is a guardrail's rail (top
+/// and mid rails run through the posts at about 0 and 0.5 of their height),
+/// never an unprotected edge.
+const RAIL_MIN_POSTS: usize = 2;
+const RAIL_CROSSING_TOP: f32 = -0.1;
+const RAIL_CROSSING_FOOT: f32 = 0.25;
 /// Module as a multiple of the post height (2.0-2.4 m modules, 1.07 m posts).
 const MODULE_PER_POST_HEIGHT: f32 = 2.1;
 
@@ -68,6 +82,9 @@ pub struct SpacingOutput {
     /// share of its neighbours' (before the detector's evidence rule dropped any).
     pub missing_candidates: Vec<(BBox, Option<f32>)>,
     pub unprotected_edges: Vec<[Point; 2]>,
+    /// Every open span searched for an open floor behind it, with the answer
+    /// (the unprotected edges are those judged open).
+    pub edge_candidates: Vec<railwatch_spacing::UnprotectedEdge>,
 }
 
 /// The best-scoring candidate of `reserve` standing in the slot `slot`: its
@@ -137,8 +154,8 @@ pub fn run(
     let image_post_h = median(dets.iter().map(|d| d.bbox.h).collect());
     let max_support = floors.iter().map(|f| f.support).fold(0.0f32, f32::max);
     let tuning = dets.first().map(|d| model.tuning_for(d.detector));
-    // Floor lines already searched for open edges, to skip the other edge of the same slab.
-    let mut edge_lines: Vec<(FloorLine, f32)> = Vec::new();
+    // Per floor line: its module and post height, for the open edges.
+    let mut line_posts: Vec<(f32, f32)> = Vec::with_capacity(floors.len());
     for (fi, members) in groups.iter().enumerate() {
         let line = &floors[fi];
         for &i in members {
@@ -182,10 +199,49 @@ pub fn run(
                 }
             }
         }
+        line_posts.push((module_px, post_h));
+    }
+    // Posts on no floor line: the floor stage kept them, spacing has no say.
+    out.kept.extend((0..dets.len()).filter(|i| !on_floor[*i]));
+    out.kept.sort_unstable();
+    // Floor lines already searched for open edges, to skip the other edge of the same slab.
+    let mut edge_lines: Vec<(FloorLine, f32)> = Vec::new();
+    // Open edges, with every kept post standing on the slab: a slab shows two or
+    // three lines a few pixels apart and each post went to the nearest, so a line's
+    // own posts may be none of the row standing on it.
+    let all_kept: Vec<BBox> = out.kept.iter().map(|&i| dets[i].bbox).collect();
+    for (fi, line) in floors.iter().enumerate() {
+        let (module_px, post_h) = line_posts[fi];
+        let len = line.length().max(1e-6);
+        let slab_posts: Vec<BBox> = all_kept
+            .iter()
+            .filter(|b| {
+                let p = b.bottom_center();
+                let t = line.param_of(p);
+                let margin = 0.5 * b.w / len;
+                (-margin..=1.0 + margin).contains(&t)
+                    && line.distance_to(p) < TWIN_LINE_POST_HEIGHTS * b.h.max(post_h)
+            })
+            .copied()
+            .collect();
+        // A line that runs through posts above their feet is a rail of their guardrail.
+        let crossing = all_kept
+            .iter()
+            .filter(|b| {
+                let c = b.center();
+                (0.0..=1.0).contains(&line.param_of(c))
+                    && line.y_at(c.x).is_some_and(|y| {
+                        y > b.y + RAIL_CROSSING_TOP * b.h && y < b.y2() - RAIL_CROSSING_FOOT * b.h
+                    })
+            })
+            .count();
+        if crossing >= RAIL_MIN_POSTS {
+            continue;
+        }
         // Open edges only on lines that look like slab edges: well supported (rails and
         // sills make weak lines) and not a twin of a stronger line a few pixels away.
         let strong =
-            line.support >= HAZARD_MIN_SUPPORT_SHARE * max_support || kept_boxes.len() >= 2;
+            line.support >= HAZARD_MIN_SUPPORT_SHARE * max_support || slab_posts.len() >= 2;
         let mid = line.point_at(0.5);
         let twin = edge_lines.iter().any(|(l, h)| {
             l.y_at(mid.x)
@@ -193,24 +249,24 @@ pub fn run(
         });
         if strong && !twin {
             edge_lines.push((*line, post_h));
-            out.unprotected_edges.extend(
-                railwatch_spacing::unprotected_edges(
-                    model,
-                    img,
-                    line,
-                    vp,
-                    &kept_boxes,
-                    module_px,
-                    post_h,
-                )
-                .into_iter()
-                .map(|e| e.span.segment),
+            let cands = railwatch_spacing::edge_candidates(
+                model,
+                img,
+                line,
+                vp,
+                &slab_posts,
+                module_px,
+                post_h,
             );
+            out.unprotected_edges.extend(
+                cands
+                    .iter()
+                    .filter(|e| e.openness.open)
+                    .map(|e| e.span.segment),
+            );
+            out.edge_candidates.extend(cands);
         }
     }
-    // Posts on no floor line: the floor stage kept them, spacing has no say.
-    out.kept.extend((0..dets.len()).filter(|i| !on_floor[*i]));
-    out.kept.sort_unstable();
     // A slot holding a kept post is not missing one: the post stands nearer the
     // slab's other edge (a slab shows two or three lines a few pixels apart, and
     // each post goes to the nearest), or on no line at all.
@@ -571,6 +627,7 @@ pub fn fit_spacing_with(
     analyses: &[FloorAnalysis],
     model: &Model,
     runs: &[DetectorRun],
+    enclosed: Option<&EnclosedImages>,
     progress: &dyn Progress,
 ) -> Result<SpacingModel, String> {
     let tol = model.floors.tolerance;
@@ -666,25 +723,216 @@ pub fn fit_spacing_with(
                 )),
         ));
     }
+    // Last, the edge classifier on the spans the stage really considers (the
+    // cascade's, the paper's detector, when there is one).
+    if let Some(r) = runs.first() {
+        let enclosed = enclosed.filter(|e| e.run.kind == r.kind);
+        if let Some(m) = fit_edge_classifier(ds, images, analyses, r, enclosed, &spacing, &tol) {
+            progress.message(&format!(
+                "unprotected-edge classifier refitted on the {kind}'s candidate spans{}, threshold {:.2}",
+                enclosed.map_or(String::new(), |e| format!(
+                    " and those of {} images without unprotected edges",
+                    e.images.len()
+                )),
+                m.threshold,
+                kind = r.kind
+            ));
+            spacing.openness = m;
+        }
+    }
     Ok(spacing)
+}
+
+/// Images that hold no unprotected edge (finished facades, fully guarded
+/// floors), with their floor analyses and a detector's output on them: every
+/// open span the spacing stage finds in them is a negative example for the
+/// unprotected-edge classifier (see [`fit_spacing_with`]).
+pub struct EnclosedImages {
+    pub images: Vec<LabelledImage>,
+    pub analyses: Vec<FloorAnalysis>,
+    pub run: DetectorRun,
+}
+
+/// Weight of an enclosed image's span per pixel of length, against a training
+/// span's 1. On the real drone frames of a finished building (two sweeps as
+/// negatives, the third held out) 0.5 cut the held-out candidates flagged from
+/// 71 % to 9 % of their length, while the training F1 of the edges fell from
+/// 0.59 to 0.50 (1.0: 2 % flagged, F1 0.43).
+const ENCLOSED_WEIGHT: f32 = 0.5;
+
+/// Thresholds of `P(open)` tried by [`fit_edge_classifier`].
+const EDGE_THRESHOLDS: [f32; 9] = [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9];
+
+/// The open/enclosed classifier refitted on the edges the spacing stage really
+/// considers: every open span of the detected floors of the training images
+/// (with `run_`'s detections), labelled by whether it lies on a labelled open
+/// span (more than half of its length within the evaluation's tolerance,
+/// half a post height).
+/// Fitted on labelled floor lines alone, the classifier never saw what most
+/// candidate spans lie on: lines that are no slab edge at all (rails, sills,
+/// the ground, other buildings; 91 % of the reported length on the d1080 test
+/// scenes before). Samples are weighted by length, and the threshold is the
+/// one with the best length F1 on the training images. `None` when the images
+/// label no floors or no span is open.
+fn fit_edge_classifier(
+    ds: &Dataset,
+    images: &[LabelledImage],
+    analyses: &[FloorAnalysis],
+    run_: &DetectorRun,
+    enclosed: Option<&EnclosedImages>,
+    spacing: &SpacingModel,
+    tol: &FloorTolerance,
+) -> Option<railwatch_spacing::OpennessModel> {
+    // Per image: the candidates and the labelled open spans.
+    type Cands = (
+        Vec<railwatch_spacing::UnprotectedEdge>,
+        Vec<[Point; 2]>,
+        f32,
+    );
+    let per_image: Vec<Cands> = images
+        .par_iter()
+        .zip(analyses)
+        .zip(run_.dets.par_iter().zip(&run_.reserve))
+        .filter_map(|((li, a), (d, reserve))| {
+            let rec = ds.images.iter().find(|r| r.id == li.image_id)?;
+            let truth: Vec<[Point; 2]> = rec
+                .floor_lines()?
+                .iter()
+                .flat_map(|l| l.open_spans.clone())
+                .collect();
+            let (kept, _) = railwatch_floors::floor_filter(d.clone(), &a.floors, tol);
+            let vp = horizontal_vp(a);
+            let out = run(
+                spacing,
+                &li.image,
+                &a.floors,
+                vp.as_ref(),
+                &kept,
+                reserve,
+                tol,
+            );
+            let posts: Vec<BBox> = li.posts.iter().chain(&li.ignored).copied().collect();
+            let tol_px = crate::evaluation::edge_tolerance_px(&posts, li.image.height());
+            Some((out.edge_candidates, truth, tol_px))
+        })
+        .collect();
+    let mut samples = Vec::new();
+    for (cands, truth, tol_px) in &per_image {
+        for c in cands {
+            if !c.openness.reliable {
+                continue;
+            }
+            let m = railwatch_data::eval::match_segments(&[c.span.segment], truth, *tol_px);
+            samples.push((
+                c.openness.features,
+                m.precision() > 0.5,
+                m.predicted_px as f32,
+            ));
+        }
+    }
+    if !samples.iter().any(|s| s.1) {
+        return None;
+    }
+    // Images known to hold no unprotected edge: every span is a negative.
+    let negatives: Vec<Vec<railwatch_spacing::UnprotectedEdge>> = enclosed
+        .map(|e| {
+            e.images
+                .par_iter()
+                .zip(&e.analyses)
+                .zip(e.run.dets.par_iter().zip(&e.run.reserve))
+                .map(|((li, a), (d, reserve))| {
+                    let (kept, _) = railwatch_floors::floor_filter(d.clone(), &a.floors, tol);
+                    let vp = horizontal_vp(a);
+                    run(
+                        spacing,
+                        &li.image,
+                        &a.floors,
+                        vp.as_ref(),
+                        &kept,
+                        reserve,
+                        tol,
+                    )
+                    .edge_candidates
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    for c in negatives.iter().flatten().filter(|c| c.openness.reliable) {
+        let len = c.span.segment[0].distance(c.span.segment[1]);
+        samples.push((c.openness.features, false, ENCLOSED_WEIGHT * len));
+    }
+    let mut fitted =
+        railwatch_spacing::openness::fit_openness_weighted(&spacing.openness, &samples, 1.0);
+    let f1_at = |t: f32| {
+        let mut total = railwatch_data::eval::SegmentMatch::default();
+        for (cands, truth, tol_px) in &per_image {
+            let pred: Vec<[Point; 2]> = cands
+                .iter()
+                .filter(|c| !c.openness.reliable || fitted.p_open(&c.openness.features) >= t)
+                .map(|c| c.span.segment)
+                .collect();
+            total += railwatch_data::eval::match_segments(&pred, truth, *tol_px);
+        }
+        // What is flagged on the enclosed images is wrong, at their weight.
+        for c in negatives.iter().flatten() {
+            if !c.openness.reliable || fitted.p_open(&c.openness.features) >= t {
+                let len = f64::from(c.span.segment[0].distance(c.span.segment[1]));
+                total.predicted_px += f64::from(ENCLOSED_WEIGHT) * len;
+            }
+        }
+        let (p, r) = (total.precision(), total.recall());
+        if p + r > 0.0 {
+            2.0 * p * r / (p + r)
+        } else {
+            0.0
+        }
+    };
+    let best = EDGE_THRESHOLDS.into_iter().map(|t| (t, f1_at(t))).fold(
+        (OPEN_EDGE_THRESHOLD, f64::MIN),
+        |b, x| if x.1 > b.1 { x } else { b },
+    );
+    fitted.threshold = best.0;
+    Some(fitted)
 }
 
 /// Fits the spacing model of `model`'s training run; see the module documentation.
 ///
 /// # Errors
 /// A message when the training labels have too few neighbouring posts for a mixture.
+///
+/// `enclosed` are images known to hold no unprotected edge, with their floor
+/// analyses (see [`EnclosedImages`]); they may be empty.
 pub fn fit_spacing(
     ds: &Dataset,
     images: &[LabelledImage],
     analyses: &[FloorAnalysis],
     model: &Model,
+    enclosed: (Vec<LabelledImage>, Vec<FloorAnalysis>),
     progress: &dyn Progress,
 ) -> Result<SpacingModel, String> {
     let runs: Vec<DetectorRun> = [DetectorKind::Cascade, DetectorKind::Svm]
         .into_iter()
         .filter_map(|kind| DetectorRun::new(model, kind, images, progress))
         .collect();
-    fit_spacing_with(ds, images, analyses, model, &runs, progress)
+    let (e_images, e_analyses) = enclosed;
+    let enclosed = match runs.first() {
+        Some(r) if !e_images.is_empty() => DetectorRun::new(model, r.kind, &e_images, progress)
+            .map(|run| EnclosedImages {
+                images: e_images,
+                analyses: e_analyses,
+                run,
+            }),
+        _ => None,
+    };
+    fit_spacing_with(
+        ds,
+        images,
+        analyses,
+        model,
+        &runs,
+        enclosed.as_ref(),
+        progress,
+    )
 }
 
 #[cfg(test)]
@@ -775,6 +1023,51 @@ mod tests {
         let strict = run_with(Some(0.0));
         assert!(strict.recovered.is_empty());
         assert!(strict.missing_posts.iter().any(near_220));
+    }
+
+    /// Open spans of `out` overlapping `x0..x1` near height `y`.
+    fn edges_over(out: &SpacingOutput, y: f32, x0: f32, x1: f32) -> usize {
+        out.unprotected_edges
+            .iter()
+            .filter(|e| {
+                let (a, b) = (e[0].x.min(e[1].x), e[0].x.max(e[1].x));
+                (e[0].y - y).abs() < 3.0 && a < x1 && b > x0
+            })
+            .count()
+    }
+
+    #[test]
+    fn edges_follow_the_posts_of_the_whole_slab_and_never_a_rail() {
+        let img = RgbImage::new(1000, 400);
+        // Every span counts as open behind: only the geometry decides here.
+        let mut m = model(None);
+        m.openness.threshold = 0.0;
+        let slab = FloorLine::new(Point::new(0.0, 300.0), Point::new(1000.0, 300.0), 1.0);
+        // The slab's other edge 6 px above, listed (searched) first.
+        let upper = FloorLine::new(Point::new(0.0, 294.0), Point::new(1000.0, 294.0), 2.0);
+        // The guardrail's top rail through the tops of the 40 px posts (farther
+        // from the slab than its other edge is).
+        let rail = FloorLine::new(Point::new(0.0, 262.0), Point::new(1000.0, 262.0), 1.5);
+        let dets: Vec<Detection> = (0..8)
+            .map(|i| {
+                let b = post(100.0 + 40.0 * i as f32, 300.0, 40.0);
+                Detection::new(b, 1.0, DetectorKind::Svm)
+            })
+            .collect();
+        let tol = FloorTolerance::default();
+        let out = run(&m, &img, &[upper, slab, rail], None, &dets, &[], &tol);
+        // The posts stand nearer the lower line, yet the upper one is no open span over them.
+        assert_eq!(edges_over(&out, 294.0, 110.0, 370.0), 0, "{out:?}");
+        assert_eq!(edges_over(&out, 300.0, 110.0, 370.0), 0, "{out:?}");
+        // Beyond the last post the slab is open.
+        assert!(
+            edges_over(&out, 294.0, 500.0, 1000.0) + edges_over(&out, 300.0, 500.0, 1000.0) > 0
+        );
+        // The rail's line runs through the posts: no edge on it at all.
+        assert_eq!(edges_over(&out, 262.0, 0.0, 1000.0), 0, "{out:?}");
+        // Without the posts, the rail's line is just another line.
+        let bare = run(&m, &img, &[rail], None, &[], &[], &tol);
+        assert!(edges_over(&bare, 262.0, 0.0, 1000.0) > 0);
     }
 
     #[test]

@@ -12,7 +12,7 @@
 //! The algorithms live in their crates; this module only sequences them and
 //! records what each reported in [`TrainingRecord`](crate::model::TrainingRecord).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use rayon::prelude::*;
@@ -41,6 +41,10 @@ pub struct TrainOptions {
     pub focal_px: Option<f32>,
     /// Image decoding limits.
     pub limits: DecodeLimits,
+    /// Images known to hold no unprotected edge (finished facades, fully
+    /// guarded floors): the open spans the spacing stage finds in them are
+    /// negative examples for the unprotected-edge classifier.
+    pub enclosed_images: Vec<PathBuf>,
 }
 
 impl Default for TrainOptions {
@@ -53,6 +57,7 @@ impl Default for TrainOptions {
             second_stage: railwatch_detect::SvmTrainConfig::default().rescore.enabled,
             focal_px: None,
             limits: DecodeLimits::default(),
+            enclosed_images: Vec::new(),
         }
     }
 }
@@ -118,6 +123,56 @@ pub fn load_labelled(
     (images, failures)
 }
 
+/// Decodes the images of `paths` (files, or folders of JPEG and PNG files) as
+/// labelled images without posts, with ids no data set uses; the ones that
+/// cannot be read are returned as failures.
+fn load_enclosed(paths: &[PathBuf], limits: &DecodeLimits) -> (Vec<LabelledImage>, Vec<Failure>) {
+    let mut files = Vec::new();
+    let mut failures = Vec::new();
+    for p in paths {
+        if p.is_dir() {
+            match std::fs::read_dir(p) {
+                Ok(rd) => {
+                    let mut found: Vec<PathBuf> = rd
+                        .filter_map(|e| e.ok().map(|e| e.path()))
+                        .filter(|f| {
+                            f.extension().and_then(|x| x.to_str()).is_some_and(|x| {
+                                matches!(x.to_ascii_lowercase().as_str(), "jpg" | "jpeg" | "png")
+                            })
+                        })
+                        .collect();
+                    found.sort();
+                    files.extend(found);
+                }
+                Err(e) => failures.push(Failure::new(p, e)),
+            }
+        } else {
+            files.push(p.clone());
+        }
+    }
+    let loaded: Vec<Result<LabelledImage, Failure>> = files
+        .par_iter()
+        .enumerate()
+        .map(|(k, f)| {
+            let image = image_io::load_rgb(f, limits).map_err(|e| Failure::new(f, e))?;
+            Ok(LabelledImage {
+                image_id: u64::MAX - k as u64,
+                image,
+                posts: Vec::new(),
+                ignored: Vec::new(),
+            })
+        })
+        .collect();
+    let mut images = Vec::new();
+    for r in loaded {
+        match r {
+            Ok(li) => images.push(li),
+            Err(f) => failures.push(f),
+        }
+    }
+    (images, failures)
+}
+
 /// Trains a model; see the module documentation.
 ///
 /// # Errors
@@ -129,7 +184,7 @@ pub fn train(
     progress: &dyn Progress,
 ) -> Result<TrainOutput, TrainError> {
     let data = data_path.display().to_string();
-    let (images, failures) = load_labelled(ds, &opts.limits, progress);
+    let (images, mut failures) = load_labelled(ds, &opts.limits, progress);
     if images.is_empty() {
         return Err(TrainError::NoImages {
             data,
@@ -145,22 +200,29 @@ pub fn train(
     // Floors first: they are cheap and the spacing stage needs them.
     let t = Instant::now();
     progress.start("finding floors", images.len() as u64);
-    let analyses: Vec<FloorAnalysis> = images
-        .par_iter()
-        .map(|li| {
-            let a = railwatch_floors::analyze(&li.image, &floor_params, opts.focal_px)
-                .unwrap_or_else(|e| {
-                    tracing::warn!("image {}: floor analysis failed: {e}", li.image_id);
-                    FloorAnalysis {
-                        segments: Vec::new(),
-                        vanishing_points: Vec::new(),
-                        floors: Vec::new(),
-                    }
-                });
-            progress.inc(1);
-            a
-        })
-        .collect();
+    let analyze = |li: &LabelledImage| {
+        let a = railwatch_floors::analyze(&li.image, &floor_params, opts.focal_px).unwrap_or_else(
+            |e| {
+                tracing::warn!("image {}: floor analysis failed: {e}", li.image_id);
+                FloorAnalysis {
+                    segments: Vec::new(),
+                    vanishing_points: Vec::new(),
+                    floors: Vec::new(),
+                }
+            },
+        );
+        progress.inc(1);
+        a
+    };
+    let analyses: Vec<FloorAnalysis> = images.par_iter().map(analyze).collect();
+    progress.finish();
+    let (enclosed, enclosed_failures) = load_enclosed(&opts.enclosed_images, &opts.limits);
+    failures.extend(enclosed_failures);
+    progress.start(
+        "finding floors on the enclosed images",
+        enclosed.len() as u64,
+    );
+    let enclosed_analyses: Vec<FloorAnalysis> = enclosed.par_iter().map(analyze).collect();
     progress.finish();
     let samples: Vec<(Vec<FloorLine>, Vec<BBox>)> = analyses
         .iter()
@@ -226,8 +288,15 @@ pub fn train(
     }
 
     let t = Instant::now();
-    let spacing = crate::spacing_stage::fit_spacing(ds, &images, &analyses, &model, progress)
-        .map_err(TrainError::Spacing)?;
+    let spacing = crate::spacing_stage::fit_spacing(
+        ds,
+        &images,
+        &analyses,
+        &model,
+        (enclosed, enclosed_analyses),
+        progress,
+    )
+    .map_err(TrainError::Spacing)?;
     model
         .training
         .seconds

@@ -44,6 +44,7 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         svm_components: a.svm_components,
         second_stage: !a.no_second_stage,
         focal_px: a.focal_px,
+        enclosed_images: a.enclosed_images.clone(),
         ..Default::default()
     };
     let out = training::train(&loaded.dataset, &a.data, &topts, bars)?;
