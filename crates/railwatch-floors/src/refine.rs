@@ -48,7 +48,9 @@ pub struct RefineParams {
     /// Real drone frames: 7 % more lines, the same ledges; the SVM's real
     /// detections on d1080 lose 0 of 393 true and 3 of 119 false positives,
     /// as before. With `max_floors` 64 the added lines crowd others out
-    /// (tolerance 0.35, decoys removed 36 %).
+    /// (tolerance 0.35, decoys removed 36 %). Model files written before the
+    /// field existed read as 0, so that they find the floors they found.
+    #[serde(default)]
     pub lower_px: f32,
     /// ... when its gradient is at least this fraction of the found edge's
     /// (0.25, as `band_min_ratio`; 0.15: train 83, test 80; 0.4: train 82,
@@ -70,7 +72,9 @@ pub struct RefineParams {
     /// 94.4 %, decoys removed 44.6 -> 42.8 % (fitted on 36: 0.52 -> 0.52,
     /// 97.6 % and 24.9 -> 25.1 %). Real drone frames: the same lines but one.
     /// One core, divan medians at load 4: 640x480 10.2 -> 10.6 ms, 3840x2160
-    /// 35.4 -> 37.6 ms.
+    /// 35.4 -> 37.6 ms. Model files written before the field existed read
+    /// as off.
+    #[serde(default)]
     pub steep: bool,
 }
 
@@ -404,6 +408,18 @@ fn fit_edge(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn model_files_from_before_the_lower_edge_and_steep_lines_keep_them_off() {
+        let old: RefineParams = serde_json::from_str(r#"{"search_px": 6.0}"#).unwrap();
+        assert_eq!((old.lower_px, old.steep), (0.0, false));
+        assert_eq!(old.band_px, RefineParams::default().band_px);
+        let new = RefineParams::default();
+        assert!(new.lower_px > 0.0 && new.steep);
+        let back: RefineParams =
+            serde_json::from_str(&serde_json::to_string(&new).unwrap()).unwrap();
+        assert_eq!(back, new);
+    }
 
     /// A bright face `h` pixels tall from `y = top + tilt x` on a dark facade.
     fn face(top: f32, h: f32, tilt: f32) -> RgbImage {
