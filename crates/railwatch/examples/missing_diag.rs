@@ -17,7 +17,7 @@
 use std::path::PathBuf;
 
 use railwatch::model::Model;
-use railwatch::spacing_stage::{horizontal_vp, recover_candidate, run, split_reserve};
+use railwatch::spacing_stage::{recover_candidate, run_on_detections, split_reserve};
 use railwatch::training::load_labelled;
 use railwatch_core::image_io::DecodeLimits;
 use railwatch_core::{BBox, DetectorKind, NoProgress};
@@ -63,17 +63,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         n_truth += truth.len();
         let (dets, reserve) = split_reserve(all.detect(&li.image), thr);
         let a = railwatch_floors::analyze(&li.image, &model.floors, None)?;
-        let (kept, _) = railwatch_floors::floor_filter(dets, &a.floors, &tol);
-        let vp = horizontal_vp(&a);
-        let out = run(
-            spacing,
-            &li.image,
-            &a.floors,
-            vp.as_ref(),
-            &kept,
-            &reserve,
-            &tol,
-        );
+        let (kept, out) = run_on_detections(spacing, &li.image, &a, &dets, &reserve, &tol);
         let posts: Vec<BBox> = li.posts.iter().chain(&li.ignored).copied().collect();
         let mut found = vec![false; truth.len()];
         for (b, ratio) in &out.missing_candidates {

@@ -279,6 +279,32 @@ pub fn run(
     out
 }
 
+/// The floor filter and then [`run`] on a detector's output for one image,
+/// with the floors and horizontal vanishing point of its `analysis`; returns
+/// the detections the filter kept (which [`SpacingOutput::kept`] indexes) and
+/// the stage's output.
+pub fn run_on_detections(
+    model: &SpacingModel,
+    img: &RgbImage,
+    analysis: &FloorAnalysis,
+    dets: &[Detection],
+    reserve: &[Detection],
+    tol: &FloorTolerance,
+) -> (Vec<Detection>, SpacingOutput) {
+    let (kept, _) = railwatch_floors::floor_filter(dets.to_vec(), &analysis.floors, tol);
+    let vp = horizontal_vp(analysis);
+    let out = run(
+        model,
+        img,
+        &analysis.floors,
+        vp.as_ref(),
+        &kept,
+        reserve,
+        tol,
+    );
+    (kept, out)
+}
+
 /// The training floors of one image: labelled slab edges when the record has them,
 /// else the detected floors; each with the posts standing on it.
 fn training_floors(
@@ -426,9 +452,7 @@ fn tune_missing_evidence(
                 .iter()
                 .find(|r| r.id == li.image_id)?
                 .missing_posts()?;
-            let (kept, _) = railwatch_floors::floor_filter(d.clone(), &a.floors, tol);
-            let vp = horizontal_vp(a);
-            let out = run(spacing, &li.image, &a.floors, vp.as_ref(), &kept, &[], tol);
+            let (_, out) = run_on_detections(spacing, &li.image, a, d, &[], tol);
             Some((out.missing_candidates, truth))
         })
         .collect();
@@ -487,9 +511,7 @@ fn recover_objective(
         .zip(analyses)
         .zip(run_.dets.par_iter().zip(&run_.reserve))
         .map(|((li, a), (d, r))| {
-            let (kept, _) = railwatch_floors::floor_filter(d.clone(), &a.floors, tol);
-            let vp = horizontal_vp(a);
-            let out = run(spacing, &li.image, &a.floors, vp.as_ref(), &kept, r, tol);
+            let (kept, out) = run_on_detections(spacing, &li.image, a, d, r, tol);
             let mut final_: Vec<(BBox, f32)> = out
                 .kept
                 .iter()
@@ -800,17 +822,7 @@ fn fit_edge_classifier(
                 .iter()
                 .flat_map(|l| l.open_spans.clone())
                 .collect();
-            let (kept, _) = railwatch_floors::floor_filter(d.clone(), &a.floors, tol);
-            let vp = horizontal_vp(a);
-            let out = run(
-                spacing,
-                &li.image,
-                &a.floors,
-                vp.as_ref(),
-                &kept,
-                reserve,
-                tol,
-            );
+            let (_, out) = run_on_detections(spacing, &li.image, a, d, reserve, tol);
             let posts: Vec<BBox> = li.posts.iter().chain(&li.ignored).copied().collect();
             let tol_px = crate::evaluation::edge_tolerance_px(&posts, li.image.height());
             Some((out.edge_candidates, truth, tol_px))
@@ -841,18 +853,9 @@ fn fit_edge_classifier(
                 .zip(&e.analyses)
                 .zip(e.run.dets.par_iter().zip(&e.run.reserve))
                 .map(|((li, a), (d, reserve))| {
-                    let (kept, _) = railwatch_floors::floor_filter(d.clone(), &a.floors, tol);
-                    let vp = horizontal_vp(a);
-                    run(
-                        spacing,
-                        &li.image,
-                        &a.floors,
-                        vp.as_ref(),
-                        &kept,
-                        reserve,
-                        tol,
-                    )
-                    .edge_candidates
+                    run_on_detections(spacing, &li.image, a, d, reserve, tol)
+                        .1
+                        .edge_candidates
                 })
                 .collect()
         })
