@@ -749,17 +749,15 @@ pub fn fit_spacing_with(
     // cascade's, the paper's detector, when there is one).
     if let Some(r) = runs.first() {
         let enclosed = enclosed.filter(|e| e.run.kind == r.kind);
-        if let Some(m) = fit_edge_classifier(ds, images, analyses, r, enclosed, &spacing, &tol) {
-            progress.message(&format!(
-                "unprotected-edge classifier refitted on the {kind}'s candidate spans{}, threshold {:.2}",
-                enclosed.map_or(String::new(), |e| format!(
-                    " and those of {} images without unprotected edges",
-                    e.images.len()
-                )),
-                m.threshold,
-                kind = r.kind
-            ));
-            spacing.openness = m;
+        match fit_edge_classifier(ds, images, analyses, r, enclosed, &spacing, &tol) {
+            Ok((m, what)) => {
+                progress.message(&format!(
+                    "unprotected-edge classifier refitted on the {}'s {what}, threshold {:.2}",
+                    r.kind, m.threshold
+                ));
+                spacing.openness = m;
+            }
+            Err(why) => progress.message(&why),
         }
     }
     Ok(spacing)
@@ -782,6 +780,10 @@ pub struct EnclosedImages {
 /// 0.59 to 0.50 (1.0: 2 % flagged, F1 0.43).
 const ENCLOSED_WEIGHT: f32 = 0.5;
 
+/// Fewest candidate spans on labelled open spans to refit the edge classifier
+/// on (nine weights): below, the fit on labelled edges is kept.
+const MIN_OPEN_SPANS: usize = 20;
+
 /// Thresholds of `P(open)` tried by [`fit_edge_classifier`].
 const EDGE_THRESHOLDS: [f32; 9] = [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9];
 
@@ -794,8 +796,9 @@ const EDGE_THRESHOLDS: [f32; 9] = [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9]
 /// candidate spans lie on: lines that are no slab edge at all (rails, sills,
 /// the ground, other buildings; 91 % of the reported length on the d1080 test
 /// scenes before). Samples are weighted by length, and the threshold is the
-/// one with the best length F1 on the training images. `None` when the images
-/// label no floors or no span is open.
+/// one with the best length F1 on the training images. Returns the model and
+/// what it was fitted on, or why it was not refitted (too few spans on open
+/// spans, or no labelled floors).
 fn fit_edge_classifier(
     ds: &Dataset,
     images: &[LabelledImage],
@@ -804,7 +807,7 @@ fn fit_edge_classifier(
     enclosed: Option<&EnclosedImages>,
     spacing: &SpacingModel,
     tol: &FloorTolerance,
-) -> Option<railwatch_spacing::OpennessModel> {
+) -> Result<(railwatch_spacing::OpennessModel, String), String> {
     // Per image: the candidates and the labelled open spans.
     type Cands = (
         Vec<railwatch_spacing::UnprotectedEdge>,
@@ -842,8 +845,12 @@ fn fit_edge_classifier(
             ));
         }
     }
-    if !samples.iter().any(|s| s.1) {
-        return None;
+    let n_open = samples.iter().filter(|s| s.1).count();
+    if n_open < MIN_OPEN_SPANS {
+        return Err(format!(
+            "unprotected-edge classifier kept as fitted on labelled edges: only {n_open} of the {} candidate spans of the training images lie on open spans (it needs {MIN_OPEN_SPANS})",
+            samples.len()
+        ));
     }
     // Images known to hold no unprotected edge: every span is a negative.
     let negatives: Vec<Vec<railwatch_spacing::UnprotectedEdge>> = enclosed
@@ -895,7 +902,15 @@ fn fit_edge_classifier(
         |b, x| if x.1 > b.1 { x } else { b },
     );
     fitted.threshold = best.0;
-    Some(fitted)
+    let what = format!(
+        "{} candidate spans of the training images ({n_open} on open spans){}",
+        samples.len() - negatives.iter().map(Vec::len).sum::<usize>(),
+        enclosed.map_or(String::new(), |e| format!(
+            " and those of {} images without unprotected edges",
+            e.images.len()
+        ))
+    );
+    Ok((fitted, what))
 }
 
 /// Fits the spacing model of `model`'s training run; see the module documentation.
