@@ -157,6 +157,18 @@ pub struct LabelledFloor {
     pub extra: Map<String, Value>,
 }
 
+impl LabelledFloor {
+    /// True for a don't-care line (`"ignore": true` or `1`, for example a facade
+    /// seen almost edge-on): neither to be found nor wrong to report.
+    pub fn is_ignored(&self) -> bool {
+        match self.extra.get("ignore") {
+            Some(Value::Bool(b)) => *b,
+            Some(Value::Number(n)) => n.as_f64().is_some_and(|v| v != 0.0),
+            _ => false,
+        }
+    }
+}
+
 impl ImageRecord {
     /// The labelled slab edges (`floor_lines`), if the record has them.
     pub fn floor_lines(&self) -> Option<Vec<LabelledFloor>> {
@@ -250,6 +262,21 @@ pub struct LabelledImage {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_floor_line_is_ignored_when_it_says_so() {
+        let line = |extra: &str| -> LabelledFloor {
+            serde_json::from_str(&format!(
+                r#"{{"p1": [0, 0], "p2": [10, 0], "state": "guarded"{extra}}}"#
+            ))
+            .unwrap()
+        };
+        assert!(!line("").is_ignored());
+        assert!(line(r#", "ignore": true"#).is_ignored());
+        assert!(line(r#", "ignore": 1"#).is_ignored());
+        assert!(!line(r#", "ignore": false"#).is_ignored());
+        assert!(!line(r#", "ignore": 0"#).is_ignored());
+    }
 
     #[test]
     fn unknown_fields_survive_a_round_trip() {

@@ -630,8 +630,15 @@ fn to_segment(p: Point, s: &[Point; 2]) -> f32 {
     p.distance(Point::new(s[0].x + t * dx, s[0].y + t * dy))
 }
 
-/// Length of `from` (sampled every `step` pixels) lying within `tol` pixels of some segment of `to`.
-fn length_near(from: &[[Point; 2]], to: &[[Point; 2]], tol: f32, step: f32) -> (f64, f64) {
+/// Length of `from` (sampled every `step` pixels) lying within `tol` pixels of some segment of `to`,
+/// leaving out what lies within `tol` of `skip` and of no segment of `to`.
+fn length_near(
+    from: &[[Point; 2]],
+    to: &[[Point; 2]],
+    skip: &[[Point; 2]],
+    tol: f32,
+    step: f32,
+) -> (f64, f64) {
     let (mut total, mut near) = (0.0f64, 0.0f64);
     for s in from {
         let len = s[0].distance(s[1]);
@@ -646,10 +653,12 @@ fn length_near(from: &[[Point; 2]], to: &[[Point; 2]], tol: f32, step: f32) -> (
                 s[0].x + t * (s[1].x - s[0].x),
                 s[0].y + t * (s[1].y - s[0].y),
             );
-            total += piece;
             if to.iter().any(|q| to_segment(p, q) <= tol) {
                 near += piece;
+            } else if skip.iter().any(|q| to_segment(p, q) <= tol) {
+                continue;
             }
+            total += piece;
         }
     }
     (total, near)
@@ -676,9 +685,22 @@ fn length_near(from: &[[Point; 2]], to: &[[Point; 2]], tol: f32, step: f32) -> (
 /// assert!(m.recall() > 0.5 && m.recall() < 0.53);
 /// ```
 pub fn match_segments(pred: &[[Point; 2]], truth: &[[Point; 2]], tol_px: f32) -> SegmentMatch {
+    match_segments_with(pred, truth, &[], tol_px)
+}
+
+/// [`match_segments`] with don't-care segments (open spans of lines nobody
+/// can trace): predicted length within `tol_px` of one and of no labelled
+/// open span counts neither as right nor as wrong.
+pub fn match_segments_with(
+    pred: &[[Point; 2]],
+    truth: &[[Point; 2]],
+    dont_care: &[[Point; 2]],
+    tol_px: f32,
+) -> SegmentMatch {
     const STEP_PX: f32 = 4.0;
-    let (predicted_px, predicted_on_truth_px) = length_near(pred, truth, tol_px, STEP_PX);
-    let (truth_px, truth_covered_px) = length_near(truth, pred, tol_px, STEP_PX);
+    let (predicted_px, predicted_on_truth_px) =
+        length_near(pred, truth, dont_care, tol_px, STEP_PX);
+    let (truth_px, truth_covered_px) = length_near(truth, pred, &[], tol_px, STEP_PX);
     SegmentMatch {
         predicted_px,
         predicted_on_truth_px,

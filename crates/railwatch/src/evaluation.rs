@@ -15,6 +15,7 @@ use std::path::Path;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use railwatch_core::dataset::LabelledFloor;
 use railwatch_core::image_io::{self, DecodeLimits};
 use railwatch_core::{BBox, Dataset, DetectorKind, Inspection, Point, Progress, Stage};
 use railwatch_data::eval::{self, EvalMetrics, ImageEval, PointMatch, SegmentMatch};
@@ -268,6 +269,16 @@ pub fn edge_tolerance_px(posts: &[BBox], image_height: u32) -> f32 {
     }
 }
 
+/// The labelled open spans of `lines`: those of counted lines, and those of
+/// don't-care lines (seen almost edge-on), which are neither to be found nor
+/// wrong to report.
+pub fn open_spans_of(lines: &[LabelledFloor]) -> (Vec<[Point; 2]>, Vec<[Point; 2]>) {
+    let (ignored, counted): (Vec<&LabelledFloor>, Vec<&LabelledFloor>) =
+        lines.iter().partition(|l| l.is_ignored());
+    let spans = |v: Vec<&LabelledFloor>| v.iter().flat_map(|l| l.open_spans.clone()).collect();
+    (spans(counted), spans(ignored))
+}
+
 /// The inspections' unprotected edges against the labelled open spans, pooled
 /// over the images whose records label floor lines; `None` when none does.
 /// `gt_evals` holds each image's labelled posts (for the tolerance).
@@ -283,13 +294,13 @@ pub fn edge_match(
             continue;
         };
         any = true;
-        let truth: Vec<[Point; 2]> = lines.iter().flat_map(|l| l.open_spans.clone()).collect();
+        let (truth, dont_care) = open_spans_of(&lines);
         let posts: Vec<BBox> = gt_evals
             .get(*i)
             .map(|e| e.gt.iter().chain(&e.ignored).copied().collect())
             .unwrap_or_default();
         let tol = edge_tolerance_px(&posts, insp.height);
-        total += eval::match_segments(&insp.unprotected_edges, &truth, tol);
+        total += eval::match_segments_with(&insp.unprotected_edges, &truth, &dont_care, tol);
     }
     any.then_some(total)
 }

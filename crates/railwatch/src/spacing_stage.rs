@@ -313,7 +313,11 @@ fn training_floors(
     analysis: &FloorAnalysis,
     tol: &FloorTolerance,
 ) -> Vec<FloorPosts> {
-    let labelled: Option<(Vec<FloorLine>, Option<VanishingPoint>)> = rec.and_then(|r| {
+    // Each line with whether its gaps may be learnt from: a line seen almost
+    // edge-on (don't-care) still takes its posts, so that they do not join a
+    // neighbour's row, but its foreshortened gaps are not learnt.
+    type Lines = (Vec<(FloorLine, bool)>, Option<VanishingPoint>);
+    let labelled: Option<Lines> = rec.and_then(|r| {
         let lines = r.floor_lines()?;
         let vp = r
             .vanishing_point()
@@ -322,26 +326,29 @@ fn training_floors(
             lines
                 .iter()
                 .filter(|l| l.state != EdgeState::Enclosed)
-                .map(|l| FloorLine::new(l.p1, l.p2, 1.0))
+                .map(|l| (FloorLine::new(l.p1, l.p2, 1.0), !l.is_ignored()))
                 .collect(),
             vp,
         ))
     });
-    let (lines, vp) =
-        labelled.unwrap_or_else(|| (analysis.floors.clone(), horizontal_vp(analysis)));
+    let (lines, vp) = labelled.unwrap_or_else(|| {
+        let lines = analysis.floors.iter().map(|l| (*l, true)).collect();
+        (lines, horizontal_vp(analysis))
+    });
+    let geometry: Vec<FloorLine> = lines.iter().map(|l| l.0).collect();
     // Don't-care posts (half hidden, cut by the border) still stand in the sequence.
     let all: Vec<BBox> = li.posts.iter().chain(&li.ignored).copied().collect();
     let dets: Vec<Detection> = all
         .iter()
         .map(|b| Detection::new(*b, 1.0, railwatch_core::DetectorKind::Svm))
         .collect();
-    let groups = railwatch_spacing::group_by_floor(&dets, &lines, |d| tol.tol_px(d.bbox.h));
+    let groups = railwatch_spacing::group_by_floor(&dets, &geometry, |d| tol.tol_px(d.bbox.h));
     groups
         .into_iter()
         .enumerate()
-        .filter(|(_, g)| g.len() >= 2)
+        .filter(|(fi, g)| g.len() >= 2 && lines[*fi].1)
         .map(|(fi, g)| FloorPosts {
-            line: lines[fi],
+            line: geometry[fi],
             vp,
             posts: g.iter().map(|&i| all[i]).collect(),
         })
@@ -680,7 +687,7 @@ pub fn fit_spacing_with(
         };
         let post_h =
             median(li.posts.iter().map(|b| b.h).collect()).unwrap_or(rec.height as f32 * 0.03);
-        for l in lines {
+        for l in lines.iter().filter(|l| !l.is_ignored()) {
             let line = FloorLine::new(l.p1, l.p2, 1.0);
             let (features, inside) = spacing.openness.features(&li.image, &line, post_h);
             if inside >= spacing.openness.min_inside {
@@ -812,6 +819,7 @@ fn fit_edge_classifier(
     type Cands = (
         Vec<railwatch_spacing::UnprotectedEdge>,
         Vec<[Point; 2]>,
+        Vec<[Point; 2]>,
         f32,
     );
     let per_image: Vec<Cands> = images
@@ -820,24 +828,30 @@ fn fit_edge_classifier(
         .zip(run_.dets.par_iter().zip(&run_.reserve))
         .filter_map(|((li, a), (d, reserve))| {
             let rec = ds.images.iter().find(|r| r.id == li.image_id)?;
-            let truth: Vec<[Point; 2]> = rec
-                .floor_lines()?
-                .iter()
-                .flat_map(|l| l.open_spans.clone())
-                .collect();
+            let (truth, dont_care) = crate::evaluation::open_spans_of(&rec.floor_lines()?);
             let (_, out) = run_on_detections(spacing, &li.image, a, d, reserve, tol);
             let posts: Vec<BBox> = li.posts.iter().chain(&li.ignored).copied().collect();
             let tol_px = crate::evaluation::edge_tolerance_px(&posts, li.image.height());
-            Some((out.edge_candidates, truth, tol_px))
+            Some((out.edge_candidates, truth, dont_care, tol_px))
         })
         .collect();
     let mut samples = Vec::new();
-    for (cands, truth, tol_px) in &per_image {
+    for (cands, truth, dont_care, tol_px) in &per_image {
         for c in cands {
             if !c.openness.reliable {
                 continue;
             }
-            let m = railwatch_data::eval::match_segments(&[c.span.segment], truth, *tol_px);
+            let m = railwatch_data::eval::match_segments_with(
+                &[c.span.segment],
+                truth,
+                dont_care,
+                *tol_px,
+            );
+            // A span lying mostly on a don't-care line teaches nothing.
+            let len = f64::from(c.span.segment[0].distance(c.span.segment[1]));
+            if m.predicted_px < 0.5 * len {
+                continue;
+            }
             samples.push((
                 c.openness.features,
                 m.precision() > 0.5,
@@ -875,13 +889,13 @@ fn fit_edge_classifier(
         railwatch_spacing::openness::fit_openness_weighted(&spacing.openness, &samples, 1.0);
     let f1_at = |t: f32| {
         let mut total = railwatch_data::eval::SegmentMatch::default();
-        for (cands, truth, tol_px) in &per_image {
+        for (cands, truth, dont_care, tol_px) in &per_image {
             let pred: Vec<[Point; 2]> = cands
                 .iter()
                 .filter(|c| !c.openness.reliable || fitted.p_open(&c.openness.features) >= t)
                 .map(|c| c.span.segment)
                 .collect();
-            total += railwatch_data::eval::match_segments(&pred, truth, *tol_px);
+            total += railwatch_data::eval::match_segments_with(&pred, truth, dont_care, *tol_px);
         }
         // What is flagged on the enclosed images is wrong, at their weight.
         for c in negatives.iter().flatten() {

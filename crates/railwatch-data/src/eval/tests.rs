@@ -492,3 +492,20 @@ fn edges_are_matched_by_length_within_the_tolerance() {
     assert!((total.predicted_px - 700.0).abs() < 1e-3 && (total.truth_px - 1000.0).abs() < 1e-3);
     assert_eq!(match_segments(&[], &[], 8.0).precision(), 0.0);
 }
+
+#[test]
+fn edges_on_dont_care_spans_are_neither_right_nor_wrong() {
+    use railwatch_core::Point;
+    let seg = |x0: f32, y0: f32, x1: f32, y1: f32| [Point::new(x0, y0), Point::new(x1, y1)];
+    let truth = [seg(0.0, 100.0, 200.0, 100.0)];
+    let dont_care = [seg(0.0, 300.0, 200.0, 300.0)];
+    let pred = [seg(0.0, 100.0, 200.0, 100.0), seg(0.0, 300.0, 200.0, 300.0)];
+    let plain = match_segments(&pred, &truth, 5.0);
+    let with = match_segments_with(&pred, &truth, &dont_care, 5.0);
+    assert!((plain.precision() - 0.5).abs() < 0.01, "{plain:?}");
+    assert!((with.precision() - 1.0).abs() < 1e-9, "{with:?}");
+    assert_eq!(with.recall(), plain.recall());
+    // A prediction elsewhere is still wrong.
+    let off = match_segments_with(&[seg(0.0, 500.0, 200.0, 500.0)], &truth, &dont_care, 5.0);
+    assert_eq!(off.precision(), 0.0);
+}
