@@ -262,7 +262,8 @@ pub struct EvalArgs {
     #[arg(long, value_name = "DETS.json", conflicts_with = "model")]
     pub detections: Option<PathBuf>,
     /// Instead of a detections file, run this model on the ground truth's images, stage by
-    /// stage, for both detectors (the paper's table 7) and score missing posts.
+    /// stage, for both detectors (the paper's table 7), and score missing posts and unprotected
+    /// edges.
     #[arg(long, value_name = "MODEL.json")]
     pub model: Option<PathBuf>,
     /// IoU a detection needs to match a ground-truth box (strict matching).

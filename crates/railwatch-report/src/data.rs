@@ -104,6 +104,16 @@ pub struct EvalRow {
     pub strict_ap: f32,
     pub loose_precision: f32,
     pub loose_recall: f32,
+    /// Missing posts found: precision and recall (rows of the spacing stage).
+    #[serde(default)]
+    pub missing_precision: Option<f32>,
+    #[serde(default)]
+    pub missing_recall: Option<f32>,
+    /// Unprotected edges by length: precision and recall (rows of the spacing stage).
+    #[serde(default)]
+    pub edge_precision: Option<f32>,
+    #[serde(default)]
+    pub edge_recall: Option<f32>,
 }
 
 /// Totals over the whole report.

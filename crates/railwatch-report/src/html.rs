@@ -234,12 +234,14 @@ fn render(data: &ReportData) -> Markup {
                     @if !data.evaluation.is_empty() || data.pr_plot.is_some() {
                         section id="accuracy" {
                             h2 { "Accuracy against hand-made labels" }
-                            p class="small" { "Precision: share of reported posts that are real posts. Recall: share of real posts that were found. F1 combines both; AP summarises the precision-recall curve. Strict counts a detection only when its box overlaps a labelled post by at least half (the PASCAL VOC rule); loose uses the paper's more lenient matching." }
+                            p class="small" { "Precision: share of reported posts that are real posts. Recall: share of real posts that were found. F1 combines both; AP summarises the precision-recall curve. Strict counts a detection only when its box overlaps a labelled post by at least half (the PASCAL VOC rule); loose uses the paper's more lenient matching. A missing post is found when the reported one is within a post height of the labelled one; unprotected edges are measured by length, within half a post height of a labelled open span." }
                             @if !data.evaluation.is_empty() {
                                 table id="eval" {
                                     thead { tr {
                                         th { "Method" } th class="num" { "Precision" } th class="num" { "Recall" } th class="num" { "F1" }
                                         th class="num" { "AP" } th class="num" { "Loose precision" } th class="num" { "Loose recall" }
+                                        th class="num" { "Missing posts: precision" } th class="num" { "Missing posts: recall" }
+                                        th class="num" { "Unprotected edges: precision" } th class="num" { "Unprotected edges: recall" }
                                     } }
                                     tbody { @for r in &data.evaluation { tr {
                                         td { (r.name) }
@@ -249,6 +251,9 @@ fn render(data: &ReportData) -> Markup {
                                         td class="num" { (format!("{:.3}", r.strict_ap)) }
                                         td class="num" { (format!("{:.3}", r.loose_precision)) }
                                         td class="num" { (format!("{:.3}", r.loose_recall)) }
+                                        @for v in [r.missing_precision, r.missing_recall, r.edge_precision, r.edge_recall] {
+                                            td class="num" { (v.map_or("–".to_string(), |v| format!("{v:.3}"))) }
+                                        }
                                     } } }
                                 }
                             }
@@ -334,6 +339,7 @@ fn frame_row(im: &ImageEntry) -> Markup {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::EvalRow;
 
     #[test]
     fn headline_reads_naturally() {
@@ -382,6 +388,35 @@ mod tests {
         assert!(write_report(dir.path(), &d).is_err());
         d.spacing_plot = Some("plots/spacing.png".into());
         assert!(write_report(dir.path(), &d).is_ok());
+    }
+
+    #[test]
+    fn the_accuracy_table_shows_the_hazard_scores_where_there_are_some() {
+        let row = |name: &str, missing: Option<f32>| EvalRow {
+            name: name.into(),
+            strict_precision: 0.5,
+            strict_recall: 0.5,
+            strict_f1: 0.5,
+            strict_ap: 0.5,
+            loose_precision: 0.5,
+            loose_recall: 0.5,
+            missing_precision: missing,
+            missing_recall: missing,
+            edge_precision: missing.map(|m| m / 2.0),
+            edge_recall: None,
+        };
+        let d = ReportData {
+            evaluation: vec![
+                row("cascade", None),
+                row("cascade + floors + spacing", Some(0.75)),
+            ],
+            ..Default::default()
+        };
+        let s = render(&d).into_string();
+        assert!(s.contains("Missing posts: precision") && s.contains("Unprotected edges: recall"));
+        assert!(s.contains("0.750") && s.contains("0.375"), "{s}");
+        // Rows without hazard scores show dashes, one per missing figure: 4 + 1.
+        assert_eq!(s.matches(">–<").count(), 5);
     }
 
     #[test]

@@ -218,6 +218,10 @@ fn report_renders_in_headless_chromium_with_the_right_numbers() {
         strict_ap: 0.86,
         loose_precision: 0.95,
         loose_recall: 0.9,
+        missing_precision: Some(0.625),
+        missing_recall: Some(0.5),
+        edge_precision: None,
+        edge_recall: None,
     });
     d.notes
         .push("The video ended early at frame 1234 (truncated file).".into());

@@ -51,6 +51,10 @@ fn eval_row(r: &TableRow) -> EvalRow {
         strict_ap: r.ap as f32,
         loose_precision: r.loose_precision as f32,
         loose_recall: r.loose_recall as f32,
+        missing_precision: r.missing_precision.map(|v| v as f32),
+        missing_recall: r.missing_recall.map(|v| v as f32),
+        edge_precision: r.edge_precision.map(|v| v as f32),
+        edge_recall: r.edge_recall.map(|v| v as f32),
     }
 }
 
