@@ -44,11 +44,42 @@ pub struct Failure {
 }
 
 impl Failure {
+    /// The failure of `input`. Errors that already begin with the input's path
+    /// (image decoding names its file) keep only what follows, so that a report
+    /// line `input: error` names the file once.
     pub fn new(input: &Path, error: impl std::fmt::Display) -> Self {
-        Self {
-            input: input.display().to_string(),
-            error: error.to_string(),
-        }
+        let input = input.display().to_string();
+        let error = error.to_string();
+        let error = match error
+            .strip_prefix(input.as_str())
+            .and_then(|r| r.strip_prefix(": "))
+        {
+            Some(rest) if !rest.is_empty() => rest.to_string(),
+            _ => error,
+        };
+        Self { input, error }
+    }
+}
+
+#[cfg(test)]
+mod failure_tests {
+    use super::*;
+
+    #[test]
+    fn a_failure_names_its_file_once() {
+        let p = Path::new("/data/a b.jpg");
+        let f = Failure::new(p, "/data/a b.jpg: not a supported image");
+        assert_eq!(
+            (f.input.as_str(), f.error.as_str()),
+            ("/data/a b.jpg", "not a supported image")
+        );
+        // Other messages, and a path that is only a prefix of another, are kept whole.
+        assert_eq!(
+            Failure::new(p, "cannot read folder").error,
+            "cannot read folder"
+        );
+        let other = Failure::new(Path::new("/data/a"), "/data/a b.jpg: broken");
+        assert_eq!(other.error, "/data/a b.jpg: broken");
     }
 }
 
