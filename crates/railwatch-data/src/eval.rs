@@ -606,6 +606,11 @@ impl SegmentMatch {
             0.0
         }
     }
+
+    /// Harmonic mean of [`Self::precision`] and [`Self::recall`] (0 when both are).
+    pub fn f1(&self) -> f64 {
+        f1_of(self.precision(), self.recall())
+    }
 }
 
 impl std::ops::AddAssign for SegmentMatch {

@@ -49,9 +49,11 @@ use railwatch_spacing::{
 
 use crate::model::Model;
 
-/// Probability of "open floor behind the edge" above which an open span is reported.
-/// Below the classifier's balanced 0.5: on synthetic test floors 0.4 flags 71 % of
-/// open floors and 24 % of enclosed ones (0.5: 57 % and 5 %).
+/// Probability of "open floor behind the edge" above which an open span is reported,
+/// for the classifier fitted on labelled edges (kept when too few candidate spans lie
+/// on open spans to refit it; the refit picks its own threshold, see
+/// [`fit_edge_classifier`]). Below the balanced 0.5: on synthetic test floors 0.4
+/// flags 71 % of open floors and 24 % of enclosed ones (0.5: 57 % and 5 %).
 const OPEN_EDGE_THRESHOLD: f32 = 0.4;
 /// A floor line is searched for open edges when its support is at least this share of
 /// the image's strongest line (or when posts stand on it).
@@ -78,8 +80,9 @@ pub struct SpacingOutput {
     /// and scoring at least the tuned recover score: posts the detector missed,
     /// kept as posts (see [`recover_candidate`]).
     pub recovered: Vec<Detection>,
-    /// Every missing post the spacing found, with its slot's post evidence as a
-    /// share of its neighbours' (before the detector's evidence rule dropped any).
+    /// Every missing post the spacing found in a slot no kept post stands in, with
+    /// its slot's post evidence as a share of its neighbours' (before the
+    /// detector's evidence rule dropped any).
     pub missing_candidates: Vec<(BBox, Option<f32>)>,
     pub unprotected_edges: Vec<[Point; 2]>,
     /// Every open span searched for an open floor behind it, with the answer
@@ -904,12 +907,7 @@ fn fit_edge_classifier(
                 total.predicted_px += f64::from(ENCLOSED_WEIGHT) * len;
             }
         }
-        let (p, r) = (total.precision(), total.recall());
-        if p + r > 0.0 {
-            2.0 * p * r / (p + r)
-        } else {
-            0.0
-        }
+        total.f1()
     };
     let best = EDGE_THRESHOLDS.into_iter().map(|t| (t, f1_at(t))).fold(
         (OPEN_EDGE_THRESHOLD, f64::MIN),

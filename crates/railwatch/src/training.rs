@@ -123,31 +123,21 @@ pub fn load_labelled(
     (images, failures)
 }
 
-/// Decodes the images of `paths` (files, or folders of JPEG and PNG files) as
-/// labelled images without posts, with ids no data set uses; the ones that
-/// cannot be read are returned as failures.
+/// Decodes the images of `paths` (files, folders or COCO files, as
+/// [`crate::inputs::expand`] reads them) as labelled images without posts, with
+/// ids no data set uses; what cannot be read, and videos, are returned as
+/// failures.
 fn load_enclosed(paths: &[PathBuf], limits: &DecodeLimits) -> (Vec<LabelledImage>, Vec<Failure>) {
+    let expanded = crate::inputs::expand(paths, None);
+    let mut failures = expanded.failures;
     let mut files = Vec::new();
-    let mut failures = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            match std::fs::read_dir(p) {
-                Ok(rd) => {
-                    let mut found: Vec<PathBuf> = rd
-                        .filter_map(|e| e.ok().map(|e| e.path()))
-                        .filter(|f| {
-                            f.extension().and_then(|x| x.to_str()).is_some_and(|x| {
-                                matches!(x.to_ascii_lowercase().as_str(), "jpg" | "jpeg" | "png")
-                            })
-                        })
-                        .collect();
-                    found.sort();
-                    files.extend(found);
-                }
-                Err(e) => failures.push(Failure::new(p, e)),
-            }
-        } else {
-            files.push(p.clone());
+    for input in expanded.inputs {
+        match input {
+            crate::inputs::Input::Image { path, .. } => files.push(path),
+            crate::inputs::Input::Video { path } => failures.push(Failure::new(
+                &path,
+                "a video is not read as enclosed images: extract its frames with `railwatch keyframes` first",
+            )),
         }
     }
     let loaded: Vec<Result<LabelledImage, Failure>> = files
