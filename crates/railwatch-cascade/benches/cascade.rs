@@ -3,7 +3,8 @@
 //! The cascade is read from the JSON model named by `RAILWATCH_CASCADE_MODEL`
 //! (e.g. written by `examples/cascade_eval.rs --model`), or else trained in the
 //! setup on small procedural scenes. The image is procedural: a textured
-//! facade with dark posts on bright rails.
+//! facade with dark posts on bright rails, or the image named by
+//! `RAILWATCH_BENCH_IMAGE`.
 //!
 //! `cargo bench -p railwatch-cascade --bench cascade`
 
@@ -87,8 +88,16 @@ fn one_core<T: Send>(f: impl FnOnce() -> T + Send) -> T {
     .install(f)
 }
 
+/// The procedural 1080p scene, or the image named by `RAILWATCH_BENCH_IMAGE`
+/// (a real or `railwatch synth` frame: its windows pass the first stages at
+/// other rates than the procedural scene's).
 fn image_1080p() -> RgbImage {
-    scene(1920, 1080, 40, 150, 77).image
+    match std::env::var("RAILWATCH_BENCH_IMAGE") {
+        Ok(path) => image::open(&path)
+            .expect("read RAILWATCH_BENCH_IMAGE")
+            .to_rgb8(),
+        Err(_) => scene(1920, 1080, 40, 150, 77).image,
+    }
 }
 
 /// The detector stage alone: every window of a prebuilt pyramid through the cascade, then NMS.
