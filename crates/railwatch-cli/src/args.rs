@@ -70,6 +70,14 @@ pub struct BenchArgs {
     /// Passes over each frame.
     #[arg(long, default_value_t = 3)]
     pub reps: usize,
+    /// Leave out posts shorter than this many pixels: the pyramid levels only such posts
+    /// fill, the largest and slowest, are not built. For footage flown close enough that
+    /// every post is at least this tall it is faster and finds the same posts; shorter
+    /// posts are no longer found. Default: every height the model was trained on (its
+    /// range is logged; `railwatch eval --detections D --by-height` shows which heights a
+    /// data set holds).
+    #[arg(long, value_name = "PX", allow_negative_numbers = true)]
+    pub min_post_px: Option<f32>,
     /// Also inspect one frame upscaled to 3840x2160 and report the peak resident memory.
     #[arg(long)]
     pub memory_4k: bool,
@@ -230,6 +238,14 @@ pub struct DetectArgs {
     /// SVM scores are signed margins (any finite number).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub score_threshold: Option<f32>,
+    /// Leave out posts shorter than this many pixels: the pyramid levels only such posts
+    /// fill, the largest and slowest, are not built. For footage flown close enough that
+    /// every post is at least this tall it is faster and finds the same posts; shorter
+    /// posts are no longer found. Default: every height the model was trained on (its
+    /// range is logged; `railwatch eval --detections D --by-height` shows which heights a
+    /// data set holds).
+    #[arg(long, value_name = "PX", allow_negative_numbers = true)]
+    pub min_post_px: Option<f32>,
     /// Focal length in pixels of the camera, when known.
     #[arg(long, value_name = "F")]
     pub focal_px: Option<f32>,
@@ -266,6 +282,19 @@ pub struct EvalArgs {
     /// edges.
     #[arg(long, value_name = "MODEL.json")]
     pub model: Option<PathBuf>,
+    /// With --model: leave out posts shorter than this many pixels: the pyramid levels only such posts
+    /// fill, the largest and slowest, are not built. For footage flown close enough that
+    /// every post is at least this tall it is faster and finds the same posts; shorter
+    /// posts are no longer found. Default: every height the model was trained on (its
+    /// range is logged; `railwatch eval --detections D --by-height` shows which heights a
+    /// data set holds).
+    #[arg(
+        long,
+        value_name = "PX",
+        requires = "model",
+        allow_negative_numbers = true
+    )]
+    pub min_post_px: Option<f32>,
     /// IoU a detection needs to match a ground-truth box (strict matching).
     #[arg(long, default_value_t = 0.5)]
     pub iou: f32,

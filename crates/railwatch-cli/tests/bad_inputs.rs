@@ -155,6 +155,52 @@ fn image_zoo_through_detect_with_a_model() {
     );
 }
 
+#[test]
+fn min_post_px_out_of_the_models_range_is_a_usage_error_naming_the_range() {
+    let dir = tempfile::tempdir().unwrap();
+    let img = dir.path().join("a.png");
+    textured(64, 48, 1).save(&img).unwrap();
+    let model = trained_model().display().to_string();
+    for px in ["100000", "0", "-5"] {
+        let out = dir.path().join(format!("out{px}"));
+        let o = run([
+            "detect",
+            "--model",
+            &model,
+            "--min-post-px",
+            px,
+            "--out",
+            s(&out),
+            s(&img),
+        ]);
+        assert_fails(
+            &o,
+            2,
+            &[if px == "100000" {
+                "searches posts of"
+            } else {
+                "positive"
+            }],
+        );
+        assert!(!out.exists(), "--min-post-px {px}: nothing written");
+    }
+    // Within the range: the image is inspected.
+    let out = dir.path().join("ok");
+    let o = run([
+        "detect",
+        "--model",
+        &model,
+        "--min-post-px",
+        "1",
+        "--no-report",
+        "--out",
+        s(&out),
+        s(&img),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(out.join("inspection.json").is_file());
+}
+
 /// A ground truth with one 64x48 image, written with `bbox` replaced by `bbox_json`.
 fn gt_with_box(dir: &Path, name: &str, bbox_json: &str) -> PathBuf {
     write(

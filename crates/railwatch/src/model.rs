@@ -283,6 +283,122 @@ impl Model {
     }
 }
 
+/// Post heights, in image pixels, that a detector's pyramid searches: a post
+/// fills the window's object box at some level when its height lies between
+/// the two.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SearchedHeights {
+    /// The smallest: the object box at the largest level scale.
+    pub min_px: f32,
+    /// The largest: the object box at the smallest level scale.
+    pub max_px: f32,
+}
+
+impl std::fmt::Display for SearchedHeights {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{:.0}-{:.0} px", self.min_px, self.max_px)
+    }
+}
+
+/// The searched heights of a detector with this window, cell size and pyramid.
+fn searched(
+    window: &railwatch_detect::window::WindowShape,
+    cell: usize,
+    pyramid: &railwatch_detect::PyramidConfig,
+) -> SearchedHeights {
+    let object = window.object_height_px(cell);
+    SearchedHeights {
+        min_px: object / pyramid.max_scale,
+        max_px: object / pyramid.min_scale,
+    }
+}
+
+/// Lowers `pyramid`'s largest scale to the largest of its own scales at
+/// which the window's object box is at least `min_px` image pixels tall, so
+/// that the levels kept are the very levels built before (the smallest one
+/// when none is).
+fn cap_pyramid(
+    window: &railwatch_detect::window::WindowShape,
+    cell: usize,
+    pyramid: &mut railwatch_detect::PyramidConfig,
+    min_px: f32,
+) {
+    let top = window.object_height_px(cell) / min_px;
+    let scales = pyramid.scales();
+    if let Some(&s) = scales
+        .iter()
+        .find(|&&s| s <= top * (1.0 + 1e-6))
+        .or(scales.last())
+    {
+        pyramid.max_scale = s;
+    }
+}
+
+/// Why [`Model::search_posts_from`] cannot limit a detector.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum HeightLimitError {
+    #[error("--min-post-px must be a positive number of pixels, not {0}")]
+    NotPositive(f32),
+    #[error("the {kind} searches posts of {searched} tall: none is {min_px} px or taller")]
+    AboveRange {
+        kind: DetectorKind,
+        searched: SearchedHeights,
+        min_px: f32,
+    },
+}
+
+impl Model {
+    /// The post heights `kind`'s detector searches (`None` when the model lacks it).
+    pub fn searched_heights(&self, kind: DetectorKind) -> Option<SearchedHeights> {
+        match kind {
+            DetectorKind::Cascade => self
+                .cascade
+                .as_ref()
+                .map(|d| searched(&d.window, d.hog.cell, &d.pyramid)),
+            DetectorKind::Svm => self
+                .svm
+                .as_ref()
+                .map(|d| searched(&d.window, d.hog.cell, &d.pyramid)),
+        }
+    }
+
+    /// Makes every detector of the model leave out posts shorter than `min_px`
+    /// pixels: the pyramid levels that only such posts fill are not built,
+    /// which are the largest and costliest (a level's cost grows with the
+    /// square of its scale). For footage flown close enough that every post is
+    /// at least that tall, detection gets faster and finds the same posts;
+    /// shorter posts are no longer found. A limit below what a detector
+    /// searches changes nothing.
+    ///
+    /// # Errors
+    /// [`HeightLimitError`] when `min_px` is not positive, or when it is above
+    /// every height a detector searches (nothing would be searched); the model
+    /// is then unchanged.
+    pub fn search_posts_from(&mut self, min_px: f32) -> Result<(), HeightLimitError> {
+        if !(min_px.is_finite() && min_px > 0.0) {
+            return Err(HeightLimitError::NotPositive(min_px));
+        }
+        for kind in [DetectorKind::Cascade, DetectorKind::Svm] {
+            if let Some(h) = self.searched_heights(kind) {
+                if min_px > h.max_px {
+                    return Err(HeightLimitError::AboveRange {
+                        kind,
+                        searched: h,
+                        min_px,
+                    });
+                }
+            }
+        }
+        if let Some(d) = &mut self.cascade {
+            cap_pyramid(&d.window, d.hog.cell, &mut d.pyramid, min_px);
+        }
+        if let Some(d) = &mut self.svm {
+            cap_pyramid(&d.window, d.hog.cell, &mut d.pyramid, min_px);
+        }
+        Ok(())
+    }
+}
+
 /// Fails on the first `null` inside `v` (the JSON form of a non-finite number
 /// in parameters that have no optional fields), naming its path.
 fn non_finite(v: &serde_json::Value, at: &str) -> Result<(), String> {
@@ -318,6 +434,51 @@ mod tests {
         v["floors"]["segments"]["lsd_scale"] = serde_json::json!(-0.5);
         let e = Model::from_slice(&serde_json::to_vec(&v).unwrap(), path()).unwrap_err();
         assert!(e.to_string().contains("lsd_scale"), "{e}");
+    }
+
+    #[test]
+    fn capping_the_pyramid_keeps_its_own_levels_that_fit_the_smallest_post() {
+        let window = railwatch_detect::WindowShape::default();
+        let cell = 4;
+        let full = railwatch_detect::PyramidConfig {
+            min_scale: 0.4,
+            max_scale: 1.9,
+            scales_per_octave: 4,
+            approx_levels: 0,
+        };
+        let object = window.object_height_px(cell);
+        let before = full.scales();
+        for min_px in [object / 1.9, object / 1.5, object, object / 0.5] {
+            let mut p = full;
+            cap_pyramid(&window, cell, &mut p, min_px);
+            let after = p.scales();
+            // The same levels, the largest ones dropped.
+            assert_eq!(after[..], before[before.len() - after.len()..], "{min_px}");
+            assert!(
+                object / after[0] >= min_px * (1.0 - 1e-5),
+                "{min_px}: {after:?}"
+            );
+            // The next larger level would have searched posts below min_px.
+            if after.len() < before.len() {
+                let next = before[before.len() - after.len() - 1];
+                assert!(object / next < min_px, "{min_px}");
+            }
+        }
+        // Nothing fits: the smallest level stays.
+        let mut p = full;
+        cap_pyramid(&window, cell, &mut p, object * 10.0);
+        assert_eq!(p.scales(), vec![*before.last().unwrap()]);
+    }
+
+    #[test]
+    fn a_height_limit_must_be_positive() {
+        let mut m = Model::new(FloorParams::default());
+        assert_eq!(
+            m.search_posts_from(0.0),
+            Err(HeightLimitError::NotPositive(0.0))
+        );
+        assert!(m.search_posts_from(f32::NAN).is_err());
+        assert_eq!(m.search_posts_from(30.0), Ok(()));
     }
 
     #[test]

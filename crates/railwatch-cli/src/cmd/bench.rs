@@ -1,7 +1,6 @@
 //! `railwatch bench`: per-stage medians of the real pipeline, as a table or JSON.
 
 use railwatch::inputs::{self, Input};
-use railwatch::model::Model;
 
 use crate::args::BenchArgs;
 use crate::progress::Bars;
@@ -11,7 +10,7 @@ pub fn run(a: BenchArgs, bars: &Bars) -> anyhow::Result<Outcome> {
     if a.images == 0 || a.reps == 0 {
         usage!("--images and --reps must be at least 1");
     }
-    let model = Model::load(&a.model)?;
+    let model = super::load_model(&a.model, a.min_post_px)?;
     let expanded = inputs::expand(&a.inputs, None);
     let paths: Vec<_> = expanded
         .inputs

@@ -75,7 +75,7 @@ pub fn run(a: DetectArgs, bars: &Bars) -> anyhow::Result<Outcome> {
     if let Some(d) = &a.data {
         inputs.push(d.clone());
     }
-    let model = Model::load(&a.model)?;
+    let model = super::load_model(&a.model, a.min_post_px)?;
     if let Some(t) = a.score_threshold {
         check_threshold(&model, detector, t)?;
     }

@@ -75,7 +75,7 @@ pub fn run(a: EvalArgs, bars: &Bars) -> anyhow::Result<Outcome> {
     let Some(model_path) = &a.model else {
         usage!("give --detections DETS.json or --model MODEL.json");
     };
-    let model = railwatch::model::Model::load(model_path)?;
+    let model = super::load_model(model_path, a.min_post_px)?;
     let table = evaluation::table7(&model, model_path, &gt, a.iou, bars)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&table.rows)?);

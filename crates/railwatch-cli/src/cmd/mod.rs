@@ -24,6 +24,30 @@ macro_rules! usage {
     ($($t:tt)*) => { return Err(anyhow::Error::new($crate::cmd::UsageError(format!($($t)*)))) };
 }
 
+/// Loads the model file and applies `--min-post-px` when given (out of range
+/// is a usage error naming what the model searches); logs the post heights
+/// each detector then searches.
+pub fn load_model(
+    path: &Path,
+    min_post_px: Option<f32>,
+) -> anyhow::Result<railwatch::model::Model> {
+    let mut model = railwatch::model::Model::load(path)?;
+    if let Some(px) = min_post_px {
+        if let Err(e) = model.search_posts_from(px) {
+            usage!("{}: {e}", path.display());
+        }
+    }
+    for kind in [
+        railwatch::core::DetectorKind::Cascade,
+        railwatch::core::DetectorKind::Svm,
+    ] {
+        if let Some(h) = model.searched_heights(kind) {
+            tracing::info!("{kind}: searching posts of {h} tall");
+        }
+    }
+    Ok(model)
+}
+
 /// Checks an output folder before anything is written to it.
 ///
 /// Refuses a folder that exists and is not empty unless `overwrite`, and any
