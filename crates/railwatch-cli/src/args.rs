@@ -304,14 +304,10 @@ pub struct EvalArgs {
     /// Print one JSON object (or a list of rows with --model) instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// With --detections: also print the strict recall by ground-truth box height between
-    /// these edges in pixels (comma-separated, increasing), e.g. 0,30,40,60,1e9
-    #[arg(
-        long,
-        value_name = "EDGES",
-        value_delimiter = ',',
-        requires = "detections"
-    )]
+    /// Also print the strict recall by ground-truth box height between these edges in
+    /// pixels (comma-separated, increasing), e.g. 0,30,40,60,1e9: of the detections file,
+    /// or with --model of every row (with --json, each row's `recall_by_height`).
+    #[arg(long, value_name = "EDGES", value_delimiter = ',')]
     pub by_height: Option<Vec<f32>>,
 }
 

@@ -151,7 +151,7 @@ pub fn run(out: &Path, cfg: &DemoConfig, progress: &dyn Progress) -> Result<Demo
         elapsed()
     ));
     let test_ds = railwatch_data::coco::load(&summary.test_json, &Default::default())?.dataset;
-    let table = evaluation::table7(&model, &model_path, &test_ds, 0.5, progress)?;
+    let table = evaluation::table7(&model, &model_path, &test_ds, 0.5, &[], progress)?;
     fsutil::write_json_atomic(&out.join("evaluation.json"), &table)?;
 
     progress.message(&format!(

@@ -18,7 +18,7 @@ use serde::Serialize;
 use railwatch_core::dataset::LabelledFloor;
 use railwatch_core::image_io::{self, DecodeLimits};
 use railwatch_core::{BBox, Dataset, DetectorKind, Inspection, Point, Progress, Stage};
-use railwatch_data::eval::{self, EvalMetrics, ImageEval, PointMatch, SegmentMatch};
+use railwatch_data::eval::{self, EvalMetrics, HeightBin, ImageEval, PointMatch, SegmentMatch};
 
 use crate::inputs::Failure;
 use crate::model::{Model, ModelError};
@@ -49,6 +49,9 @@ pub struct TableRow {
     /// open spans (rows of the spacing stage of data sets that label floors).
     pub edge_precision: Option<f64>,
     pub edge_recall: Option<f64>,
+    /// Strict recall by ground-truth box height, when asked for (see [`table7`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub recall_by_height: Vec<HeightBin>,
     /// Strict precision-recall curve as (recall, precision) points, for plotting.
     #[serde(skip)]
     pub curve: Vec<(f32, f32)>,
@@ -75,6 +78,7 @@ impl TableRow {
             missing_recall: missing.map(|p| p.recall),
             edge_precision: None,
             edge_recall: None,
+            recall_by_height: Vec::new(),
             curve: m
                 .strict
                 .curve
@@ -127,6 +131,9 @@ pub fn stage_outputs(insp: &Inspection) -> [Vec<(BBox, f32)>; 3] {
 }
 
 /// Runs every detector of `model` over the images of `gt` and scores each stage.
+/// With two or more increasing `height_edges` (pixels), each row also holds its
+/// strict recall by ground-truth box height between them
+/// ([`TableRow::recall_by_height`]); with fewer, none.
 ///
 /// # Errors
 /// [`ModelError`] only for a model that cannot run; unreadable images are
@@ -136,6 +143,7 @@ pub fn table7(
     model_path: &Path,
     gt: &Dataset,
     iou: f32,
+    height_edges: &[f32],
     progress: &dyn Progress,
 ) -> Result<Table, ModelError> {
     let kinds: Vec<DetectorKind> = [DetectorKind::Cascade, DetectorKind::Svm]
@@ -183,9 +191,36 @@ pub fn table7(
     let mut rows = Vec::new();
     for (ki, kind) in kinds.iter().enumerate() {
         let per_kind: Vec<(usize, &Inspection)> = ok.iter().map(|(i, v)| (*i, &v[ki])).collect();
-        rows.extend(score_stages(gt, &gt_evals, &per_kind, *kind, iou));
+        let mut stage_rows = score_stages(gt, &gt_evals, &per_kind, *kind, iou);
+        if height_edges.len() >= 2 {
+            for (si, row) in stage_rows.iter_mut().enumerate() {
+                let images = stage_images(&gt_evals, &per_kind, si);
+                row.recall_by_height = eval::recall_by_height(&images, iou, height_edges);
+            }
+        }
+        rows.extend(stage_rows);
     }
     Ok(Table { rows, failures })
+}
+
+/// The ground truth and stage `si`'s output (0 detector, 1 floors, 2 spacing;
+/// see [`stage_outputs`]) of each inspected image, for scoring.
+fn stage_images(
+    gt_evals: &[ImageEval],
+    inspected: &[(usize, &Inspection)],
+    si: usize,
+) -> Vec<ImageEval> {
+    inspected
+        .iter()
+        .map(|(i, insp)| ImageEval {
+            gt: gt_evals.get(*i).map(|e| e.gt.clone()).unwrap_or_default(),
+            ignored: gt_evals
+                .get(*i)
+                .map(|e| e.ignored.clone())
+                .unwrap_or_default(),
+            dets: stage_outputs(insp)[si].clone(),
+        })
+        .collect()
 }
 
 /// The three stage rows of one detector, from full inspections of ground-truth images.
@@ -204,17 +239,7 @@ pub fn score_stages(
         .into_iter()
         .enumerate()
     {
-        let images: Vec<ImageEval> = inspected
-            .iter()
-            .map(|(i, insp)| ImageEval {
-                gt: gt_evals.get(*i).map(|e| e.gt.clone()).unwrap_or_default(),
-                ignored: gt_evals
-                    .get(*i)
-                    .map(|e| e.ignored.clone())
-                    .unwrap_or_default(),
-                dets: stage_outputs(insp)[si].clone(),
-            })
-            .collect();
+        let images = stage_images(gt_evals, inspected, si);
         let m = eval::evaluate(&images, iou);
         let missing = (stage == Stage::Spacing).then(|| {
             let mut total = PointMatch::default();

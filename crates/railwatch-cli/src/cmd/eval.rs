@@ -76,11 +76,15 @@ pub fn run(a: EvalArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         usage!("give --detections DETS.json or --model MODEL.json");
     };
     let model = super::load_model(model_path, a.min_post_px)?;
-    let table = evaluation::table7(&model, model_path, &gt, a.iou, bars)?;
+    let edges = a.by_height.clone().unwrap_or_default();
+    let table = evaluation::table7(&model, model_path, &gt, a.iou, &edges, bars)?;
     if a.json {
         println!("{}", serde_json::to_string_pretty(&table.rows)?);
     } else {
         print_table(&table.rows);
+        if !edges.is_empty() {
+            print_height_table(&table.rows);
+        }
     }
     Ok(if table.failures.is_empty() {
         Outcome::Ok
@@ -147,6 +151,33 @@ fn flat_json(m: &EvalMetrics) -> serde_json::Value {
         "strict": m.strict,
         "loose": m.loose,
     })
+}
+
+/// Prints each row's strict recall by box height: a column per height bin,
+/// headed by the bin and its number of labelled posts.
+fn print_height_table(rows: &[TableRow]) {
+    let Some(first) = rows.first() else {
+        return;
+    };
+    println!();
+    print!("{:<34}", "recall by post height (posts)");
+    for b in &first.recall_by_height {
+        // A last edge far above any box (1e9) reads as open-ended.
+        let range = if b.max_h >= 1e6 {
+            format!("{}+", b.min_h)
+        } else {
+            format!("{}..{}", b.min_h, b.max_h)
+        };
+        print!(" {:>16}", format!("{range} ({})", b.n_gt));
+    }
+    println!();
+    for r in rows {
+        print!("{:<34}", r.name);
+        for b in &r.recall_by_height {
+            print!(" {:>16.3}", b.recall);
+        }
+        println!();
+    }
 }
 
 /// Prints table 7 (also used by `demo`).
