@@ -71,11 +71,11 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 3)]
     pub reps: usize,
     /// Leave out posts shorter than this many pixels: the pyramid levels only such posts
-    /// fill, the largest and slowest, are not built. For footage flown close enough that
-    /// every post is at least this tall it is faster and finds the same posts; shorter
-    /// posts are no longer found. Default: every height the model was trained on (its
-    /// range is logged; `railwatch eval --detections D --by-height` shows which heights a
-    /// data set holds).
+    /// fill, the largest and slowest, are not built; the other levels are the model's own.
+    /// For footage flown close enough that every post is at least this tall it is faster
+    /// at about the same accuracy; shorter posts are no longer found. Default: every height the
+    /// model was trained on (logged with -v). `railwatch eval --model M --data GT
+    /// --by-height 0,25,30,40,1e9` shows the recall per height on labelled frames.
     #[arg(long, value_name = "PX", allow_negative_numbers = true)]
     pub min_post_px: Option<f32>,
     /// Also inspect one frame upscaled to 3840x2160 and report the peak resident memory.
@@ -239,11 +239,11 @@ pub struct DetectArgs {
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub score_threshold: Option<f32>,
     /// Leave out posts shorter than this many pixels: the pyramid levels only such posts
-    /// fill, the largest and slowest, are not built. For footage flown close enough that
-    /// every post is at least this tall it is faster and finds the same posts; shorter
-    /// posts are no longer found. Default: every height the model was trained on (its
-    /// range is logged; `railwatch eval --detections D --by-height` shows which heights a
-    /// data set holds).
+    /// fill, the largest and slowest, are not built; the other levels are the model's own.
+    /// For footage flown close enough that every post is at least this tall it is faster
+    /// at about the same accuracy; shorter posts are no longer found. Default: every height the
+    /// model was trained on (logged with -v). `railwatch eval --model M --data GT
+    /// --by-height 0,25,30,40,1e9` shows the recall per height on labelled frames.
     #[arg(long, value_name = "PX", allow_negative_numbers = true)]
     pub min_post_px: Option<f32>,
     /// Focal length in pixels of the camera, when known.
@@ -283,11 +283,11 @@ pub struct EvalArgs {
     #[arg(long, value_name = "MODEL.json")]
     pub model: Option<PathBuf>,
     /// With --model: leave out posts shorter than this many pixels: the pyramid levels only such posts
-    /// fill, the largest and slowest, are not built. For footage flown close enough that
-    /// every post is at least this tall it is faster and finds the same posts; shorter
-    /// posts are no longer found. Default: every height the model was trained on (its
-    /// range is logged; `railwatch eval --detections D --by-height` shows which heights a
-    /// data set holds).
+    /// fill, the largest and slowest, are not built; the other levels are the model's own.
+    /// For footage flown close enough that every post is at least this tall it is faster
+    /// at about the same accuracy; shorter posts are no longer found. Default: every height the
+    /// model was trained on (logged with -v). `railwatch eval --model M --data GT
+    /// --by-height 0,25,30,40,1e9` shows the recall per height on labelled frames.
     #[arg(
         long,
         value_name = "PX",
