@@ -5,25 +5,31 @@ mod common;
 
 use common::*;
 
-#[test]
-fn eval_model_by_height_splits_each_rows_recall_over_the_bins() {
+/// The rows of `railwatch eval --model M --data D --json EXTRA...` on the
+/// shared small model and its training scenes.
+fn eval_rows(extra: &[&str]) -> Vec<serde_json::Value> {
     let model = trained_model();
     let data = model.parent().unwrap().join("synth").join("train.json");
-    let o = run([
+    let mut args = vec![
         "eval",
         "--model",
         model.to_str().unwrap(),
         "--data",
         data.to_str().unwrap(),
-        "--by-height",
-        "0,40,1e9",
         "--json",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    let o = run(&args);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    let rows = rows.as_array().unwrap();
+    rows.as_array().unwrap().clone()
+}
+
+#[test]
+fn eval_model_by_height_splits_each_rows_recall_over_the_bins() {
+    let rows = eval_rows(&["--by-height", "0,40,1e9"]);
     assert_eq!(rows.len(), 6, "two detectors x three stages");
-    for r in rows {
+    for r in &rows {
         let bins = r["recall_by_height"].as_array().unwrap();
         assert_eq!(bins.len(), 2, "{r}");
         let n: u64 = bins.iter().map(|b| b["n_gt"].as_u64().unwrap()).sum();
@@ -37,15 +43,5 @@ fn eval_model_by_height_splits_each_rows_recall_over_the_bins() {
         assert_eq!(tp, r["tp"].as_u64().unwrap(), "{r}");
     }
     // Without --by-height the rows carry no bins.
-    let o = run([
-        "eval",
-        "--model",
-        model.to_str().unwrap(),
-        "--data",
-        data.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert!(rows[0].get("recall_by_height").is_none());
+    assert!(eval_rows(&[])[0].get("recall_by_height").is_none());
 }
