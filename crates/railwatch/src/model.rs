@@ -337,7 +337,7 @@ fn cap_pyramid(
 /// Why [`Model::search_posts_from`] cannot limit a detector.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum HeightLimitError {
-    #[error("--min-post-px must be a positive number of pixels, not {0}")]
+    #[error("the smallest post height must be a positive number of pixels, not {0}")]
     NotPositive(f32),
     #[error("the {kind} searches posts of {searched} tall: none is {min_px} px or taller")]
     AboveRange {
@@ -365,10 +365,11 @@ impl Model {
     /// Makes every detector of the model leave out posts shorter than `min_px`
     /// pixels: the pyramid levels that only such posts fill are not built,
     /// which are the largest and costliest (a level's cost grows with the
-    /// square of its scale). For footage flown close enough that every post is
-    /// at least that tall, detection gets faster and finds the same posts;
-    /// shorter posts are no longer found. A limit below what a detector
-    /// searches changes nothing.
+    /// square of its scale); the levels kept are the detector's own. For
+    /// footage flown close enough that every post is at least that tall,
+    /// detection gets faster at about the same accuracy (not exactly the same:
+    /// a second stage sees fewer neighbouring windows); shorter posts are no
+    /// longer found. A limit below what a detector searches changes nothing.
     ///
     /// # Errors
     /// [`HeightLimitError`] when `min_px` is not positive, or when it is above

@@ -34,7 +34,7 @@ pub fn load_model(
     let mut model = railwatch::model::Model::load(path)?;
     if let Some(px) = min_post_px {
         if let Err(e) = model.search_posts_from(px) {
-            usage!("{}: {e}", path.display());
+            usage!("--min-post-px {px} with {}: {e}", path.display());
         }
     }
     for kind in [
