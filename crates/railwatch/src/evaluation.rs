@@ -191,14 +191,14 @@ pub fn table7(
     let mut rows = Vec::new();
     for (ki, kind) in kinds.iter().enumerate() {
         let per_kind: Vec<(usize, &Inspection)> = ok.iter().map(|(i, v)| (*i, &v[ki])).collect();
-        let mut stage_rows = score_stages(gt, &gt_evals, &per_kind, *kind, iou);
-        if height_edges.len() >= 2 {
-            for (si, row) in stage_rows.iter_mut().enumerate() {
-                let images = stage_images(&gt_evals, &per_kind, si);
-                row.recall_by_height = eval::recall_by_height(&images, iou, height_edges);
-            }
-        }
-        rows.extend(stage_rows);
+        rows.extend(score_stages_by_height(
+            gt,
+            &gt_evals,
+            &per_kind,
+            *kind,
+            iou,
+            height_edges,
+        ));
     }
     Ok(Table { rows, failures })
 }
@@ -234,6 +234,19 @@ pub fn score_stages(
     kind: DetectorKind,
     iou: f32,
 ) -> Vec<TableRow> {
+    score_stages_by_height(gt, gt_evals, inspected, kind, iou, &[])
+}
+
+/// [`score_stages`] with each row's strict recall by ground-truth box height
+/// between `height_edges` (none with fewer than two edges; see [`table7`]).
+pub fn score_stages_by_height(
+    gt: &Dataset,
+    gt_evals: &[ImageEval],
+    inspected: &[(usize, &Inspection)],
+    kind: DetectorKind,
+    iou: f32,
+    height_edges: &[f32],
+) -> Vec<TableRow> {
     let mut rows = Vec::new();
     for (si, stage) in [Stage::Detector, Stage::Floors, Stage::Spacing]
         .into_iter()
@@ -242,25 +255,24 @@ pub fn score_stages(
         let images = stage_images(gt_evals, inspected, si);
         let m = eval::evaluate(&images, iou);
         let missing = (stage == Stage::Spacing).then(|| {
-            let mut total = PointMatch::default();
-            for (i, insp) in inspected {
-                let truth: Vec<BBox> = gt
-                    .images
-                    .get(*i)
-                    .and_then(|r| r.missing_posts())
-                    .unwrap_or_default();
-                let pm = eval::match_points(&insp.missing_posts, &truth);
-                total.tp += pm.tp;
-                total.fp += pm.fp;
-                total.fn_ += pm.fn_;
-            }
-            total.precision = ratio(total.tp, total.tp + total.fp);
-            total.recall = ratio(total.tp, total.tp + total.fn_);
-            total
+            inspected
+                .iter()
+                .map(|(i, insp)| {
+                    let truth: Vec<BBox> = gt
+                        .images
+                        .get(*i)
+                        .and_then(|r| r.missing_posts())
+                        .unwrap_or_default();
+                    eval::match_points(&insp.missing_posts, &truth)
+                })
+                .sum::<PointMatch>()
         });
         let mut row = TableRow::from_metrics(&row_name(kind, stage), &m, missing);
         row.detector = Some(kind);
         row.stage = Some(stage);
+        if height_edges.len() >= 2 {
+            row.recall_by_height = eval::recall_by_height(&images, iou, height_edges);
+        }
         if stage == Stage::Spacing {
             if let Some(e) = edge_match(gt, gt_evals, inspected) {
                 row.edge_precision = Some(e.precision());
@@ -328,14 +340,6 @@ pub fn edge_match(
         total += eval::match_segments_with(&insp.unprotected_edges, &truth, &dont_care, tol);
     }
     any.then_some(total)
-}
-
-fn ratio(a: usize, b: usize) -> f64 {
-    if b == 0 {
-        0.0
-    } else {
-        a as f64 / b as f64
-    }
 }
 
 #[cfg(test)]

@@ -155,10 +155,9 @@ pub fn run(
     let mut on_floor = vec![false; dets.len()];
     let mut out = SpacingOutput::default();
     let image_post_h = median(dets.iter().map(|d| d.bbox.h).collect());
-    let max_support = floors.iter().map(|f| f.support).fold(0.0f32, f32::max);
     let tuning = dets.first().map(|d| model.tuning_for(d.detector));
     // Per floor line: its module and post height, for the open edges.
-    let mut line_posts: Vec<(f32, f32)> = Vec::with_capacity(floors.len());
+    let mut line_posts: Vec<LineScale> = Vec::with_capacity(floors.len());
     for (fi, members) in groups.iter().enumerate() {
         let line = &floors[fi];
         for &i in members {
@@ -202,74 +201,20 @@ pub fn run(
                 }
             }
         }
-        line_posts.push((module_px, post_h));
+        line_posts.push(LineScale { module_px, post_h });
     }
     // Posts on no floor line: the floor stage kept them, spacing has no say.
     out.kept.extend((0..dets.len()).filter(|i| !on_floor[*i]));
     out.kept.sort_unstable();
-    // Floor lines already searched for open edges, to skip the other edge of the same slab.
-    let mut edge_lines: Vec<(FloorLine, f32)> = Vec::new();
-    // Open edges, with every kept post standing on the slab: a slab shows two or
-    // three lines a few pixels apart and each post went to the nearest, so a line's
-    // own posts may be none of the row standing on it.
+    // Open edges, with every kept post standing on the slab.
     let all_kept: Vec<BBox> = out.kept.iter().map(|&i| dets[i].bbox).collect();
-    for (fi, line) in floors.iter().enumerate() {
-        let (module_px, post_h) = line_posts[fi];
-        let len = line.length().max(1e-6);
-        let slab_posts: Vec<BBox> = all_kept
-            .iter()
-            .filter(|b| {
-                let p = b.bottom_center();
-                let t = line.param_of(p);
-                let margin = 0.5 * b.w / len;
-                (-margin..=1.0 + margin).contains(&t)
-                    && line.distance_to(p) < TWIN_LINE_POST_HEIGHTS * b.h.max(post_h)
-            })
-            .copied()
-            .collect();
-        // A line that runs through posts above their feet is a rail of their guardrail.
-        let crossing = all_kept
-            .iter()
-            .filter(|b| {
-                let c = b.center();
-                (0.0..=1.0).contains(&line.param_of(c))
-                    && line.y_at(c.x).is_some_and(|y| {
-                        y > b.y + RAIL_CROSSING_TOP * b.h && y < b.y2() - RAIL_CROSSING_FOOT * b.h
-                    })
-            })
-            .count();
-        if crossing >= RAIL_MIN_POSTS {
-            continue;
-        }
-        // Open edges only on lines that look like slab edges: well supported (rails and
-        // sills make weak lines) and not a twin of a stronger line a few pixels away.
-        let strong =
-            line.support >= HAZARD_MIN_SUPPORT_SHARE * max_support || slab_posts.len() >= 2;
-        let mid = line.point_at(0.5);
-        let twin = edge_lines.iter().any(|(l, h)| {
-            l.y_at(mid.x)
-                .is_some_and(|y| (y - mid.y).abs() < TWIN_LINE_POST_HEIGHTS * h.max(post_h))
-        });
-        if strong && !twin {
-            edge_lines.push((*line, post_h));
-            let cands = railwatch_spacing::edge_candidates(
-                model,
-                img,
-                line,
-                vp,
-                &slab_posts,
-                module_px,
-                post_h,
-            );
-            out.unprotected_edges.extend(
-                cands
-                    .iter()
-                    .filter(|e| e.openness.open)
-                    .map(|e| e.span.segment),
-            );
-            out.edge_candidates.extend(cands);
-        }
-    }
+    out.edge_candidates = edge_candidates(model, img, floors, vp, &all_kept, &line_posts);
+    out.unprotected_edges = out
+        .edge_candidates
+        .iter()
+        .filter(|e| e.openness.open)
+        .map(|e| e.span.segment)
+        .collect();
     // A slot holding a kept post is not missing one: the post stands nearer the
     // slab's other edge (a slab shows two or three lines a few pixels apart, and
     // each post goes to the nearest), or on no line at all.
@@ -279,6 +224,96 @@ pub fn run(
     };
     out.missing_posts.retain(|b| !occupied(b));
     out.missing_candidates.retain(|(b, _)| !occupied(b));
+    out
+}
+
+/// The module and post height in pixels along one floor line: its kept posts'
+/// when it has them, else estimates (see [`run`]).
+#[derive(Debug, Clone, Copy)]
+struct LineScale {
+    module_px: f32,
+    post_h: f32,
+}
+
+/// The kept posts standing on the slab of `line`: their feet over the line
+/// (half a post width of slack at its ends) and nearer it than
+/// [`TWIN_LINE_POST_HEIGHTS`]. A slab shows two or three lines a few pixels
+/// apart and each post went to the nearest, so a line's own posts may be none
+/// of the row standing on it.
+fn slab_posts(line: &FloorLine, kept: &[BBox], post_h: f32) -> Vec<BBox> {
+    let len = line.length().max(1e-6);
+    kept.iter()
+        .filter(|b| {
+            let p = b.bottom_center();
+            let t = line.param_of(p);
+            let margin = 0.5 * b.w / len;
+            (-margin..=1.0 + margin).contains(&t)
+                && line.distance_to(p) < TWIN_LINE_POST_HEIGHTS * b.h.max(post_h)
+        })
+        .copied()
+        .collect()
+}
+
+/// Whether `line` runs through [`RAIL_MIN_POSTS`] or more kept posts above
+/// their feet: a rail of their guardrail, not a slab edge.
+fn is_rail(line: &FloorLine, kept: &[BBox]) -> bool {
+    let crossing = kept
+        .iter()
+        .filter(|b| {
+            let c = b.center();
+            (0.0..=1.0).contains(&line.param_of(c))
+                && line.y_at(c.x).is_some_and(|y| {
+                    y > b.y + RAIL_CROSSING_TOP * b.h && y < b.y2() - RAIL_CROSSING_FOOT * b.h
+                })
+        })
+        .count();
+    crossing >= RAIL_MIN_POSTS
+}
+
+/// Every open span of the floor lines that may hold an unprotected edge, with
+/// the openness of the floor behind it ([`SpacingOutput::edge_candidates`]).
+/// A line is searched when it is no rail ([`is_rail`]), looks like a slab edge
+/// (well supported, as rails and sills make weak lines, or with posts on its
+/// slab) and is not the twin of a line already searched a few pixels away;
+/// with the kept posts of its slab ([`slab_posts`]). `scales[i]` belongs to
+/// `floors[i]`.
+fn edge_candidates(
+    model: &SpacingModel,
+    img: &RgbImage,
+    floors: &[FloorLine],
+    vp: Option<&VanishingPoint>,
+    kept: &[BBox],
+    scales: &[LineScale],
+) -> Vec<railwatch_spacing::UnprotectedEdge> {
+    let max_support = floors.iter().map(|f| f.support).fold(0.0f32, f32::max);
+    // Floor lines already searched, to skip the other edge of the same slab.
+    let mut searched: Vec<(FloorLine, f32)> = Vec::new();
+    let mut out = Vec::new();
+    for (line, scale) in floors.iter().zip(scales) {
+        if is_rail(line, kept) {
+            continue;
+        }
+        let post_h = scale.post_h;
+        let on_slab = slab_posts(line, kept, post_h);
+        let strong = line.support >= HAZARD_MIN_SUPPORT_SHARE * max_support || on_slab.len() >= 2;
+        let mid = line.point_at(0.5);
+        let twin = searched.iter().any(|(l, h)| {
+            l.y_at(mid.x)
+                .is_some_and(|y| (y - mid.y).abs() < TWIN_LINE_POST_HEIGHTS * h.max(post_h))
+        });
+        if strong && !twin {
+            searched.push((*line, post_h));
+            out.extend(railwatch_spacing::edge_candidates(
+                model,
+                img,
+                line,
+                vp,
+                &on_slab,
+                scale.module_px,
+                post_h,
+            ));
+        }
+    }
     out
 }
 
