@@ -112,6 +112,11 @@ pub fn load_labelled(
         })
         .collect();
     progress.finish();
+    split_loaded(loaded)
+}
+
+/// The images that loaded and the failures, each in input order.
+fn split_loaded(loaded: Vec<Result<LabelledImage, Failure>>) -> (Vec<LabelledImage>, Vec<Failure>) {
     let mut images = Vec::new();
     let mut failures = Vec::new();
     for r in loaded {
@@ -153,13 +158,8 @@ fn load_enclosed(paths: &[PathBuf], limits: &DecodeLimits) -> (Vec<LabelledImage
             })
         })
         .collect();
-    let mut images = Vec::new();
-    for r in loaded {
-        match r {
-            Ok(li) => images.push(li),
-            Err(f) => failures.push(f),
-        }
-    }
+    let (images, unreadable) = split_loaded(loaded);
+    failures.extend(unreadable);
     (images, failures)
 }
 
