@@ -184,6 +184,14 @@ pub struct TrainArgs {
     /// the detector's own scores in cross-validation)
     #[arg(long)]
     pub no_second_stage: bool,
+    /// Blurred, hazy and noisy copies of every labelled post added to the positives (blur up
+    /// to 1 window pixel, haze up to half-way to a grey veil, noise up to 6 levels; each copy
+    /// also shifted and mirrored at random), for footage hazier or softer than the training
+    /// images. Measured with 2 copies, trained on 30 default-style 1080p scenes: the cascade's
+    /// strict F1 on hard-style test scenes rose 0.470 -> 0.499 but fell 0.645 -> 0.612 on the
+    /// default style; the SVM lost on both (0.622 -> 0.598, 0.463 -> 0.452). Off by default
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    pub degraded_copies: usize,
     /// Focal length in pixels of the camera, when known (helps the vanishing points).
     #[arg(long, value_name = "F")]
     pub focal_px: Option<f32>,

@@ -17,6 +17,7 @@
 //!
 //! The boosted cascade lives in `railwatch-cascade` and builds on these.
 
+pub mod augment;
 pub mod cache;
 pub mod detector;
 pub mod error;

@@ -6,7 +6,8 @@
 //!   where it fills the window's object box, plus one cell of margin, and its
 //!   HOG is computed on that crop (same resize filter as the pyramid). So a
 //!   positive is perfectly aligned instead of snapped to the level grid.
-//!   Horizontal mirrors and small random shifts/rescales are added.
+//!   Horizontal mirrors and small random shifts/rescales are added, and
+//!   optionally blurred, hazy or noisy copies ([`crate::augment`]).
 //! - Random negatives: windows of the image's pyramid whose object box has
 //!   IoU at most [`SampleConfig::negative_max_iou`] with every post and does
 //!   not touch an ignored box.
@@ -23,6 +24,7 @@ use railwatch_core::{BBox, LabelledImage, Progress};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use crate::augment::Photometric;
 use crate::cache::PyramidCache;
 use crate::hog::{HogGrid, HogParams};
 use crate::pyramid::{resize_crop_rgb, FeaturePyramid};
@@ -41,6 +43,9 @@ pub struct SampleConfig {
     pub jitter_shift: f32,
     /// Largest relative change of scale.
     pub jitter_scale: f32,
+    /// Blurred, hazy and noisy copies per positive (jittered, mirrored at
+    /// random), besides the copies above.
+    pub photometric: Photometric,
     /// Posts shorter than this (image pixels) are not used as positives.
     pub min_post_height: f32,
     /// Random negative windows per image.
@@ -60,6 +65,7 @@ impl Default for SampleConfig {
             jitter_copies: 2,
             jitter_shift: 0.08,
             jitter_scale: 0.06,
+            photometric: Photometric::default(),
             min_post_height: 6.0,
             negatives_per_image: 300,
             negative_max_iou: 0.2,
@@ -220,6 +226,19 @@ pub fn descriptor_for_box(
     window: &WindowShape,
     mirror: bool,
 ) -> Option<Vec<f32>> {
+    degraded_descriptor_for_box(img, b, hog, window, mirror, None)
+}
+
+/// As [`descriptor_for_box`], with the crop degraded by `degrade` (a
+/// [`Photometric`] draw from the generator) before its HOG is computed.
+pub fn degraded_descriptor_for_box(
+    img: &RgbImage,
+    b: &BBox,
+    hog: &HogParams,
+    window: &WindowShape,
+    mirror: bool,
+    degrade: Option<(&Photometric, &mut SplitMix64)>,
+) -> Option<Vec<f32>> {
     if !b.is_valid() || !window.is_valid(hog) {
         return None;
     }
@@ -242,6 +261,9 @@ pub fn descriptor_for_box(
     let mut crop = resize_crop_rgb(img, Some((l, t, w, h)), cw, ch).ok()?;
     if mirror {
         image::imageops::flip_horizontal_in_place(&mut crop);
+    }
+    if let Some((p, rng)) = degrade {
+        p.apply(&mut crop, rng);
     }
     let g = if half {
         HogGrid::compute_half_cells(&crop, hog, Default::default())
@@ -283,6 +305,17 @@ pub fn positive_samples(
                             s.push(&d, i);
                             any = true;
                         }
+                    }
+                }
+                for _ in 0..cfg.photometric.copies {
+                    let bj = jitter(b, cfg, &mut rng);
+                    let m = cfg.mirror && rng.next_f32() < 0.5;
+                    let degrade = Some((&cfg.photometric, &mut rng));
+                    if let Some(d) =
+                        degraded_descriptor_for_box(&li.image, &bj, hog, window, m, degrade)
+                    {
+                        s.push(&d, i);
+                        any = true;
                     }
                 }
                 if !any {
@@ -586,6 +619,33 @@ mod tests {
         assert_eq!(s.dim, w.descriptor_len(&hog4()));
         // The exact positive's descriptor is strongest where the bar is.
         assert!(s.row(0).iter().any(|&v| v > 0.1));
+    }
+
+    #[test]
+    fn degraded_copies_are_added_and_differ_from_the_clean_ones() {
+        let li = scene(160, 100, &[BBox::new(50.0, 40.0, 4.0, 20.0)]);
+        let w = WindowShape::default();
+        let clean = SampleConfig::default();
+        let cfg = SampleConfig {
+            photometric: Photometric {
+                copies: 3,
+                max_noise: 20.0,
+                ..Photometric::default()
+            },
+            ..clean
+        };
+        let one = std::slice::from_ref(&li);
+        let (a, _) = positive_samples(one, &hog4(), &w, &clean);
+        let (b, _) = positive_samples(one, &hog4(), &w, &cfg);
+        assert_eq!(b.len(), a.len() + 3);
+        // The clean samples come first and are unchanged.
+        assert_eq!(b.row(0), a.row(0));
+        for k in a.len()..b.len() {
+            assert!(
+                (0..a.len()).all(|j| b.row(k) != a.row(j)),
+                "copy {k} is not degraded"
+            );
+        }
     }
 
     #[test]

@@ -37,6 +37,9 @@ pub struct TrainOptions {
     pub svm_components: usize,
     /// Train the detectors' second stage (see `railwatch_detect::rescore`).
     pub second_stage: bool,
+    /// Blurred, hazy and noisy copies of every positive (see
+    /// `railwatch_detect::augment`), for both detectors.
+    pub degraded_copies: usize,
     /// Camera focal length in pixels, when known.
     pub focal_px: Option<f32>,
     /// Image decoding limits.
@@ -55,6 +58,10 @@ impl Default for TrainOptions {
             seed: 1,
             svm_components: railwatch_detect::SvmTrainConfig::default().components,
             second_stage: railwatch_detect::SvmTrainConfig::default().rescore.enabled,
+            degraded_copies: railwatch_detect::SvmTrainConfig::default()
+                .samples
+                .photometric
+                .copies,
             focal_px: None,
             limits: DecodeLimits::default(),
             enclosed_images: Vec::new(),
@@ -246,6 +253,7 @@ pub fn train(
             ..Default::default()
         };
         cfg.samples.seed = opts.seed;
+        cfg.samples.photometric.copies = opts.degraded_copies;
         cfg.rescore.enabled = opts.second_stage;
         let (svm, report) = railwatch_detect::train_svm(&images, &cfg, progress)
             .map_err(|e| TrainError::Svm(e.to_string()))?;
@@ -264,6 +272,7 @@ pub fn train(
         let mut cfg = railwatch_cascade::CascadeTrainConfig::default();
         cfg.rescore.enabled = opts.second_stage;
         cfg.samples.seed = opts.seed;
+        cfg.samples.photometric.copies = opts.degraded_copies;
         let (cascade, report) = railwatch_cascade::train_cascade(&images, &cfg, progress)
             .map_err(|e| TrainError::Cascade(e.to_string()))?;
         model

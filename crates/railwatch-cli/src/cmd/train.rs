@@ -43,6 +43,7 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         seed: a.seed,
         svm_components: a.svm_components,
         second_stage: !a.no_second_stage,
+        degraded_copies: a.degraded_copies,
         focal_px: a.focal_px,
         enclosed_images: a.enclosed_images.clone(),
         ..Default::default()

@@ -1,0 +1,100 @@
+//! Where the cascade loses labelled posts, by post height.
+//!
+//! `cargo run --release -p railwatch --example post_miss_diag -- MODEL DATA.json [BINS]`
+//!
+//! For every labelled post of DATA (not ignored) it looks at the windows the
+//! cascade scores on the image's pyramid and sorts the post into one of:
+//!
+//! - `found`: a reported detection has IoU >= 0.5 with it;
+//! - `later`: a window with IoU >= 0.5 passed enough stages to be a candidate
+//!   and a candidate of the non-maximum suppression still covers the post
+//!   (IoU >= 0.5), but the second stage or the threshold dropped it;
+//! - `moved`: such a window exists but suppression kept a box elsewhere;
+//! - `rejected`: no window with IoU >= 0.5 gets far enough through the stages.
+//!
+//! Run it on the training images and on test images: a `rejected` share much
+//! larger on test than on training is the cascade not generalising, not the
+//! window grid missing the post. BINS are height edges in pixels (default
+//! `0,30,40,60,1e9`).
+
+use std::path::PathBuf;
+
+use railwatch::model::Model;
+use railwatch::training::load_labelled;
+use railwatch_core::image_io::DecodeLimits;
+use railwatch_core::NoProgress;
+use railwatch_data::LoadOptions;
+use railwatch_detect::nms::nms;
+use railwatch_detect::pyramid::FeaturePyramid;
+use railwatch_detect::Detector;
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.len() < 2 {
+        return Err("usage: post_miss_diag MODEL DATA.json [BINS]".into());
+    }
+    let model = Model::load(&PathBuf::from(&args[0]))?;
+    let casc = model.cascade.as_ref().ok_or("the model has no cascade")?;
+    let edges: Vec<f32> = args
+        .get(2)
+        .map(String::as_str)
+        .unwrap_or("0,30,40,60,1e9")
+        .split(',')
+        .map(str::parse)
+        .collect::<Result<_, _>>()?;
+    let ds = railwatch_data::format::load_any(args[1].as_ref(), None, &LoadOptions::default())?;
+    let (images, failed) = load_labelled(&ds.dataset, &DecodeLimits::default(), &NoProgress);
+    for f in &failed {
+        eprintln!("skipped {}: {}", f.input, f.error);
+    }
+    let candidate = casc
+        .rescorer
+        .as_ref()
+        .map(|r| r.candidate_threshold)
+        .unwrap_or_else(|| casc.candidate_threshold());
+    // found, later, moved, rejected per bin
+    let mut counts = vec![[0usize; 4]; edges.len().saturating_sub(1)];
+    for li in &images {
+        let pyr = FeaturePyramid::build(&li.image, casc.hog(), casc.pyramid_config());
+        let raw = casc.raw_windows(&pyr, 0.0);
+        let reported = casc.detect_pyramid(&li.image, &pyr);
+        let candidates = nms(
+            raw.iter().filter(|d| d.score >= candidate).copied().collect(),
+            &casc.nms,
+        );
+        for p in &li.posts {
+            let Some(bin) = edges.windows(2).position(|e| p.h >= e[0] && p.h < e[1]) else {
+                continue;
+            };
+            let covers = |d: &railwatch_core::Detection| d.bbox.iou(p) >= 0.5;
+            let kind = if reported.iter().any(covers) {
+                0
+            } else if raw.iter().any(|d| covers(d) && d.score >= candidate) {
+                if candidates.iter().any(covers) {
+                    1
+                } else {
+                    2
+                }
+            } else {
+                3
+            };
+            counts[bin][kind] += 1;
+        }
+    }
+    println!("| post height px | posts | found | later | moved | rejected |");
+    println!("| --- | ---: | ---: | ---: | ---: | ---: |");
+    for (e, c) in edges.windows(2).zip(&counts) {
+        let n: usize = c.iter().sum();
+        let share = |k: usize| format!("{} ({:.0} %)", c[k], 100.0 * c[k] as f64 / n.max(1) as f64);
+        println!(
+            "| {}-{} | {n} | {} | {} | {} | {} |",
+            e[0],
+            e[1],
+            share(0),
+            share(1),
+            share(2),
+            share(3)
+        );
+    }
+    Ok(())
+}
