@@ -59,7 +59,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let raw = casc.raw_windows(&pyr, 0.0);
         let reported = casc.detect_pyramid(&li.image, &pyr);
         let candidates = nms(
-            raw.iter().filter(|d| d.score >= candidate).copied().collect(),
+            raw.iter()
+                .filter(|d| d.score >= candidate)
+                .copied()
+                .collect(),
             &casc.nms,
         );
         for p in &li.posts {
