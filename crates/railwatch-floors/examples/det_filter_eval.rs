@@ -15,7 +15,9 @@
 //! 3. Reported: the share of true and of false positives the filter drops, with the
 //!    fitted tolerance and with the default one.
 //!
-//! It does not run the detector.
+//! It judges the tolerance alone: the filter's row rule ([`railwatch_floors::filter::in_row`],
+//! which keeps detections in a row off every floor line) is not applied. It does
+//! not run the detector.
 
 use std::path::{Path, PathBuf};
 
