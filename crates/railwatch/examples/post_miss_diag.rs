@@ -89,10 +89,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (e, c) in edges.windows(2).zip(&counts) {
         let n: usize = c.iter().sum();
         let share = |k: usize| format!("{} ({:.0} %)", c[k], 100.0 * c[k] as f64 / n.max(1) as f64);
+        let bin = if e[1] >= 1e6 {
+            format!("{}+", e[0])
+        } else {
+            format!("{}-{}", e[0], e[1])
+        };
         println!(
-            "| {}-{} | {n} | {} | {} | {} | {} |",
-            e[0],
-            e[1],
+            "| {bin} | {n} | {} | {} | {} | {} |",
             share(0),
             share(1),
             share(2),
