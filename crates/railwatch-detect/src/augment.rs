@@ -1,4 +1,4 @@
-//! Photometric augmentation of positive training crops: lens and motion
+//! Photometric augmentation of positive training crops: Gaussian (lens)
 //! blur, haze and sensor noise.
 //!
 //! A detector trained on a few dozen scenes learns the sharpness and contrast

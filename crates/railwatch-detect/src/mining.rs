@@ -231,7 +231,7 @@ pub fn descriptor_for_box(
 
 /// As [`descriptor_for_box`], with the crop degraded by `degrade` (a
 /// [`Photometric`] draw from the generator) before its HOG is computed.
-pub fn degraded_descriptor_for_box(
+fn degraded_descriptor_for_box(
     img: &RgbImage,
     b: &BBox,
     hog: &HogParams,

@@ -142,10 +142,7 @@ pub fn floor_filter(
     } else {
         let boxes: Vec<BBox> = dets.iter().map(|d| d.bbox).collect();
         (0..boxes.len())
-            .map(|i| {
-                (nearest_floor(&boxes[i], floors).is_some() && tol.stands_on(&boxes[i], floors))
-                    || in_row(i, &boxes)
-            })
+            .map(|i| tol.stands_on(&boxes[i], floors) || in_row(i, &boxes))
             .collect()
     };
     let (mut kept, mut removed) = (Vec::new(), Vec::new());

@@ -47,11 +47,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for f in &failed {
         eprintln!("skipped {}: {}", f.input, f.error);
     }
-    let candidate = casc
-        .rescorer
-        .as_ref()
-        .map(|r| r.candidate_threshold)
-        .unwrap_or_else(|| casc.candidate_threshold());
+    let candidate = casc.candidate_threshold();
     // found, later, moved, rejected per bin
     let mut counts = vec![[0usize; 4]; edges.len().saturating_sub(1)];
     for li in &images {
