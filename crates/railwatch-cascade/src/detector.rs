@@ -397,7 +397,8 @@ impl CascadeDetector {
                     DetectorKind::Cascade,
                 ));
             }
-            let (mut fx, mut fy) = (cx as f32, cy as f32);
+            let row = cy + level.band.row_offset;
+            let (mut fx, mut fy) = (cx as f32, row as f32);
             if self.subcell_refine {
                 let left = cx.checked_sub(1).map(|x| score(x, cy));
                 let right = (cx + 1 < nx).then(|| score(cx + 1, cy));
@@ -407,13 +408,14 @@ impl CascadeDetector {
                 fy += parabola_peak(up, s, down);
             }
             Some(Detection::new(
-                self.window.object_box(level, fx, fy),
+                self.window.object_box_at_level_row(level, fx, fy),
                 s,
                 DetectorKind::Cascade,
             ))
         };
         (0..ny)
             .into_par_iter()
+            .filter(|&cy| level.band.reports(cy))
             .flat_map_iter(|cy| (0..nx).filter_map(move |cx| window(cx, cy)))
             .collect()
     }
@@ -480,6 +482,10 @@ impl Detector for CascadeDetector {
 
     fn nms_config(&self) -> &NmsConfig {
         &self.nms
+    }
+
+    fn window_cells_h(&self) -> usize {
+        self.window.cells_h
     }
 
     fn threshold(&self) -> f32 {

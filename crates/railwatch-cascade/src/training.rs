@@ -438,7 +438,7 @@ mod tests {
     use image::{Rgb, RgbImage};
     use railwatch_core::rng::SplitMix64;
     use railwatch_core::NoProgress;
-    use railwatch_detect::Detector;
+    use railwatch_detect::{Detector, LevelBuffers};
 
     /// Textured background, dark vertical posts 5 px wide and 24 px tall on
     /// two rails, plus bright horizontal rails as distractors.
@@ -523,6 +523,17 @@ mod tests {
         // The model survives a JSON round trip with identical detections.
         let back = CascadeDetector::from_json(&serde_json::to_string(&det).unwrap()).unwrap();
         assert_eq!(back.detect(&test.image), dets);
+        // Levels built in bands of 8 window rows (a 16 KiB limit; the whole
+        // scale-1 level holds 280 KB of blocks) give the same candidates.
+        let mut buffers = LevelBuffers::default();
+        let whole = det.candidates_banded(&test.image, &mut buffers, usize::MAX);
+        let banded = det.candidates_banded(&test.image, &mut buffers, 16 << 10);
+        assert!(
+            whole.len() >= test.posts.len(),
+            "{} candidates",
+            whole.len()
+        );
+        assert_eq!(banded, whole);
     }
 
     #[test]

@@ -13,7 +13,7 @@ use railwatch_core::{Detection, DetectorKind};
 
 use crate::hog::HogParams;
 use crate::nms::{nms, NmsConfig};
-use crate::pyramid::{FeaturePyramid, LevelBuffers, PyramidConfig, PyramidLevel};
+use crate::pyramid::{Banding, FeaturePyramid, LevelBuffers, PyramidConfig, PyramidLevel};
 
 /// A trained sliding-window detector.
 pub trait Detector: Send + Sync {
@@ -46,6 +46,9 @@ pub trait Detector: Send + Sync {
         nms(cands, self.nms_config())
     }
 
+    /// Height in cells of the detector's (tallest) window.
+    fn window_cells_h(&self) -> usize;
+
     /// The non-maximum suppression [`Self::detect_pyramid`] applies.
     fn nms_config(&self) -> &NmsConfig;
 
@@ -60,14 +63,16 @@ pub trait Detector: Send + Sync {
 
     /// Detections of `img` with the detector's own pyramid, the same as
     /// [`Self::detect_pyramid`] on [`FeaturePyramid::build`]'s pyramid, but
-    /// built one level at a time and each level dropped once scored: peak
-    /// memory is one level, not the whole pyramid (plus, with
-    /// [`PyramidConfig::approx_levels`], the cell histograms the approximated
-    /// levels are resampled from).
+    /// built one level at a time and each level dropped once scored, and a
+    /// level whose blocks would take more than [`BAND_BLOCK_BYTES`] built
+    /// and scored in bands of rows: peak memory is one band, not the whole
+    /// pyramid (plus, with [`PyramidConfig::approx_levels`], the cell
+    /// histograms the approximated levels are resampled from, which are
+    /// built whole).
     ///
     /// The levels are built in memory kept by the calling thread from one
-    /// call to the next (about one largest level: 90 MB for a 1080p frame
-    /// on a pyramid reaching 1.9x, most of it the level's blocks), since
+    /// call to the next (about one band and the largest resized image:
+    /// about 60 MB for a 1080p frame on a pyramid reaching 1.9x), since
     /// allocating it afresh costs a page fault per 4 KiB. Memory beyond
     /// [`KEEP_BYTES`] (a 4K frame's levels) is freed once the levels are
     /// scored, before [`Self::finish`], so that it does not add to what the
@@ -97,17 +102,44 @@ pub trait Detector: Send + Sync {
     /// ([`Self::level_detections`]), the levels built in the memory of
     /// `buffers`: what [`Self::finish`] turns into detections.
     fn candidates_with(&self, img: &RgbImage, buffers: &mut LevelBuffers) -> Vec<Detection> {
+        self.candidates_banded(img, buffers, BAND_BLOCK_BYTES)
+    }
+
+    /// [`Self::candidates_with`], levels whose blocks take more than
+    /// `max_block_bytes` built and scored in bands of rows (see [`Banding`]):
+    /// the same candidates in the same order whatever the limit.
+    fn candidates_banded(
+        &self,
+        img: &RgbImage,
+        buffers: &mut LevelBuffers,
+        max_block_bytes: usize,
+    ) -> Vec<Detection> {
         let mut cands = Vec::new();
-        FeaturePyramid::for_each_level_reusing(
+        let banding = Banding {
+            max_block_bytes,
+            window_cells_h: self.window_cells_h(),
+        };
+        FeaturePyramid::for_each_band_reusing(
             img,
             self.hog(),
             self.pyramid_config(),
             buffers,
+            banding,
             |level| cands.extend(self.level_detections(level)),
         );
         cands
     }
 }
+
+/// Most bytes of blocks [`Detector::detect`] holds at once: larger levels
+/// are built and scored in bands of rows (see [`Banding`]), with the same
+/// candidates as whole levels. With the d1080 model (4-px cells, pyramid
+/// up to 1.87x), the largest level of a 1080p frame holds 64 MB of blocks
+/// and one of a 3840x2160 frame 259 MB; in bands of 32 MiB the peak
+/// resident memory after a 3840x2160 frame fell from 436 to 261 MiB, and
+/// the detector stage on 1080p frames was no slower (`railwatch bench
+/// --memory-4k`).
+pub const BAND_BLOCK_BYTES: usize = 32 << 20;
 
 /// Most pyramid memory [`Detector::detect`] keeps per thread between calls.
 pub const KEEP_BYTES: usize = 192 << 20;

@@ -272,6 +272,55 @@ impl HogGrid {
         Self::from_cells_reusing(p, cells_x, cells_y, cells, buffers.blocks)
     }
 
+    /// Cell rows `rows` of the grid [`Self::compute_reusing`] makes of `img`
+    /// (with `half_cells`, of the grid [`Self::compute_half_cells`] makes), as
+    /// a grid of their own: the same cell histograms value for value (each
+    /// cell still gets the votes of the pixels above and below `rows`), and
+    /// the blocks of those rows. Rows past the image's last whole cell are
+    /// left out. This is how a level too large for memory is built in bands
+    /// (see [`crate::pyramid::Banding`]).
+    ///
+    /// ```
+    /// use railwatch_detect::hog::{HogBuffers, HogGrid, HogParams};
+    /// let p = HogParams::default();
+    /// let img = image::RgbImage::from_fn(64, 96, |x, y| image::Rgb([(x * y) as u8; 3]));
+    /// let whole = HogGrid::compute(&img, &p);
+    /// let band = HogGrid::compute_rows_reusing(&img, &p, false, 3..9, HogBuffers::default());
+    /// assert_eq!(band.cells_y(), 6);
+    /// assert_eq!(band.block_run(0, 0, 2), whole.block_run(0, 3, 2));
+    /// ```
+    pub fn compute_rows_reusing(
+        img: &RgbImage,
+        p: &HogParams,
+        half_cells: bool,
+        rows: std::ops::Range<usize>,
+        buffers: HogBuffers,
+    ) -> HogGrid {
+        let q = if half_cells && p.is_valid() && p.cell % 2 == 0 {
+            HogParams {
+                cell: p.cell / 2,
+                ..*p
+            }
+        } else {
+            *p
+        };
+        let valid = p.is_valid();
+        let cells_x = if valid {
+            img.width() as usize / q.cell
+        } else {
+            0
+        };
+        let cells_y = if valid {
+            img.height() as usize / q.cell
+        } else {
+            0
+        };
+        let r0 = rows.start.min(cells_y);
+        let n = rows.end.min(cells_y).saturating_sub(r0);
+        let cells = compute_cells_rows_into(img, &q, cells_x, cells_y, r0, n, false, buffers.cells);
+        Self::from_cells_reusing(p, cells_x, n, cells, buffers.blocks)
+    }
+
     /// The grid's memory, for [`Self::compute_reusing`].
     pub fn into_buffers(self) -> HogBuffers {
         HogBuffers {
@@ -615,11 +664,27 @@ fn compute_cells_into(
     cells_x: usize,
     cells_y: usize,
     portable: bool,
+    out: Vec<f32>,
+) -> Vec<f32> {
+    compute_cells_rows_into(img, p, cells_x, cells_y, 0, cells_y, portable, out)
+}
+
+/// Cell rows `first .. first + n` of the `cells_x x cells_y` cell grid of
+/// `img` into `out` (`n * cells_x * bins` floats).
+#[allow(clippy::too_many_arguments)]
+fn compute_cells_rows_into(
+    img: &RgbImage,
+    p: &HogParams,
+    cells_x: usize,
+    cells_y: usize,
+    first: usize,
+    n: usize,
+    portable: bool,
     mut out: Vec<f32>,
 ) -> Vec<f32> {
     let bins = p.bins;
-    resize_without_clearing(&mut out, cells_x * cells_y * bins);
-    if cells_x == 0 || cells_y == 0 {
+    resize_without_clearing(&mut out, cells_x * n * bins);
+    if cells_x == 0 || n == 0 {
         return out;
     }
     let cols = ColumnTable::new(cells_x * p.cell, p.cell);
@@ -637,7 +702,7 @@ fn compute_cells_into(
     out.par_chunks_mut(band_len)
         .enumerate()
         .for_each(|(band, chunk)| {
-            let r0 = band * BAND_CELL_ROWS;
+            let r0 = first + band * BAND_CELL_ROWS;
             let rows = chunk.len() / (cells_x * bins);
             compute_band(
                 portable, img, p, &cols, o, cells_x, cells_y, r0, rows, chunk,
@@ -1499,6 +1564,63 @@ mod tests {
                 ((x * 7 + y * 3) % 256) as u8,
             ])
         })
+    }
+
+    #[test]
+    fn row_bands_equal_the_rows_of_the_whole_grid() {
+        let img = RgbImage::from_fn(90, 75, |x, y| {
+            Rgb([
+                ((x * 13) ^ (y * 7)) as u8,
+                (x * y % 253) as u8,
+                (y * 3 + x) as u8,
+            ])
+        });
+        for (p, half) in [
+            (HogParams::default(), false),
+            (
+                HogParams {
+                    cell: 4,
+                    ..HogParams::default()
+                },
+                false,
+            ),
+            (
+                HogParams {
+                    cell: 4,
+                    ..HogParams::default()
+                },
+                true,
+            ),
+        ] {
+            let whole = if half {
+                HogGrid::compute_half_cells(&img, &p, HogBuffers::default())
+            } else {
+                HogGrid::compute(&img, &p)
+            };
+            let cells = whole.cells_x() * p.bins;
+            for rows in [0..4, 3..9, 5..whole.cells_y(), 0..whole.cells_y(), 7..500] {
+                let band = HogGrid::compute_rows_reusing(
+                    &img,
+                    &p,
+                    half,
+                    rows.clone(),
+                    HogBuffers::default(),
+                );
+                let end = rows.end.min(whole.cells_y());
+                assert_eq!(band.cells_y(), end - rows.start);
+                assert_eq!(
+                    band.cell_histograms(),
+                    &whole.cell_histograms()[rows.start * cells..end * cells],
+                    "{p:?} half {half} rows {rows:?}"
+                );
+                for by in 0..band.blocks_y() {
+                    assert_eq!(
+                        band.block_run(0, by, band.blocks_x()),
+                        whole.block_run(0, by + rows.start, whole.blocks_x())
+                    );
+                }
+            }
+        }
     }
 
     #[test]

@@ -43,7 +43,9 @@ pub use error::DetectError;
 pub use hog::{HogGrid, HogParams};
 pub use mining::{SampleConfig, WindowSamples};
 pub use nms::{nms, NmsConfig};
-pub use pyramid::{CellPyramid, FeaturePyramid, LevelBuffers, PyramidConfig, PyramidLevel};
+pub use pyramid::{
+    Banding, CellPyramid, FeaturePyramid, LevelBand, LevelBuffers, PyramidConfig, PyramidLevel,
+};
 pub use regress::{fit_box_regressor, BoxRegressor, RegressConfig};
 pub use svm_detector::{CvScore, SvmComponent, SvmDetector};
 pub use train::{train_svm, SvmTrainConfig, TrainReport};

@@ -206,6 +206,7 @@ impl CellPyramid {
                     width: l.width,
                     height: l.height,
                     grid: HogGrid::from_cells(&hog, cx, cy, l.grid.into_cell_histograms()),
+                    band: l.band,
                 }
             })
             .collect();
@@ -301,8 +302,60 @@ pub struct PyramidLevel {
     pub width: u32,
     /// Level height in pixels.
     pub height: u32,
-    /// HOG grid of the resized image.
+    /// HOG grid of the resized image (of a band of its rows when the level
+    /// was built in bands, see [`Banding`]).
     pub grid: HogGrid,
+    /// Which rows of the level's grid `grid` holds, and which of its
+    /// windows this level reports: all of them ([`LevelBand::WHOLE`]) unless
+    /// the level was built in bands.
+    pub band: LevelBand,
+}
+
+/// Which rows of a level's whole grid a [`PyramidLevel`] holds, and which
+/// window rows it reports. A level built in bands ([`Banding`]) comes as
+/// several `PyramidLevel`s of the same scale whose grids overlap by about a
+/// window's height; each window of the level is reported by exactly one
+/// band, the one where its row and the rows next to it are all in the grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LevelBand {
+    /// Cell rows of the whole level's grid above this grid's first row.
+    pub row_offset: usize,
+    /// First window row (the window's top cell row, counted in this grid)
+    /// that this band reports.
+    pub first_window_row: usize,
+    /// One past the last window row it reports.
+    pub end_window_row: usize,
+}
+
+impl LevelBand {
+    /// The whole level: no offset, every window row reported.
+    pub const WHOLE: LevelBand = LevelBand {
+        row_offset: 0,
+        first_window_row: 0,
+        end_window_row: usize::MAX,
+    };
+
+    /// True when the window whose top cell row is `cy` (in this band's
+    /// grid) is this band's to report.
+    #[inline]
+    pub fn reports(&self, cy: usize) -> bool {
+        (self.first_window_row..self.end_window_row).contains(&cy)
+    }
+}
+
+/// When [`FeaturePyramid::for_each_band_reusing`] builds a level in bands
+/// of cell rows instead of whole: a level whose blocks would take more than
+/// `max_block_bytes` is split. The bands give the same windows, with the
+/// same scores, as the whole level (each window and its neighbours above and
+/// below in one band), for windows up to `window_cells_h` cells high; what
+/// they save is memory: the largest level of a 3840x2160 frame on a pyramid
+/// reaching 1.9x holds about 260 MB of blocks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Banding {
+    /// Most bytes of block vectors in one band (a level within it is built whole).
+    pub max_block_bytes: usize,
+    /// Height in cells of the tallest window scored on the levels.
+    pub window_cells_h: usize,
 }
 
 /// HOG grids of one image at several scales.
@@ -374,6 +427,29 @@ impl FeaturePyramid {
         }
     }
 
+    /// [`Self::for_each_level_reusing`], but a level whose blocks would take
+    /// more than `banding.max_block_bytes` is lent to `f` in bands of cell
+    /// rows (see [`Banding`], [`LevelBand`]), each built from the level's
+    /// resized image, so that peak memory is one band and not one level. The
+    /// windows the bands report, and their scores, are those of the whole
+    /// level. Levels approximated from others
+    /// ([`PyramidConfig::approx_levels`]) are always built whole.
+    pub fn for_each_band_reusing(
+        img: &RgbImage,
+        hog: &HogParams,
+        cfg: &PyramidConfig,
+        buffers: &mut LevelBuffers,
+        banding: Banding,
+        mut f: impl FnMut(&PyramidLevel),
+    ) {
+        let (w, h) = img.dimensions();
+        for g in plan(w, h, hog, cfg) {
+            if !g.approx.is_empty() || !buffers.banded_level(img, hog, g.exact, banding, &mut f) {
+                g.for_each(img, hog, buffers, &mut f);
+            }
+        }
+    }
+
     /// The scales of `cfg` whose level of a `w x h` image holds at least one
     /// HOG block, largest first: the levels [`Self::build`] makes.
     pub fn scales_for(w: u32, h: u32, hog: &HogParams, cfg: &PyramidConfig) -> Vec<f32> {
@@ -440,6 +516,7 @@ impl PyramidLevel {
             width: level.0,
             height: level.1,
             grid,
+            band: LevelBand::WHOLE,
         }
     }
 }
@@ -471,6 +548,90 @@ impl LevelBuffers {
     /// Bytes held.
     pub fn bytes(&self) -> usize {
         self.rgb.capacity() + self.hog.bytes()
+    }
+
+    /// Lends the level of `img` at `scale` to `f` in bands (see
+    /// [`FeaturePyramid::for_each_band_reusing`]) and returns true, or
+    /// returns false without building anything when its blocks fit in
+    /// `banding.max_block_bytes` (or the HOG parameters are invalid).
+    fn banded_level(
+        &mut self,
+        img: &RgbImage,
+        hog: &HogParams,
+        scale: f32,
+        banding: Banding,
+        f: &mut impl FnMut(&PyramidLevel),
+    ) -> bool {
+        if !hog.is_valid() {
+            return false;
+        }
+        let (w, h) = img.dimensions();
+        // The same sizes and images as `FeaturePyramid::level_reusing`.
+        let half = scale > 1.0 && hog.half_cells_at(f64::from(scale));
+        let (rw, rh, nominal) = if half {
+            let hw = ((w as f32 * scale * 0.5).round() as u32).max(1);
+            let hh = ((h as f32 * scale * 0.5).round() as u32).max(1);
+            (hw, hh, (2 * hw, 2 * hh))
+        } else {
+            let lw = ((w as f32 * scale).round() as u32).max(1);
+            let lh = ((h as f32 * scale).round() as u32).max(1);
+            (lw, lh, (lw, lh))
+        };
+        let cell = if half && hog.cell % 2 == 0 {
+            hog.cell / 2
+        } else {
+            hog.cell
+        };
+        let (cells_x, cells_y) = (rw as usize / cell, rh as usize / cell);
+        let block = hog.block.max(1);
+        let row_bytes = (cells_x + 1).saturating_sub(block) * block * block * hog.bins * 4;
+        let win_h = banding.window_cells_h.max(block);
+        if row_bytes * (cells_y + 1).saturating_sub(block) <= banding.max_block_bytes
+            || cells_y < win_h
+        {
+            return false;
+        }
+        // Window rows of the whole level, and how many one band owns: its
+        // grid holds one cell row above them and a window's height below.
+        let window_rows = cells_y + 1 - win_h;
+        let grid_rows = banding.max_block_bytes / row_bytes.max(1) + 1;
+        let own = grid_rows.saturating_sub(1 + win_h).max(win_h);
+        let mut lend = |r: &RgbImage, this: &mut Self| {
+            let mut first = 0;
+            while first < window_rows {
+                let end = (first + own).min(window_rows);
+                let start = first.saturating_sub(1);
+                let stop = (end + win_h).min(cells_y);
+                let grid = HogGrid::compute_rows_reusing(
+                    r,
+                    hog,
+                    half,
+                    start..stop,
+                    std::mem::take(&mut this.hog),
+                );
+                let mut level = PyramidLevel::of_image(scale, (w, h), nominal, grid);
+                level.band = LevelBand {
+                    row_offset: start,
+                    first_window_row: first - start,
+                    end_window_row: end - start,
+                };
+                f(&level);
+                this.recycle(level);
+                first = end;
+            }
+        };
+        if !half && (rw, rh) == (w, h) {
+            lend(img, self);
+            return true;
+        }
+        match resize_crop_rgb_into(img, None, rw, rh, std::mem::take(&mut self.rgb)) {
+            Ok(r) => {
+                lend(&r, self);
+                self.rgb = r.into_raw();
+            }
+            Err(e) => tracing::warn!("pyramid level {scale} skipped: {e}"),
+        }
+        true
     }
 
     /// `compute` on `img` resized to `w x h` in the held image memory,
@@ -674,6 +835,7 @@ pub fn approximate_level_with(
         width: lw,
         height: lh,
         grid: HogGrid::from_cells(hog, cx_n, cy_n, cells),
+        band: LevelBand::WHOLE,
     }
 }
 
@@ -986,6 +1148,70 @@ mod tests {
         }
         // Nothing larger was needed, so nothing more was allocated.
         assert_eq!(buffers.bytes(), held);
+    }
+
+    #[test]
+    fn bands_hold_the_rows_of_the_whole_level_and_report_each_window_row_once() {
+        let img = multiscale(230, 170, 3);
+        let hog = HogParams {
+            cell: 4,
+            half_cells_from: Some(1.0),
+            ..HogParams::default()
+        };
+        let cfg = PyramidConfig {
+            min_scale: 0.6,
+            max_scale: 1.8,
+            scales_per_octave: 2,
+            approx_levels: 0,
+        };
+        let banding = Banding {
+            max_block_bytes: 20 << 10,
+            window_cells_h: 10,
+        };
+        let whole = FeaturePyramid::build(&img, &hog, &cfg);
+        let mut bands: Vec<PyramidLevel> = Vec::new();
+        let mut buffers = LevelBuffers::default();
+        FeaturePyramid::for_each_band_reusing(&img, &hog, &cfg, &mut buffers, banding, |l| {
+            bands.push(l.clone())
+        });
+        let mut banded_levels = 0;
+        for level in &whole.levels {
+            let g = &level.grid;
+            let of: Vec<&PyramidLevel> = bands.iter().filter(|b| b.scale == level.scale).collect();
+            assert!(!of.is_empty());
+            if of.len() > 1 {
+                banded_levels += 1;
+            }
+            let window_rows = g.cells_y() + 1 - banding.window_cells_h;
+            let mut next = 0;
+            for b in &of {
+                assert_eq!((b.width, b.height), (level.width, level.height));
+                assert!(g.blocks().len() * 4 > banding.max_block_bytes || of.len() == 1);
+                let (off, bg) = (b.band.row_offset, &b.grid);
+                // The band's cells and blocks are the whole level's, value for value.
+                let cells = g.cells_x() * hog.bins;
+                assert_eq!(
+                    bg.cell_histograms(),
+                    &g.cell_histograms()[off * cells..(off + bg.cells_y()) * cells]
+                );
+                for by in 0..bg.blocks_y() {
+                    assert_eq!(
+                        bg.block_run(0, by, bg.blocks_x()),
+                        g.block_run(0, by + off, g.blocks_x())
+                    );
+                }
+                // Window rows are reported in order, each by one band, with the
+                // rows above and below it in the same band.
+                let first = off + b.band.first_window_row;
+                assert_eq!(first, next);
+                let end = (off + b.band.end_window_row).min(window_rows);
+                assert!(first == 0 || b.band.first_window_row >= 1);
+                assert!(end == window_rows || end - off + banding.window_cells_h <= bg.cells_y());
+                next = end;
+            }
+            assert_eq!(next, window_rows, "scale {}", level.scale);
+        }
+        assert!(banded_levels >= 2, "{banded_levels} levels banded");
     }
 
     #[test]

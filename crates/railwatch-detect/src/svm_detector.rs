@@ -525,7 +525,7 @@ impl SvmDetector {
         };
         let mut out = Vec::new();
         let (nx, ny) = (map.nx, map.ny);
-        for cy in 0..ny {
+        for cy in (0..ny).filter(|&cy| level.band.reports(cy)) {
             for cx in 0..nx {
                 let s = map.at(cx, cy);
                 if s.is_nan() || s < threshold || !is_local_max(&map, cx, cy) {
@@ -538,7 +538,8 @@ impl SvmDetector {
                     out.push(Detection::new(b, s, DetectorKind::Svm));
                     continue;
                 }
-                let (mut fx, mut fy) = (cx as f32, cy as f32);
+                let row = cy + level.band.row_offset;
+                let (mut fx, mut fy) = (cx as f32, row as f32);
                 if self.subcell {
                     if cx > 0 && cx + 1 < nx {
                         fx += parabola_peak(full(cx - 1, cy), s, full(cx + 1, cy));
@@ -547,7 +548,7 @@ impl SvmDetector {
                         fy += parabola_peak(full(cx, cy - 1), s, full(cx, cy + 1));
                     }
                 }
-                let b: BBox = self.window.object_box(level, fx, fy);
+                let b: BBox = self.window.object_box_at_level_row(level, fx, fy);
                 out.push(Detection::new(b, s, DetectorKind::Svm));
             }
         }
@@ -650,6 +651,10 @@ impl Detector for SvmDetector {
         &self.nms
     }
 
+    fn window_cells_h(&self) -> usize {
+        self.window.cells_h
+    }
+
     fn threshold(&self) -> f32 {
         self.rescorer
             .as_ref()
@@ -669,6 +674,7 @@ impl Detector for SvmDetector {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pyramid::LevelBuffers;
     use image::{Rgb, RgbImage};
 
     fn model(hog: HogParams, window: WindowShape, weights: Vec<f32>) -> SvmDetector {
@@ -694,6 +700,46 @@ mod tests {
             components: Vec::new(),
             rescorer: None,
         }
+    }
+
+    #[test]
+    fn levels_built_in_bands_give_the_candidates_of_whole_levels() {
+        let img = RgbImage::from_fn(200, 150, |x, y| {
+            Rgb([
+                ((x * 5) ^ (y * 3)) as u8,
+                (y * 7 + x) as u8,
+                (x * y % 251) as u8,
+            ])
+        });
+        let hog = HogParams {
+            cell: 4,
+            half_cells_from: Some(1.0),
+            ..HogParams::default()
+        };
+        let w = WindowShape::default();
+        let n = w.descriptor_len(&hog);
+        let weights: Vec<f32> = (0..n).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.1).collect();
+        let mut m = model(hog, w, weights);
+        // Levels at 1.6x (half-size cells), 1x and below.
+        m.pyramid = PyramidConfig {
+            min_scale: 0.5,
+            max_scale: 1.6,
+            scales_per_octave: 2,
+            approx_levels: 0,
+        };
+        m.threshold = -0.5;
+        let mut buffers = LevelBuffers::default();
+        let whole = m.candidates_banded(&img, &mut buffers, usize::MAX);
+        // 8 KiB of blocks: every level of more than 4 block rows is banded.
+        let banded = m.candidates_banded(&img, &mut buffers, 8 << 10);
+        assert!(whole.len() > 20, "{} candidates", whole.len());
+        let first_diff = whole.iter().zip(&banded).position(|(a, b)| a != b);
+        assert_eq!(
+            (banded.len(), first_diff),
+            (whole.len(), None),
+            "{:?}",
+            first_diff.map(|i| (&whole[i], &banded[i]))
+        );
     }
 
     #[test]

@@ -137,9 +137,20 @@ impl WindowShape {
         BBox::new(x0, y0, ow, oh)
     }
 
-    /// Object box in image pixels of the window at `(cx, cy)` of `level`.
+    /// Object box in image pixels of the window at `(cx, cy)` of `level`,
+    /// `cy` counted in the rows of `level.grid` (for a band of a level, see
+    /// [`crate::pyramid::LevelBand`], its rows start `row_offset` rows down
+    /// the whole level). Exact for whole-cell positions; a fractional row on
+    /// a band rounds differently from the same row on the whole level, so
+    /// make it from the whole level's row with [`Self::object_box_at_level_row`].
     pub fn object_box(&self, level: &PyramidLevel, cx: f32, cy: f32) -> BBox {
-        let b = self.object_box_level(level.grid.params().cell, cx, cy);
+        self.object_box_at_level_row(level, cx, cy + level.band.row_offset as f32)
+    }
+
+    /// [`Self::object_box`] with `level_cy` counted in the rows of the whole
+    /// level, whether or not `level` is a band of it.
+    pub fn object_box_at_level_row(&self, level: &PyramidLevel, cx: f32, level_cy: f32) -> BBox {
+        let b = self.object_box_level(level.grid.params().cell, cx, level_cy);
         BBox::new(
             b.x / level.scale_x,
             b.y / level.scale_y,
