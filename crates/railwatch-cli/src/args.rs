@@ -192,6 +192,13 @@ pub struct TrainArgs {
     /// default style; the SVM lost on both (0.622 -> 0.598, 0.463 -> 0.452). Off by default
     #[arg(long, default_value_t = 0, value_name = "N")]
     pub degraded_copies: usize,
+    /// The cascade's second stage rescores every window that reaches the last N+1 of its stages,
+    /// whether it passes them or not (more candidates, more work for the second stage). Measured on 30 + 30 unseen 1080p
+    /// scenes, trained on 30: with 9 instead of 2, strict F1 rose 0.661 -> 0.666 / 0.487 ->
+    /// 0.504 (default / hard style, seed 1) and 0.659 -> 0.669 / 0.503 -> 0.507 (seed 2),
+    /// and the cascade's detector stage took 1.2x as long (more candidates to rescore)
+    #[arg(long, default_value_t = 2, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=15))]
+    pub cascade_candidate_depth: u8,
     /// Focal length in pixels of the camera, when known (helps the vanishing points).
     #[arg(long, value_name = "F")]
     pub focal_px: Option<f32>,

@@ -40,6 +40,10 @@ pub struct TrainOptions {
     /// Blurred, hazy and noisy copies of every positive (see
     /// `railwatch_detect::augment`), for both detectors.
     pub degraded_copies: usize,
+    /// The cascade's second stage rescores the windows that reach its last
+    /// `cascade_candidate_depth + 1` stages (see
+    /// `railwatch_cascade::CascadeTrainConfig::calibration_depth`).
+    pub cascade_candidate_depth: usize,
     /// Camera focal length in pixels, when known.
     pub focal_px: Option<f32>,
     /// Image decoding limits.
@@ -62,6 +66,8 @@ impl Default for TrainOptions {
                 .samples
                 .photometric
                 .copies,
+            cascade_candidate_depth: railwatch_cascade::CascadeTrainConfig::default()
+                .calibration_depth,
             focal_px: None,
             limits: DecodeLimits::default(),
             enclosed_images: Vec::new(),
@@ -273,6 +279,7 @@ pub fn train(
         cfg.rescore.enabled = opts.second_stage;
         cfg.samples.seed = opts.seed;
         cfg.samples.photometric.copies = opts.degraded_copies;
+        cfg.calibration_depth = opts.cascade_candidate_depth;
         let (cascade, report) = railwatch_cascade::train_cascade(&images, &cfg, progress)
             .map_err(|e| TrainError::Cascade(e.to_string()))?;
         model

@@ -44,6 +44,7 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         svm_components: a.svm_components,
         second_stage: !a.no_second_stage,
         degraded_copies: a.degraded_copies,
+        cascade_candidate_depth: a.cascade_candidate_depth.into(),
         focal_px: a.focal_px,
         enclosed_images: a.enclosed_images.clone(),
         ..Default::default()
