@@ -730,7 +730,8 @@ mod tests {
         m.threshold = -0.5;
         let mut buffers = LevelBuffers::default();
         let whole = m.candidates_banded(&img, &mut buffers, usize::MAX);
-        // 8 KiB of blocks: every level of more than 4 block rows is banded.
+        // 8 KiB of blocks, about one block row: bands then own a window's
+        // height of window rows each, so every level taller than that is split.
         let banded = m.candidates_banded(&img, &mut buffers, 8 << 10);
         assert!(whole.len() > 20, "{} candidates", whole.len());
         let first_diff = whole.iter().zip(&banded).position(|(a, b)| a != b);
