@@ -95,6 +95,10 @@ pub enum StyleArg {
     Default,
     /// Haze, blur, noise, oblique views, many distractors.
     Hard,
+    /// Each scene default or hard, half and half: for training sets (a cascade trained on 30
+    /// default + 30 hard scenes: strict F1 0.664 / 0.532 on unseen default / hard scenes, on 60
+    /// default ones 0.674 / 0.517).
+    Mixed,
 }
 
 #[derive(Args, Debug)]

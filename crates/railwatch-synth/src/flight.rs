@@ -142,7 +142,8 @@ pub fn render_flight(
             "flight needs fps > 0 and duration > 0".into(),
         ));
     }
-    let knobs = cfg.style.knobs();
+    let style = cfg.style.for_scene(cfg.seed);
+    let knobs = style.knobs();
     let mut rng = Rng::from_keys(&[cfg.seed, 0x666c_6967_6874]);
     let mut b = BuildingSpec::sample(&mut rng.fork(10));
     b.nf = b.nf.max(6);
@@ -241,7 +242,7 @@ pub fn render_flight(
                 let mut extra = Map::new();
                 extra.insert("frame".into(), json!(i));
                 extra.insert("time_s".into(), json!(t));
-                extra.insert("style".into(), json!(cfg.style));
+                extra.insert("style".into(), json!(style));
                 extra.insert("seed".into(), json!(cfg.seed));
                 let (rec, anns) =
                     to_coco(&lab, &cam, i as u64 + 1, format!("{name}#frame={i}"), extra);

@@ -198,7 +198,13 @@ impl SynthConfig {
 pub fn render_sample(cfg: &SynthConfig, split: Split, index: u64) -> Sample {
     let width = cfg.width.clamp(16, 4096);
     let height = cfg.height.clamp(16, 4096);
-    let knobs = cfg.style.knobs();
+    let style = cfg.style.for_scene(
+        cfg.seed
+            .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(split.key().rotate_left(17))
+            .wrapping_add(index),
+    );
+    let knobs = style.knobs();
     let mut rng = Rng::from_keys(&[cfg.seed, split.key(), index]);
     let b = building::BuildingSpec::sample(&mut rng.fork(10));
     let (cam, pose) = world::sample_camera(&mut rng.fork(11), &knobs, &b, width, height);
@@ -222,7 +228,7 @@ pub fn render_sample(cfg: &SynthConfig, split: Split, index: u64) -> Sample {
         .int(qa.max(1) as i64, qb.clamp(qa.max(1), 100) as i64) as u8;
     let id = index + 1;
     let mut extra = Map::new();
-    extra.insert("style".into(), json!(cfg.style));
+    extra.insert("style".into(), json!(style));
     extra.insert("seed".into(), json!(cfg.seed));
     extra.insert("split".into(), json!(split));
     extra.insert("index".into(), json!(index));

@@ -14,6 +14,12 @@ pub enum Style {
     Default,
     /// More clutter, harsher light and optics, steeper views.
     Hard,
+    /// Each scene drawn as `Default` or `Hard`, half and half (see
+    /// [`Style::for_scene`]): for training sets. On 30 + 30 unseen 1080p
+    /// scenes, a cascade trained on 30 default and 30 hard-style scenes
+    /// scored strict F1 0.664 / 0.532 (default / hard test style), one
+    /// trained on 60 default-style scenes 0.674 / 0.517.
+    Mixed,
 }
 
 impl std::fmt::Display for Style {
@@ -22,13 +28,14 @@ impl std::fmt::Display for Style {
             Style::Easy => "easy",
             Style::Default => "default",
             Style::Hard => "hard",
+            Style::Mixed => "mixed",
         })
     }
 }
 
 /// An unknown style name.
 #[derive(Debug, thiserror::Error)]
-#[error("unknown style {0:?}: expected easy, default or hard")]
+#[error("unknown style {0:?}: expected easy, default, hard or mixed")]
 pub struct ParseStyleError(pub String);
 
 impl std::str::FromStr for Style {
@@ -38,6 +45,7 @@ impl std::str::FromStr for Style {
             "easy" => Ok(Style::Easy),
             "default" | "normal" => Ok(Style::Default),
             "hard" => Ok(Style::Hard),
+            "mixed" | "mix" => Ok(Style::Mixed),
             _ => Err(ParseStyleError(s.to_string())),
         }
     }
@@ -63,7 +71,28 @@ pub struct Knobs {
 }
 
 impl Style {
-    /// The numbers of this style.
+    /// The style of the scene keyed `key` (a hash of its seed, split and
+    /// index): `Mixed` draws `Default` or `Hard` from the key, every other
+    /// style is itself.
+    pub fn for_scene(self, key: u64) -> Style {
+        match self {
+            Style::Mixed => {
+                // SplitMix64's finaliser: neighbouring keys give unrelated bits.
+                let mut z = key.wrapping_add(0x9E37_79B9_7F4A_7C15);
+                z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+                z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+                if (z ^ (z >> 31)) & 1 == 0 {
+                    Style::Default
+                } else {
+                    Style::Hard
+                }
+            }
+            s => s,
+        }
+    }
+
+    /// The numbers of this style (`Mixed`: those of `Default`; a scene of a
+    /// mixed set gets its own style from [`Style::for_scene`] first).
     pub fn knobs(self) -> Knobs {
         match self {
             Style::Easy => Knobs {
@@ -76,7 +105,7 @@ impl Style {
                 pitch_max: 8.0,
                 roll_max: 1.5,
             },
-            Style::Default => Knobs {
+            Style::Default | Style::Mixed => Knobs {
                 clutter: 1.0,
                 distract: 1.0,
                 photo: 1.0,

@@ -244,6 +244,34 @@ fn dataset_files_are_byte_identical_for_a_seed() {
 }
 
 #[test]
+fn a_mixed_set_renders_each_scene_in_the_style_it_draws() {
+    let cfg = |style| SynthConfig {
+        width: 160,
+        height: 96,
+        spp: 1,
+        shadow_res: 0,
+        style,
+        ..small(9)
+    };
+    let mut drawn = Vec::new();
+    for i in 0..10 {
+        let m = render_sample(&cfg(Style::Mixed), Split::Train, i);
+        let style: Style = serde_json::from_value(m.record.extra["style"].clone()).unwrap();
+        assert!(matches!(style, Style::Default | Style::Hard), "{style}");
+        // The scene is the one that style renders, byte for byte.
+        let same = render_sample(&cfg(style), Split::Train, i);
+        assert_eq!(m.image.as_raw(), same.image.as_raw(), "scene {i}");
+        assert_eq!(m.annotations, same.annotations);
+        drawn.push(style);
+    }
+    assert!(
+        drawn.contains(&Style::Default) && drawn.contains(&Style::Hard),
+        "{drawn:?}"
+    );
+    assert_eq!("mixed".parse::<Style>().unwrap(), Style::Mixed);
+}
+
+#[test]
 fn style_names_parse() {
     assert_eq!("hard".parse::<Style>().unwrap(), Style::Hard);
     assert_eq!("Easy".parse::<Style>().unwrap(), Style::Easy);

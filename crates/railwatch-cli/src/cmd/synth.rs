@@ -12,6 +12,7 @@ pub fn style(s: StyleArg) -> Style {
         StyleArg::Easy => Style::Easy,
         StyleArg::Default => Style::Default,
         StyleArg::Hard => Style::Hard,
+        StyleArg::Mixed => Style::Mixed,
     }
 }
 
