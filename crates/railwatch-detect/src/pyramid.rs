@@ -31,7 +31,9 @@
 //!
 //! [`FeaturePyramid::build`] builds all levels (in parallel over exact
 //! levels); [`FeaturePyramid::for_each_level`] streams the same levels one
-//! at a time.
+//! at a time; [`FeaturePyramid::for_each_band_reusing`] streams them too,
+//! but lends a level too large for memory as bands of its rows that give
+//! the same windows ([`Banding`], [`LevelBand`]).
 //!
 //! This module knows nothing of windows or classifiers; it only says where
 //! each level is in image coordinates.
