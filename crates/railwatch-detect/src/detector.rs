@@ -71,8 +71,8 @@ pub trait Detector: Send + Sync {
     /// built whole).
     ///
     /// The levels are built in memory kept by the calling thread from one
-    /// call to the next (about one band and the largest resized image:
-    /// about 60 MB for a 1080p frame on a pyramid reaching 1.9x), since
+    /// call to the next (at most [`BAND_BLOCK_BYTES`] of blocks, the band's
+    /// cell histograms and the largest resized image), since
     /// allocating it afresh costs a page fault per 4 KiB. Memory beyond
     /// [`KEEP_BYTES`] (a 4K frame's levels) is freed once the levels are
     /// scored, before [`Self::finish`], so that it does not add to what the

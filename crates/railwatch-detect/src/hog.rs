@@ -80,6 +80,17 @@ impl HogParams {
         self.block * self.block * self.bins
     }
 
+    /// Side in pixels of the cells a grid of these parameters is computed
+    /// with: `cell`, or with `half_cells` (see [`HogGrid::compute_half_cells`])
+    /// half of it, unless the parameters are invalid or the cell odd.
+    pub fn computed_cell(&self, half_cells: bool) -> usize {
+        if half_cells && self.is_valid() && self.cell % 2 == 0 {
+            self.cell / 2
+        } else {
+            self.cell
+        }
+    }
+
     /// True when the level at `scale` is computed with half-size cells
     /// (see [`Self::half_cells_from`]; needs an even cell).
     pub fn half_cells_at(&self, scale: f64) -> bool {
@@ -245,12 +256,7 @@ impl HogGrid {
     /// assert_eq!(HogGrid::compute_reusing(&small, &p, buffers), HogGrid::compute(&small, &p));
     /// ```
     pub fn compute_reusing(img: &RgbImage, p: &HogParams, buffers: HogBuffers) -> HogGrid {
-        let (w, h) = (img.width() as usize, img.height() as usize);
-        let valid = p.is_valid();
-        let cells_x = if valid { w / p.cell } else { 0 };
-        let cells_y = if valid { h / p.cell } else { 0 };
-        let cells = compute_cells_into(img, p, cells_x, cells_y, false, buffers.cells);
-        Self::from_cells_reusing(p, cells_x, cells_y, cells, buffers.blocks)
+        Self::compute_rows_reusing(img, p, false, 0..usize::MAX, buffers)
     }
 
     /// The grid of `p` over an image at twice the scale of `img`, computed
@@ -259,17 +265,7 @@ impl HogGrid {
     /// cells per row, blocks normalised as for `p`, labelled with `p`.
     /// Falls back to [`Self::compute_reusing`] for an odd cell.
     pub fn compute_half_cells(img: &RgbImage, p: &HogParams, buffers: HogBuffers) -> HogGrid {
-        if !p.is_valid() || p.cell % 2 != 0 {
-            return Self::compute_reusing(img, p, buffers);
-        }
-        let half = HogParams {
-            cell: p.cell / 2,
-            ..*p
-        };
-        let cells_x = img.width() as usize / half.cell;
-        let cells_y = img.height() as usize / half.cell;
-        let cells = compute_cells_into(img, &half, cells_x, cells_y, false, buffers.cells);
-        Self::from_cells_reusing(p, cells_x, cells_y, cells, buffers.blocks)
+        Self::compute_rows_reusing(img, p, true, 0..usize::MAX, buffers)
     }
 
     /// Cell rows `rows` of the grid [`Self::compute_reusing`] makes of `img`
@@ -296,13 +292,9 @@ impl HogGrid {
         rows: std::ops::Range<usize>,
         buffers: HogBuffers,
     ) -> HogGrid {
-        let q = if half_cells && p.is_valid() && p.cell % 2 == 0 {
-            HogParams {
-                cell: p.cell / 2,
-                ..*p
-            }
-        } else {
-            *p
+        let q = HogParams {
+            cell: p.computed_cell(half_cells),
+            ..*p
         };
         let valid = p.is_valid();
         let cells_x = if valid {
@@ -653,24 +645,12 @@ fn compute_cells(
     cells_y: usize,
     portable: bool,
 ) -> Vec<f32> {
-    compute_cells_into(img, p, cells_x, cells_y, portable, Vec::new())
-}
-
-/// [`compute_cells`] into the memory of `out` (every value is written, so
-/// it is not cleared first).
-fn compute_cells_into(
-    img: &RgbImage,
-    p: &HogParams,
-    cells_x: usize,
-    cells_y: usize,
-    portable: bool,
-    out: Vec<f32>,
-) -> Vec<f32> {
-    compute_cells_rows_into(img, p, cells_x, cells_y, 0, cells_y, portable, out)
+    compute_cells_rows_into(img, p, cells_x, cells_y, 0, cells_y, portable, Vec::new())
 }
 
 /// Cell rows `first .. first + n` of the `cells_x x cells_y` cell grid of
-/// `img` into `out` (`n * cells_x * bins` floats).
+/// `img` into the memory of `out` (`n * cells_x * bins` floats; every value
+/// is written, so it is not cleared first).
 #[allow(clippy::too_many_arguments)]
 fn compute_cells_rows_into(
     img: &RgbImage,

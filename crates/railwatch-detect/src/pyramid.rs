@@ -479,31 +479,47 @@ impl FeaturePyramid {
         buffers: &mut LevelBuffers,
     ) -> Option<PyramidLevel> {
         let (w, h) = img.dimensions();
-        if scale > 1.0 && hog.half_cells_at(f64::from(scale)) {
-            // The image at half the scale, with half-size cells; the level's
-            // nominal size is twice that image's.
-            let hw = ((w as f32 * scale * 0.5).round() as u32).max(1);
-            let hh = ((h as f32 * scale * 0.5).round() as u32).max(1);
-            let grid = buffers.resized_grid(img, hw, hh, scale, |r, b| {
+        let shape = LevelShape::of(w, h, hog, scale);
+        let (rw, rh) = shape.source;
+        let grid = if shape.half_cells {
+            buffers.resized_grid(img, rw, rh, scale, |r, b| {
                 HogGrid::compute_half_cells(r, hog, b)
-            })?;
-            return Some(PyramidLevel::of_image(
-                scale,
-                (w, h),
-                (2 * hw, 2 * hh),
-                grid,
-            ));
-        }
-        let lw = ((w as f32 * scale).round() as u32).max(1);
-        let lh = ((h as f32 * scale).round() as u32).max(1);
-        let grid = if (lw, lh) == (w, h) {
+            })?
+        } else if shape.source == (w, h) {
             HogGrid::compute_reusing(img, hog, std::mem::take(&mut buffers.hog))
         } else {
-            buffers.resized_grid(img, lw, lh, scale, |r, b| {
+            buffers.resized_grid(img, rw, rh, scale, |r, b| {
                 HogGrid::compute_reusing(r, hog, b)
             })?
         };
-        Some(PyramidLevel::of_image(scale, (w, h), (lw, lh), grid))
+        Some(PyramidLevel::of_image(scale, (w, h), shape.nominal, grid))
+    }
+}
+
+/// How the level at `scale` of a `w x h` image is made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct LevelShape {
+    /// Size of the image the grid is computed on: the image resized by
+    /// `scale`, or with half-size cells by half of it.
+    source: (u32, u32),
+    /// The level's nominal size (twice `source` with half-size cells).
+    nominal: (u32, u32),
+    /// Half-size cells on the image at half the scale ([`HogParams::half_cells_at`]).
+    half_cells: bool,
+}
+
+impl LevelShape {
+    fn of(w: u32, h: u32, hog: &HogParams, scale: f32) -> Self {
+        let half_cells = scale > 1.0 && hog.half_cells_at(f64::from(scale));
+        let f = if half_cells { scale * 0.5 } else { scale };
+        let side = |n: u32| ((n as f32 * f).round() as u32).max(1);
+        let source = (side(w), side(h));
+        let k = if half_cells { 2 } else { 1 };
+        LevelShape {
+            source,
+            nominal: (k * source.0, k * source.1),
+            half_cells,
+        }
     }
 }
 
@@ -569,21 +585,9 @@ impl LevelBuffers {
         }
         let (w, h) = img.dimensions();
         // The same sizes and images as `FeaturePyramid::level_reusing`.
-        let half = scale > 1.0 && hog.half_cells_at(f64::from(scale));
-        let (rw, rh, nominal) = if half {
-            let hw = ((w as f32 * scale * 0.5).round() as u32).max(1);
-            let hh = ((h as f32 * scale * 0.5).round() as u32).max(1);
-            (hw, hh, (2 * hw, 2 * hh))
-        } else {
-            let lw = ((w as f32 * scale).round() as u32).max(1);
-            let lh = ((h as f32 * scale).round() as u32).max(1);
-            (lw, lh, (lw, lh))
-        };
-        let cell = if half && hog.cell % 2 == 0 {
-            hog.cell / 2
-        } else {
-            hog.cell
-        };
+        let shape = LevelShape::of(w, h, hog, scale);
+        let ((rw, rh), half) = (shape.source, shape.half_cells);
+        let cell = hog.computed_cell(half);
         let (cells_x, cells_y) = (rw as usize / cell, rh as usize / cell);
         let block = hog.block.max(1);
         let row_bytes = (cells_x + 1).saturating_sub(block) * block * block * hog.bins * 4;
@@ -611,7 +615,7 @@ impl LevelBuffers {
                     start..stop,
                     std::mem::take(&mut this.hog),
                 );
-                let mut level = PyramidLevel::of_image(scale, (w, h), nominal, grid);
+                let mut level = PyramidLevel::of_image(scale, (w, h), shape.nominal, grid);
                 level.band = LevelBand {
                     row_offset: start,
                     first_window_row: first - start,

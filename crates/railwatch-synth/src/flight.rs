@@ -142,7 +142,7 @@ pub fn render_flight(
             "flight needs fps > 0 and duration > 0".into(),
         ));
     }
-    let style = cfg.style.for_scene(cfg.seed);
+    let style = cfg.style.for_scene(crate::scene_draw(cfg.seed));
     let knobs = style.knobs();
     let mut rng = Rng::from_keys(&[cfg.seed, 0x666c_6967_6874]);
     let mut b = BuildingSpec::sample(&mut rng.fork(10));

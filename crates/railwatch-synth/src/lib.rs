@@ -192,18 +192,24 @@ impl SynthConfig {
     }
 }
 
+/// The draw [`Style::for_scene`] picks a mixed set's style from, for a
+/// scene keyed `key`.
+pub(crate) fn scene_draw(key: u64) -> u64 {
+    rng::mix64(key.wrapping_add(0x9E37_79B9_7F4A_7C15))
+}
+
 /// Renders image `index` of `split`: deterministic in `(cfg.seed, split, index)`.
 ///
 /// Panics never; invalid sizes are clamped by the caller's [`SynthConfig::validate`].
 pub fn render_sample(cfg: &SynthConfig, split: Split, index: u64) -> Sample {
     let width = cfg.width.clamp(16, 4096);
     let height = cfg.height.clamp(16, 4096);
-    let style = cfg.style.for_scene(
+    let style = cfg.style.for_scene(scene_draw(
         cfg.seed
             .wrapping_mul(0x9E37_79B9_7F4A_7C15)
             .wrapping_add(split.key().rotate_left(17))
             .wrapping_add(index),
-    );
+    ));
     let knobs = style.knobs();
     let mut rng = Rng::from_keys(&[cfg.seed, split.key(), index]);
     let b = building::BuildingSpec::sample(&mut rng.fork(10));

@@ -71,22 +71,13 @@ pub struct Knobs {
 }
 
 impl Style {
-    /// The style of the scene keyed `key` (a hash of its seed, split and
-    /// index): `Mixed` draws `Default` or `Hard` from the key, every other
-    /// style is itself.
-    pub fn for_scene(self, key: u64) -> Style {
+    /// The style of a scene whose draw (a well-mixed hash of its seed, split
+    /// and index) is `draw`: `Mixed` gives `Default` for an even draw and
+    /// `Hard` for an odd one; every other style is itself.
+    pub fn for_scene(self, draw: u64) -> Style {
         match self {
-            Style::Mixed => {
-                // SplitMix64's finaliser: neighbouring keys give unrelated bits.
-                let mut z = key.wrapping_add(0x9E37_79B9_7F4A_7C15);
-                z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-                z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-                if (z ^ (z >> 31)) & 1 == 0 {
-                    Style::Default
-                } else {
-                    Style::Hard
-                }
-            }
+            Style::Mixed if draw & 1 == 0 => Style::Default,
+            Style::Mixed => Style::Hard,
             s => s,
         }
     }
