@@ -174,6 +174,7 @@ mod tests {
             threshold,
             hit_rate: 0.99,
             false_alarm_rate: 0.5,
+            holdout_hit_rate: None,
         }
     }
 

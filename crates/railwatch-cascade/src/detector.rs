@@ -564,6 +564,7 @@ mod tests {
                 threshold: -0.3,
                 hit_rate: 1.0,
                 false_alarm_rate: 1.0,
+                holdout_hit_rate: None,
             })
             .collect();
         let mut stages = stages;

@@ -8,6 +8,14 @@
 //! low enough, or when the cap on weak learners is hit (then the rate reached
 //! is recorded and the cascade trainer decides what to do).
 //!
+//! With held-out positives ([`train_stage_with_holdout`]: posts of images
+//! whose posts the learners never see), the threshold is the lower of the
+//! two: the stage keeps `true_positive_rate` of its training positives and of
+//! the held-out ones. A stage fitted on a few dozen scenes scores the posts
+//! of those scenes higher than those of new ones, so a threshold set on its
+//! own positives alone rejects more than its share of new scenes' posts, and
+//! twenty stages compound that.
+//!
 //! This module does not choose the stage's samples; see [`crate::train`].
 
 use serde::{Deserialize, Serialize};
@@ -59,6 +67,9 @@ pub struct CascadeStage {
     pub hit_rate: f64,
     /// Fraction of the stage's training negatives that pass.
     pub false_alarm_rate: f64,
+    /// Fraction of the held-out positives that pass (`None` without them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub holdout_hit_rate: Option<f64>,
 }
 
 impl CascadeStage {
@@ -99,6 +110,22 @@ pub fn train_stage(
     positive: &[bool],
     cfg: &StageConfig,
 ) -> Result<CascadeStage, StageError> {
+    train_stage_with_holdout(x, positive, &[], cfg)
+}
+
+/// [`train_stage`], with the threshold also keeping `true_positive_rate` of
+/// the held-out positives `holdout` (descriptors the learners are not fitted
+/// on; see the module documentation). With `holdout` empty it is
+/// [`train_stage`].
+///
+/// # Errors
+/// As [`train_stage`].
+pub fn train_stage_with_holdout(
+    x: &FeatureMatrix,
+    positive: &[bool],
+    holdout: &[&[f32]],
+    cfg: &StageConfig,
+) -> Result<CascadeStage, StageError> {
     if positive.len() != x.n_samples() {
         return Err(StageError::LabelCount {
             labels: positive.len(),
@@ -119,10 +146,20 @@ pub fn train_stage(
     let allowed_misses =
         (((1.0 - cfg.true_positive_rate.clamp(0.0, 1.0)) * n_pos as f64) + 1e-9).floor() as usize;
     let allowed_misses = allowed_misses.min(n_pos - 1);
+    let holdout_misses = (((1.0 - cfg.true_positive_rate.clamp(0.0, 1.0)) * holdout.len() as f64)
+        + 1e-9)
+        .floor() as usize;
+    let holdout_misses = holdout_misses.min(holdout.len().saturating_sub(1));
+    // The held-out positives' partial sums, one learner added per round.
+    let mut held = vec![0.0f32; holdout.len()];
+    let mut held_sorted = Vec::with_capacity(holdout.len());
     let mut learners = Vec::new();
     let mut stage = None;
     while learners.len() < cfg.max_weak_learners.max(1) {
         let Some(t) = booster.round() else { break };
+        for (s, h) in held.iter_mut().zip(holdout) {
+            *s += t.eval(*h);
+        }
         learners.push(t);
         let scores = booster.scores();
         let mut pos: Vec<f32> = scores
@@ -131,7 +168,16 @@ pub fn train_stage(
             .filter_map(|(&s, &p)| p.then_some(s))
             .collect();
         pos.sort_unstable_by(f32::total_cmp);
-        let threshold = pos[allowed_misses];
+        let mut threshold = pos[allowed_misses];
+        let mut holdout_hit_rate = None;
+        if !held.is_empty() {
+            held_sorted.clear();
+            held_sorted.extend_from_slice(&held);
+            held_sorted.sort_unstable_by(f32::total_cmp);
+            threshold = threshold.min(held_sorted[holdout_misses]);
+            let kept = held.iter().filter(|&&s| s >= threshold).count();
+            holdout_hit_rate = Some(kept as f64 / held.len() as f64);
+        }
         let hits = pos.iter().filter(|&&s| s >= threshold).count();
         let alarms = scores
             .iter()
@@ -139,17 +185,19 @@ pub fn train_stage(
             .filter(|(&s, &p)| !p && s >= threshold)
             .count();
         let far = alarms as f64 / n_neg as f64;
-        stage = Some((threshold, hits as f64 / n_pos as f64, far));
+        stage = Some((threshold, hits as f64 / n_pos as f64, far, holdout_hit_rate));
         if far <= cfg.false_alarm_rate {
             break;
         }
     }
-    let (threshold, hit_rate, false_alarm_rate) = stage.ok_or(StageError::NoSplit)?;
+    let (threshold, hit_rate, false_alarm_rate, holdout_hit_rate) =
+        stage.ok_or(StageError::NoSplit)?;
     Ok(CascadeStage {
         learners,
         threshold,
         hit_rate,
         false_alarm_rate,
+        holdout_hit_rate,
     })
 }
 
@@ -200,6 +248,42 @@ mod tests {
         assert_eq!(st.hit_rate, hit_rate);
         assert_eq!(st.false_alarm_rate, far);
         assert!(st.learners.len() < cfg.max_weak_learners);
+    }
+
+    #[test]
+    fn held_out_positives_of_another_look_keep_the_hit_rate_too() {
+        let (m, y) = blobs(600, 1200, 11);
+        let cfg = StageConfig::default();
+        let plain = train_stage(&m, &y, &cfg).unwrap();
+        // Held-out posts that look weaker than the fitted ones: feature 0 lower.
+        let mut rng = SplitMix64::new(3);
+        let mut u = move || (rng.next_u64() % 10_000) as f32 / 10_000.0;
+        let held: Vec<Vec<f32>> = (0..300)
+            .map(|_| {
+                let mut r: Vec<f32> = (0..8).map(|_| u()).collect();
+                r[0] = 0.3 + 0.5 * r[0];
+                r[3] = 0.4 + 0.6 * r[3];
+                r
+            })
+            .collect();
+        let rows: Vec<&[f32]> = held.iter().map(Vec::as_slice).collect();
+        let plain_kept = rows.iter().filter(|r| plain.passes(**r)).count();
+        assert!(
+            (plain_kept as f64) < cfg.true_positive_rate * 300.0,
+            "the fixture must be one a plain stage loses: {plain_kept} of 300 kept"
+        );
+        let st = train_stage_with_holdout(&m, &y, &rows, &cfg).unwrap();
+        let kept = rows.iter().filter(|r| st.passes(**r)).count();
+        let rate = kept as f64 / 300.0;
+        assert!(rate >= cfg.true_positive_rate, "held-out hit rate {rate}");
+        assert_eq!(st.holdout_hit_rate, Some(rate));
+        // Still its own hit rate on the fitted positives, measured as recorded.
+        let hits = (0..600).filter(|&i| st.passes(&m.row(i))).count();
+        assert!(st.hit_rate >= cfg.true_positive_rate);
+        assert_eq!(st.hit_rate, hits as f64 / 600.0);
+        // Without held-out positives it is the plain stage.
+        assert_eq!(train_stage_with_holdout(&m, &y, &[], &cfg).unwrap(), plain);
+        assert_eq!(plain.holdout_hit_rate, None);
     }
 
     #[test]

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use crate::cascade::Cascade;
 use crate::error::CascadeError;
 use crate::features::FeatureMatrix;
-use crate::stage::{train_stage, StageConfig, StageError};
+use crate::stage::{train_stage_with_holdout, StageConfig, StageError};
 
 /// The stage-loop parameters, named after MATLAB's `trainCascadeObjectDetector`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -129,6 +129,12 @@ pub struct StageReport {
     pub windows_examined: u64,
     /// Of those, how many the earlier stages accepted.
     pub windows_passed: u64,
+    /// Held-out positives that reached the stage (0 without them).
+    #[serde(default)]
+    pub holdout_positives: usize,
+    /// Stage hit rate on them (`None` without them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub holdout_hit_rate: Option<f64>,
 }
 
 /// The record of a training run.
@@ -140,12 +146,20 @@ pub struct StagesReport {
     pub hit_rate: f64,
     /// Product of the stage false-alarm rates.
     pub false_alarm_rate: f64,
+    /// Fraction of the held-out positives the whole cascade accepts (`None`
+    /// without them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub holdout_hit_rate: Option<f64>,
 }
 
 /// Trains the stages of a cascade over descriptors of `n_features` values.
 ///
 /// # Arguments
 /// * `positives` — descriptors of the positive windows (mirrors and jitter included).
+/// * `holdout` — descriptors of held-out positives: never fitted, they only
+///   lower each stage's threshold until it also keeps its hit rate on those
+///   that reach it (see [`crate::stage::train_stage_with_holdout`]); may be
+///   empty.
 /// * `negatives` — mines each stage's negatives among the windows the cascade accepts.
 ///
 /// # Errors
@@ -155,6 +169,7 @@ pub struct StagesReport {
 /// first stage cannot be trained, or the source's errors.
 pub fn train_stages(
     positives: &[Vec<f32>],
+    holdout: &[Vec<f32>],
     n_features: usize,
     negatives: &mut dyn NegativeSource,
     cfg: &StageLoopConfig,
@@ -163,7 +178,11 @@ pub fn train_stages(
     if positives.is_empty() {
         return Err(CascadeError::NoPositives);
     }
-    if let Some(p) = positives.iter().find(|p| p.len() != n_features) {
+    if let Some(p) = positives
+        .iter()
+        .chain(holdout)
+        .find(|p| p.len() != n_features)
+    {
         return Err(CascadeError::DescriptorLength {
             expected: n_features,
             got: p.len(),
@@ -188,6 +207,11 @@ pub fn train_stages(
         let pos: Vec<&Vec<f32>> = positives
             .iter()
             .filter(|p| cascade.accepts(p.as_slice()))
+            .collect();
+        let held: Vec<&[f32]> = holdout
+            .iter()
+            .map(Vec::as_slice)
+            .filter(|p| cascade.accepts(*p))
             .collect();
         let wanted = ((pos.len() as f64) * cfg.negative_samples_factor).ceil() as usize;
         let stage_seed = cfg.seed ^ (k as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
@@ -226,7 +250,7 @@ pub fn train_stages(
                 expected: n_features,
                 got: 0,
             })?;
-        let stage = match train_stage(&x, &labels, &cfg.stage) {
+        let stage = match train_stage_with_holdout(&x, &labels, &held, &cfg.stage) {
             Ok(s) => s,
             Err(source) if k == 0 => return Err(CascadeError::Stage { stage: 1, source }),
             Err(
@@ -249,10 +273,19 @@ pub fn train_stages(
             false_alarm_rate: stage.false_alarm_rate,
             windows_examined: mined.examined,
             windows_passed: mined.passed,
+            holdout_positives: held.len(),
+            holdout_hit_rate: stage.holdout_hit_rate,
         };
         cascade.stages.push(stage);
+        let held_out = match report.holdout_hit_rate {
+            Some(r) => format!(
+                ", {r:.4} on {} held-out positives",
+                report.holdout_positives
+            ),
+            None => String::new(),
+        };
         progress.message(&format!(
-            "stage {}: {} weak learners, hit rate {:.4} on {} positives, false-alarm rate {:.4} on {} negatives; cascade false-alarm rate {:.3e}",
+            "stage {}: {} weak learners, hit rate {:.4} on {} positives{held_out}, false-alarm rate {:.4} on {} negatives; cascade false-alarm rate {:.3e}",
             report.stage,
             report.weak_learners,
             report.hit_rate,
@@ -266,7 +299,15 @@ pub fn train_stages(
     };
     progress.message(&format!("cascade training stopped: {stop}"));
     progress.finish();
+    let holdout_hit_rate = (!holdout.is_empty()).then(|| {
+        let kept = holdout
+            .iter()
+            .filter(|p| cascade.accepts(p.as_slice()))
+            .count();
+        kept as f64 / holdout.len() as f64
+    });
     let report = StagesReport {
+        holdout_hit_rate,
         hit_rate: cascade.hit_rate(),
         false_alarm_rate: cascade.false_alarm_rate(),
         stages: reports,
@@ -334,7 +375,7 @@ mod tests {
             ..StageLoopConfig::default()
         };
         let mut pool = Pool(neg.clone());
-        let (c, report) = train_stages(&pos, 12, &mut pool, &cfg, &NoProgress).unwrap();
+        let (c, report) = train_stages(&pos, &[], 12, &mut pool, &cfg, &NoProgress).unwrap();
         assert_eq!(c.len(), 4);
         assert_eq!(report.stop, StopReason::StageCount { stages: 4 });
         let accepted = neg.iter().filter(|d| c.accepts(d.as_slice())).count();
@@ -357,6 +398,48 @@ mod tests {
     }
 
     #[test]
+    fn every_stage_keeps_its_hit_rate_on_the_held_out_positives_reaching_it() {
+        let (pos, neg) = problem(21);
+        // Held-out positives nearer the negatives than the fitted ones.
+        let mut rng = SplitMix64::new(77);
+        let held: Vec<Vec<f32>> = (0..200)
+            .map(|_| {
+                (0..12)
+                    .map(|j| {
+                        if j % 3 == 0 {
+                            0.45 + 0.55 * rng.next_f32()
+                        } else {
+                            rng.next_f32()
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let cfg = StageLoopConfig {
+            num_cascade_stages: 4,
+            ..StageLoopConfig::default()
+        };
+        let mut pool = Pool(neg.clone());
+        let (c, report) = train_stages(&pos, &held, 12, &mut pool, &cfg, &NoProgress).unwrap();
+        assert_eq!(c.len(), 4);
+        let tpr = cfg.stage.true_positive_rate;
+        for (k, st) in c.stages.iter().enumerate() {
+            let reaching: Vec<&Vec<f32>> = held
+                .iter()
+                .filter(|h| c.stages[..k].iter().all(|s| s.passes(h.as_slice())))
+                .collect();
+            assert_eq!(report.stages[k].holdout_positives, reaching.len());
+            let kept = reaching.iter().filter(|h| st.passes(h.as_slice())).count();
+            let rate = kept as f64 / reaching.len() as f64;
+            assert!(rate >= tpr, "stage {k}: held-out hit rate {rate}");
+            assert_eq!(report.stages[k].holdout_hit_rate, Some(rate));
+        }
+        let kept = held.iter().filter(|h| c.accepts(h.as_slice())).count();
+        assert_eq!(report.holdout_hit_rate, Some(kept as f64 / 200.0));
+        assert!(kept as f64 / 200.0 >= tpr.powi(4) - 1e-12);
+    }
+
+    #[test]
     fn training_stops_when_negatives_run_out_and_says_why() {
         let (pos, neg) = problem(5);
         let cfg = StageLoopConfig {
@@ -365,7 +448,7 @@ mod tests {
             ..StageLoopConfig::default()
         };
         let mut pool = Pool(neg[..600].to_vec());
-        let (c, report) = train_stages(&pos, 12, &mut pool, &cfg, &NoProgress).unwrap();
+        let (c, report) = train_stages(&pos, &[], 12, &mut pool, &cfg, &NoProgress).unwrap();
         match report.stop {
             StopReason::NegativesExhausted { found, .. } => assert!(found < 50),
             ref other => panic!("unexpected stop {other:?}"),
@@ -379,11 +462,11 @@ mod tests {
         let mut pool = Pool(vec![vec![0.0; 3]]);
         let cfg = StageLoopConfig::default();
         assert!(matches!(
-            train_stages(&[], 3, &mut pool, &cfg, &NoProgress),
+            train_stages(&[], &[], 3, &mut pool, &cfg, &NoProgress),
             Err(CascadeError::NoPositives)
         ));
         assert!(matches!(
-            train_stages(&[vec![0.0; 2]], 3, &mut pool, &cfg, &NoProgress),
+            train_stages(&[vec![0.0; 2]], &[], 3, &mut pool, &cfg, &NoProgress),
             Err(CascadeError::DescriptorLength {
                 expected: 3,
                 got: 2

@@ -65,6 +65,14 @@ pub struct CascadeTrainConfig {
     pub samples: SampleConfig,
     /// Which windows may be negatives (IoU rule plus post-column exclusion).
     pub negatives: NegativeRule,
+    /// Fraction of the training images (every k-th, counted from the first)
+    /// whose posts the stages' learners are not fitted on: they only lower
+    /// each stage's threshold until the stage also keeps its hit rate on
+    /// them, so that the stages keep the posts of scenes they have not seen
+    /// (see [`crate::stage`]). Their windows are still negatives, and every
+    /// later step (box regression, threshold, second stage) uses all images.
+    /// 0 fits and thresholds on every image's posts.
+    pub stage_holdout_fraction: f64,
     /// The stage loop: MATLAB's NumCascadeStages 20, FalseAlarmRate 0.5,
     /// NegativeSamplesFactor 2, but TruePositiveRate 0.99 (MATLAB: 0.995).
     pub stages: StageLoopConfig,
@@ -136,6 +144,7 @@ impl Default for CascadeTrainConfig {
                 },
                 ..StageLoopConfig::default()
             },
+            stage_holdout_fraction: 0.0,
             nms: NmsConfig::default(),
             // 0.2 before: the stages then learnt from 24 of the 30 d1080 scenes.
             // With all 30 (and the second stage choosing the operating point
@@ -200,6 +209,12 @@ pub fn train_cascade(
             "invalid HOG parameters: {why}"
         )));
     }
+    if !(0.0..0.9).contains(&cfg.stage_holdout_fraction) {
+        return Err(CascadeError::Config(format!(
+            "stage_holdout_fraction {} outside [0, 0.9)",
+            cfg.stage_holdout_fraction
+        )));
+    }
     if !(0.0..0.9).contains(&cfg.calibration_fraction) {
         return Err(CascadeError::Config(format!(
             "calibration_fraction {} outside [0, 0.9)",
@@ -261,17 +276,24 @@ pub fn train_cascade(
         pyramid.max_scale
     ));
 
-    let (pos, skipped_posts) = positive_samples(&train, &cfg.hog, &window, &cfg.samples);
+    let (fit_images, holdout_images) = split_holdout(&train, cfg.stage_holdout_fraction);
+    let (pos, skipped_posts) = positive_samples(&fit_images, &cfg.hog, &window, &cfg.samples);
     let n_features = window.descriptor_len(&cfg.hog);
     let positives: Vec<Vec<f32>> = (0..pos.len()).map(|i| pos.row(i).to_vec()).collect();
     drop(pos);
     if positives.is_empty() {
         return Err(CascadeError::NoPositives);
     }
+    let (held, held_skipped) = positive_samples(&holdout_images, &cfg.hog, &window, &cfg.samples);
+    let holdout: Vec<Vec<f32>> = (0..held.len()).map(|i| held.row(i).to_vec()).collect();
+    drop(held);
+    drop(fit_images);
+    drop(holdout_images);
     progress.message(&format!(
-        "cascade: {} positive windows ({} posts skipped)",
+        "cascade: {} positive windows, {} held out for the stage thresholds ({} posts skipped)",
         positives.len(),
-        skipped_posts
+        holdout.len(),
+        skipped_posts + held_skipped
     ));
 
     let mut source = PyramidNegatives::new(
@@ -290,8 +312,14 @@ pub fn train_cascade(
         "cascade: {full} training pyramids kept whole, {cells} as cell histograms ({:.1} GB)",
         source.kept_bytes() as f64 / 1e9
     ));
-    let (cascade, stages) =
-        train_stages(&positives, n_features, &mut source, &cfg.stages, progress)?;
+    let (cascade, stages) = train_stages(
+        &positives,
+        &holdout,
+        n_features,
+        &mut source,
+        &cfg.stages,
+        progress,
+    )?;
     let mut det = CascadeDetector {
         hog: cfg.hog,
         window,
@@ -398,6 +426,30 @@ fn calibration_fold(n: usize, fraction: f64) -> impl Fn(usize) -> bool {
         ((1.0 / fraction).round() as usize).max(2)
     };
     move |i| k != usize::MAX && i % k == k - 1
+}
+
+/// Splits `images` into those whose posts fit the stages and those held out
+/// for their thresholds: every k-th image from the first, k = round(1 /
+/// fraction) (at least 2); none held out for a fraction of 0 or fewer than
+/// two images. The calibration fold counts from the k-th image instead, so
+/// the two differ when their fractions are equal.
+fn split_holdout(
+    images: &[LabelledImage],
+    fraction: f64,
+) -> (Cow<'_, [LabelledImage]>, Vec<LabelledImage>) {
+    if fraction <= 0.0 || images.len() < 2 {
+        return (Cow::Borrowed(images), Vec::new());
+    }
+    let k = ((1.0 / fraction).round() as usize).max(2);
+    let (mut fit, mut held) = (Vec::new(), Vec::new());
+    for (i, li) in images.iter().enumerate() {
+        if i % k == 0 {
+            held.push(li.clone());
+        } else {
+            fit.push(li.clone());
+        }
+    }
+    (Cow::Owned(fit), held)
 }
 
 /// Splits off the calibration fold (see [`calibration_fold`]).

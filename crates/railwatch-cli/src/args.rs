@@ -203,6 +203,16 @@ pub struct TrainArgs {
     /// and the cascade's detector stage took 1.2x as long (more candidates to rescore)
     #[arg(long, default_value_t = 2, value_name = "N", value_parser = clap::value_parser!(u8).range(0..=15))]
     pub cascade_candidate_depth: u8,
+    /// Fraction of the training images (every k-th) whose posts the cascade's stages are not
+    /// fitted on: each stage's threshold is lowered until it also keeps its hit rate on those
+    /// posts, so that it keeps the posts of scenes it has not seen. 0 (the default) fits and
+    /// thresholds the stages on every image's posts. Measured with 0.2, strict F1 on 30 + 30
+    /// unseen 1080p scenes (default / hard style): trained on 30 default-style scenes, 0.661 ->
+    /// 0.653 / 0.487 -> 0.515 (seed 1) and 0.659 -> 0.670 / 0.503 -> 0.502 (seed 2); on 50
+    /// mixed-style scenes 0.683 -> 0.673 / 0.535 -> 0.536. Higher precision, lower recall: the
+    /// learners see fewer posts
+    #[arg(long, default_value_t = 0.0, value_name = "F", value_parser = holdout_fraction)]
+    pub cascade_stage_holdout: f64,
     /// Focal length in pixels of the camera, when known (helps the vanishing points).
     #[arg(long, value_name = "F")]
     pub focal_px: Option<f32>,
@@ -420,4 +430,14 @@ pub struct DemoArgs {
     /// Length of the synthetic flight video in seconds (8 s take-off and 8 s landing included).
     #[arg(long, default_value_t = 40.0)]
     pub seconds: f64,
+}
+
+/// A fraction of training images to hold out: a number in [0, 0.9).
+fn holdout_fraction(s: &str) -> Result<f64, String> {
+    let f: f64 = s.parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if (0.0..0.9).contains(&f) {
+        Ok(f)
+    } else {
+        Err(format!("{f} is outside [0, 0.9)"))
+    }
 }

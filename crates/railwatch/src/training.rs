@@ -44,6 +44,10 @@ pub struct TrainOptions {
     /// `cascade_candidate_depth + 1` stages (see
     /// `railwatch_cascade::CascadeTrainConfig::calibration_depth`).
     pub cascade_candidate_depth: usize,
+    /// Fraction of the images whose posts only set the cascade's stage
+    /// thresholds (see
+    /// `railwatch_cascade::CascadeTrainConfig::stage_holdout_fraction`).
+    pub cascade_stage_holdout: f64,
     /// Camera focal length in pixels, when known.
     pub focal_px: Option<f32>,
     /// Image decoding limits.
@@ -68,6 +72,8 @@ impl Default for TrainOptions {
                 .copies,
             cascade_candidate_depth: railwatch_cascade::CascadeTrainConfig::default()
                 .calibration_depth,
+            cascade_stage_holdout: railwatch_cascade::CascadeTrainConfig::default()
+                .stage_holdout_fraction,
             focal_px: None,
             limits: DecodeLimits::default(),
             enclosed_images: Vec::new(),
@@ -280,6 +286,7 @@ pub fn train(
         cfg.samples.seed = opts.seed;
         cfg.samples.photometric.copies = opts.degraded_copies;
         cfg.calibration_depth = opts.cascade_candidate_depth;
+        cfg.stage_holdout_fraction = opts.cascade_stage_holdout;
         let (cascade, report) = railwatch_cascade::train_cascade(&images, &cfg, progress)
             .map_err(|e| TrainError::Cascade(e.to_string()))?;
         model

@@ -45,6 +45,7 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         second_stage: !a.no_second_stage,
         degraded_copies: a.degraded_copies,
         cascade_candidate_depth: a.cascade_candidate_depth.into(),
+        cascade_stage_holdout: a.cascade_stage_holdout,
         focal_px: a.focal_px,
         enclosed_images: a.enclosed_images.clone(),
         ..Default::default()
