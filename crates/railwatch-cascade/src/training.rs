@@ -58,9 +58,13 @@ pub struct CascadeTrainConfig {
     /// need larger levels are not searched (a level costs the square of its
     /// scale in windows scored and grid memory).
     pub max_scale_cap: f32,
-    /// A derived pyramid covers the post heights between this quantile and
-    /// its complement (0: every post; the smallest need the largest levels).
+    /// A derived pyramid covers the post heights up to the complement of
+    /// this quantile (0: up to the tallest post, plus the slack of
+    /// `PyramidConfig::for_object_heights`).
     pub height_quantile: f32,
+    /// ... and down to this quantile (0: down to the shortest post, which
+    /// needs the largest and slowest levels).
+    pub min_height_quantile: f32,
     /// Positive sampling (mirrors, jitter, smallest post) and the negative-box rule.
     pub samples: SampleConfig,
     /// Which windows may be negatives (IoU rule plus post-column exclusion).
@@ -131,6 +135,7 @@ impl Default for CascadeTrainConfig {
             scales_per_octave: 4,
             max_scale_cap: 2.0,
             height_quantile: 0.01,
+            min_height_quantile: PyramidConfig::MIN_HEIGHT_QUANTILE,
             samples: SampleConfig::default(),
             negatives: NegativeRule::default(),
             // Per-stage hit rate 0.99 instead of MATLAB's 0.995: stages need
@@ -249,7 +254,11 @@ pub fn train_cascade(
     let pyramid = match cfg.pyramid {
         Some(p) => p,
         None => {
-            let (lo, hi) = height_range(posts.iter().map(|b| b.h), cfg.height_quantile);
+            let (lo, hi) = height_range(
+                posts.iter().map(|b| b.h),
+                cfg.min_height_quantile,
+                cfg.height_quantile,
+            );
             let mut p = PyramidConfig::for_object_heights(
                 window.object_height_px(cfg.hog.cell),
                 lo,
@@ -473,15 +482,14 @@ fn split_fold(
 }
 
 /// The `q` and `1 - q` quantiles of post heights (`q = 0`: smallest and largest).
-fn height_range(heights: impl Iterator<Item = f32>, q: f32) -> (f32, f32) {
+fn height_range(heights: impl Iterator<Item = f32>, q_min: f32, q: f32) -> (f32, f32) {
     let mut hs: Vec<f32> = heights.collect();
     if hs.is_empty() {
         return (f32::MAX, 0.0);
     }
     hs.sort_by(f32::total_cmp);
-    let q = q.clamp(0.0, 0.5);
     let at = |f: f32| hs[((hs.len() - 1) as f32 * f).round() as usize];
-    (at(q), at(1.0 - q))
+    (at(q_min.clamp(0.0, 0.5)), at(1.0 - q.clamp(0.0, 0.5)))
 }
 
 #[cfg(test)]
@@ -534,6 +542,15 @@ mod tests {
             },
             window_cells_h: 8,
             window_context: 1.0,
+            // Every post is 24 px tall, the window's object height: two
+            // levels around it (what the derived range was when it also had
+            // a slack below the shortest post), not a single one.
+            pyramid: Some(PyramidConfig {
+                min_scale: 1.0 / 1.1,
+                max_scale: 1.0 / 0.9,
+                scales_per_octave: 4,
+                approx_levels: 0,
+            }),
             stages: StageLoopConfig {
                 num_cascade_stages: 6,
                 ..StageLoopConfig::default()

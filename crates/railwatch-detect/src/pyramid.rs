@@ -75,8 +75,20 @@ impl Default for PyramidConfig {
 }
 
 impl PyramidConfig {
-    /// Relative slack added on both ends by [`PyramidConfig::for_object_heights`].
+    /// Relative slack added above the tallest height by
+    /// [`PyramidConfig::for_object_heights`].
     pub const HEIGHT_SLACK: f32 = 0.1;
+
+    /// The quantile of the training posts' heights that training maps to the
+    /// largest level (the cascade's and the SVM's `min_height_quantile`):
+    /// the 3 % shortest posts get no level of their own. Before, the 1 %
+    /// quantile less 10 % had one: on 50 mixed-style 1080p training scenes
+    /// (posts from 21 px; 1 % quantile 23.8 px, 3 % 25.5 px) that level was
+    /// 21.4 px. Leaving it out at detection (`--min-post-px 24`, 30 + 30
+    /// unseen scenes) kept strict F1 (cascade 0.683 / 0.535 -> 0.682 /
+    /// 0.537, SVM 0.670 / 0.518 -> 0.671 / 0.526) and made the detector
+    /// stages 1.4x faster on one thread.
+    pub const MIN_HEIGHT_QUANTILE: f32 = 0.03;
 
     /// The scales of the levels, largest first. Empty for an invalid config.
     ///
@@ -112,7 +124,20 @@ impl PyramidConfig {
     }
 
     /// Scales that map objects of image height `min_h..=max_h` to `target_h`
-    /// level pixels, widened by [`Self::HEIGHT_SLACK`] on both ends.
+    /// level pixels, widened by [`Self::HEIGHT_SLACK`] above `max_h`.
+    ///
+    /// The largest level maps `min_h` itself: no slack below it, because the
+    /// levels for the shortest objects are the largest and slowest (a level's
+    /// windows grow with the square of its scale). With 4 levels per octave
+    /// and a 10 % slack there, a level for posts 10 % shorter than `min_h`
+    /// took 29 % of the detector's windows.
+    ///
+    /// ```
+    /// use railwatch_detect::PyramidConfig;
+    /// let c = PyramidConfig::for_object_heights(40.0, 20.0, 80.0, 4);
+    /// assert_eq!(c.max_scale, 2.0);
+    /// assert!((c.min_scale - 40.0 / 88.0).abs() < 1e-6);
+    /// ```
     pub fn for_object_heights(
         target_h: f32,
         min_h: f32,
@@ -120,7 +145,7 @@ impl PyramidConfig {
         scales_per_octave: usize,
     ) -> Self {
         let lo = target_h / (max_h.max(1.0) * (1.0 + Self::HEIGHT_SLACK));
-        let hi = target_h / (min_h.max(1.0) * (1.0 - Self::HEIGHT_SLACK));
+        let hi = target_h / min_h.max(1.0);
         Self {
             min_scale: lo.min(hi),
             max_scale: hi.max(lo),
@@ -995,7 +1020,12 @@ mod tests {
     #[test]
     fn object_height_config_maps_heights_to_target() {
         let c = PyramidConfig::for_object_heights(16.0, 15.0, 80.0, 4);
-        assert!(c.max_scale > 16.0 / 15.0 && c.min_scale < 16.0 / 80.0);
+        assert_eq!(c.max_scale, 16.0 / 15.0);
+        assert!(c.min_scale < 16.0 / 80.0);
+        assert!((c.min_scale - 16.0 / (80.0 * (1.0 + PyramidConfig::HEIGHT_SLACK))).abs() < 1e-6);
+        // The largest level's objects are min_h tall.
+        let top = c.scales()[0];
+        assert!((16.0 / top - 15.0).abs() < 1e-4);
     }
 
     /// Smooth structure at several scales (so that levels agree with each

@@ -64,10 +64,13 @@ pub struct SvmTrainConfig {
     pub scales_per_octave: usize,
     /// Largest upsampling of a derived pyramid.
     pub max_upscale: f32,
-    /// A derived pyramid covers the post heights between this quantile and
-    /// its complement (0 covers every post, down to the smallest; the
-    /// smallest posts cost the most, as they need the largest levels).
+    /// A derived pyramid covers the post heights up to the complement of
+    /// this quantile (0: up to the tallest post; see
+    /// [`PyramidConfig::for_object_heights`] for the slack above it).
     pub height_quantile: f32,
+    /// ... and down to this quantile (0: down to the shortest post). The
+    /// shortest posts cost the most, as they need the largest levels.
+    pub min_height_quantile: f32,
     pub samples: SampleConfig,
     /// Solver parameters; `c` is replaced by the cross-validated choice.
     pub svm: SvmParams,
@@ -147,6 +150,7 @@ impl Default for SvmTrainConfig {
             // quantiles (24.5..94.6 px) shrink the pyramid from 9.8 to 6.9
             // image areas.
             height_quantile: 0.01,
+            min_height_quantile: PyramidConfig::MIN_HEIGHT_QUANTILE,
             samples: SampleConfig::default(),
             svm: SvmParams::default(),
             // C = 0.003, the smallest value of the earlier grid 0.003..0.1, won every
@@ -496,8 +500,9 @@ fn derived_pyramid(
     let mut hs: Vec<f32> = posts.iter().map(|b| b.h).collect();
     hs.sort_by(f32::total_cmp);
     let q = cfg.height_quantile.clamp(0.0, 0.5);
+    let q_min = cfg.min_height_quantile.clamp(0.0, 0.5);
     let at = |f: f32| hs[((hs.len() - 1) as f32 * f).round() as usize];
-    let (min_h, max_h) = (at(q), at(1.0 - q));
+    let (min_h, max_h) = (at(q_min), at(1.0 - q));
     let mut p = PyramidConfig::for_object_heights(
         window.object_height_px(cfg.hog.cell),
         min_h,
@@ -739,7 +744,9 @@ mod tests {
             window_cells_h: 6,
             window_context: 1.0,
             mining_rounds,
-            scales_per_octave: 2,
+            // Levels a fifth apart, as the default: the largest maps the
+            // shortest bars (18 px) and no level has one below it.
+            scales_per_octave: 4,
             ..SvmTrainConfig::default()
         };
         (train, cfg)
