@@ -575,6 +575,9 @@ impl PyramidLevel {
 pub struct LevelBuffers {
     rgb: Vec<u8>,
     hog: HogBuffers,
+    /// The resizer and its intermediate image (the horizontal pass's
+    /// output), made on first use.
+    resizer: Option<Resizer>,
 }
 
 impl LevelBuffers {
@@ -590,7 +593,12 @@ impl LevelBuffers {
 
     /// Bytes held.
     pub fn bytes(&self) -> usize {
-        self.rgb.capacity() + self.hog.bytes()
+        self.rgb.capacity()
+            + self.hog.bytes()
+            + self
+                .resizer
+                .as_ref()
+                .map_or(0, Resizer::size_of_internal_buffers)
     }
 
     /// Lends the level of `img` at `scale` to `f` in bands (see
@@ -655,7 +663,8 @@ impl LevelBuffers {
             lend(img, self);
             return true;
         }
-        match resize_crop_rgb_into(img, None, rw, rh, std::mem::take(&mut self.rgb)) {
+        let resizer = self.resizer.get_or_insert_with(Resizer::new);
+        match resize_crop_rgb_into(img, None, rw, rh, std::mem::take(&mut self.rgb), resizer) {
             Ok(r) => {
                 lend(&r, self);
                 self.rgb = r.into_raw();
@@ -677,7 +686,8 @@ impl LevelBuffers {
         compute: impl FnOnce(&RgbImage, HogBuffers) -> HogGrid,
     ) -> Option<HogGrid> {
         let hog = std::mem::take(&mut self.hog);
-        match resize_crop_rgb_into(img, None, w, h, std::mem::take(&mut self.rgb)) {
+        let resizer = self.resizer.get_or_insert_with(Resizer::new);
+        match resize_crop_rgb_into(img, None, w, h, std::mem::take(&mut self.rgb), resizer) {
             Ok(r) => {
                 let grid = compute(&r, hog);
                 self.rgb = r.into_raw();
@@ -961,17 +971,19 @@ pub fn resize_crop_rgb(
     w: u32,
     h: u32,
 ) -> Result<RgbImage, String> {
-    resize_crop_rgb_into(img, crop, w, h, Vec::new())
+    resize_crop_rgb_into(img, crop, w, h, Vec::new(), &mut Resizer::new())
 }
 
 /// [`resize_crop_rgb`] into the memory of `buf` (whose contents do not
-/// matter: every pixel is written).
+/// matter: every pixel is written), with `resizer` (which keeps its
+/// intermediate image from call to call).
 fn resize_crop_rgb_into(
     img: &RgbImage,
     crop: Option<(f64, f64, f64, f64)>,
     w: u32,
     h: u32,
     mut buf: Vec<u8>,
+    resizer: &mut Resizer,
 ) -> Result<RgbImage, String> {
     let src = TypedImageRef::<U8x3>::from_buffer(img.width(), img.height(), img.as_raw())
         .map_err(|e| e.to_string())?;
@@ -982,7 +994,7 @@ fn resize_crop_rgb_into(
         if let Some((l, t, cw, ch)) = crop {
             opts = opts.crop(l, t, cw, ch);
         }
-        Resizer::new()
+        resizer
             .resize_typed(&src, &mut dst, &opts)
             .map_err(|e| e.to_string())?;
     }
