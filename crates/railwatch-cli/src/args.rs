@@ -182,6 +182,13 @@ pub struct TrainArgs {
     /// that training prints
     #[arg(long, default_value_t = 1, value_name = "N")]
     pub svm_components: usize,
+    /// Pyramid levels per factor of two in scale, for both detectors: fewer levels are faster
+    /// and place posts' heights more coarsely. Measured with 3 instead of 4, trained on 50
+    /// mixed-style 1080p scenes, on 30 + 30 unseen ones: detector stages 1.3x faster (one
+    /// thread), strict F1 cascade 0.689 -> 0.668 / 0.533 -> 0.544 (default / hard style), SVM
+    /// 0.662 -> 0.666 / 0.513 -> 0.502
+    #[arg(long, default_value_t = 4, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=16))]
+    pub scales_per_octave: u8,
     /// Train the detectors alone, without their second stage: boosted trees that rescore each
     /// detector's candidates from the post's contrast and colour against its surroundings, the
     /// rails and slab edge around it and its neighbours in the row (kept only when it beats

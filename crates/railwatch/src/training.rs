@@ -35,6 +35,8 @@ pub struct TrainOptions {
     pub seed: u64,
     /// Templates of the SVM's mixture by view (1: a single template).
     pub svm_components: usize,
+    /// Pyramid levels per octave of both detectors' derived pyramids.
+    pub scales_per_octave: usize,
     /// Train the detectors' second stage (see `railwatch_detect::rescore`).
     pub second_stage: bool,
     /// Blurred, hazy and noisy copies of every positive (see
@@ -65,6 +67,7 @@ impl Default for TrainOptions {
             folds: 3,
             seed: 1,
             svm_components: railwatch_detect::SvmTrainConfig::default().components,
+            scales_per_octave: railwatch_detect::SvmTrainConfig::default().scales_per_octave,
             second_stage: railwatch_detect::SvmTrainConfig::default().rescore.enabled,
             degraded_copies: railwatch_detect::SvmTrainConfig::default()
                 .samples
@@ -262,6 +265,7 @@ pub fn train(
         let mut cfg = railwatch_detect::SvmTrainConfig {
             folds: opts.folds,
             components: opts.svm_components,
+            scales_per_octave: opts.scales_per_octave,
             ..Default::default()
         };
         cfg.samples.seed = opts.seed;
@@ -287,6 +291,7 @@ pub fn train(
         cfg.samples.photometric.copies = opts.degraded_copies;
         cfg.calibration_depth = opts.cascade_candidate_depth;
         cfg.stage_holdout_fraction = opts.cascade_stage_holdout;
+        cfg.scales_per_octave = opts.scales_per_octave;
         let (cascade, report) = railwatch_cascade::train_cascade(&images, &cfg, progress)
             .map_err(|e| TrainError::Cascade(e.to_string()))?;
         model

@@ -42,6 +42,7 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         folds: a.folds,
         seed: a.seed,
         svm_components: a.svm_components,
+        scales_per_octave: a.scales_per_octave.into(),
         second_stage: !a.no_second_stage,
         degraded_copies: a.degraded_copies,
         cascade_candidate_depth: a.cascade_candidate_depth.into(),
