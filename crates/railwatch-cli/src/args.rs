@@ -229,6 +229,17 @@ pub struct TrainArgs {
     /// Synthetic training alone flags the ledges and sills of real finished buildings
     #[arg(long, value_name = "PATH", num_args = 1..)]
     pub enclosed_images: Vec<PathBuf>,
+    /// Images (files or folders of JPEG/PNG) known to hold no guardrail post at all, such as
+    /// finished facades, a site before work started, or frames of your own footage checked
+    /// by hand: every window in them is a negative example for both detectors (their stages,
+    /// hard negatives, thresholds and second stages). Synthetic training alone reports posts
+    /// on real foliage, parapets and window frames. Measured with 55 real frames of finished
+    /// facades added to 30 synthetic scenes: on 20 held-out real frames false posts fell 5 -> 1
+    /// (cascade) and 22 -> 0 (SVM); strict F1 on 30 + 30 unseen synthetic scenes went cascade
+    /// 0.647 -> 0.662 / 0.489 -> 0.490, SVM 0.662 -> 0.647 / 0.493 -> 0.454 (it keeps fewer
+    /// windows)
+    #[arg(long, value_name = "PATH", num_args = 1..)]
+    pub negative_images: Vec<PathBuf>,
     /// Replace an existing model file.
     #[arg(long)]
     pub overwrite: bool,

@@ -12,6 +12,7 @@
 //! The algorithms live in their crates; this module only sequences them and
 //! records what each reported in [`TrainingRecord`](crate::model::TrainingRecord).
 
+use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -58,6 +59,9 @@ pub struct TrainOptions {
     /// guarded floors): the open spans the spacing stage finds in them are
     /// negative examples for the unprotected-edge classifier.
     pub enclosed_images: Vec<PathBuf>,
+    /// Images known to hold no post: all their windows are negatives for
+    /// the detectors (not used by the floors or spacing models).
+    pub negative_images: Vec<PathBuf>,
 }
 
 impl Default for TrainOptions {
@@ -80,6 +84,7 @@ impl Default for TrainOptions {
             focal_px: None,
             limits: DecodeLimits::default(),
             enclosed_images: Vec::new(),
+            negative_images: Vec::new(),
         }
     }
 }
@@ -151,10 +156,16 @@ fn split_loaded(loaded: Vec<Result<LabelledImage, Failure>>) -> (Vec<LabelledIma
 }
 
 /// Decodes the images of `paths` (files, folders or COCO files, as
-/// [`crate::inputs::expand`] reads them) as labelled images without posts, with
-/// ids no data set uses; what cannot be read, and videos, are returned as
-/// failures.
-fn load_enclosed(paths: &[PathBuf], limits: &DecodeLimits) -> (Vec<LabelledImage>, Vec<Failure>) {
+/// [`crate::inputs::expand`] reads them) as labelled images without posts,
+/// with ids counting down from `last_id` (ids no data set uses); what cannot
+/// be read, and videos, are returned as failures. `what` names the images in
+/// the failure of a video ("enclosed images").
+fn load_unlabelled(
+    paths: &[PathBuf],
+    limits: &DecodeLimits,
+    last_id: u64,
+    what: &str,
+) -> (Vec<LabelledImage>, Vec<Failure>) {
     let expanded = crate::inputs::expand(paths, None);
     let mut failures = expanded.failures;
     let mut files = Vec::new();
@@ -163,7 +174,7 @@ fn load_enclosed(paths: &[PathBuf], limits: &DecodeLimits) -> (Vec<LabelledImage
             crate::inputs::Input::Image { path, .. } => files.push(path),
             crate::inputs::Input::Video { path } => failures.push(Failure::new(
                 &path,
-                "a video is not read as enclosed images: extract its frames with `railwatch keyframes` first",
+                format!("a video is not read as {what}: extract its frames with `railwatch keyframes` first"),
             )),
         }
     }
@@ -173,7 +184,7 @@ fn load_enclosed(paths: &[PathBuf], limits: &DecodeLimits) -> (Vec<LabelledImage
         .map(|(k, f)| {
             let image = image_io::load_rgb(f, limits).map_err(|e| Failure::new(f, e))?;
             Ok(LabelledImage {
-                image_id: u64::MAX - k as u64,
+                image_id: last_id - k as u64,
                 image,
                 posts: Vec::new(),
                 ignored: Vec::new(),
@@ -184,6 +195,12 @@ fn load_enclosed(paths: &[PathBuf], limits: &DecodeLimits) -> (Vec<LabelledImage
     failures.extend(unreadable);
     (images, failures)
 }
+
+/// Ids of enclosed images count down from here, those of negative images
+/// from [`NEGATIVE_IDS`]: no data set numbers its images this high.
+const ENCLOSED_IDS: u64 = u64::MAX;
+/// See [`ENCLOSED_IDS`].
+const NEGATIVE_IDS: u64 = u64::MAX / 2;
 
 /// Trains a model; see the module documentation.
 ///
@@ -228,7 +245,12 @@ pub fn train(
     };
     let analyses: Vec<FloorAnalysis> = images.par_iter().map(analyze).collect();
     progress.finish();
-    let (enclosed, enclosed_failures) = load_enclosed(&opts.enclosed_images, &opts.limits);
+    let (enclosed, enclosed_failures) = load_unlabelled(
+        &opts.enclosed_images,
+        &opts.limits,
+        ENCLOSED_IDS,
+        "enclosed images",
+    );
     failures.extend(enclosed_failures);
     progress.start(
         "finding floors on the enclosed images",
@@ -251,6 +273,27 @@ pub fn train(
     floor_params.tolerance = tolerance;
     let floors_s = t.elapsed().as_secs_f64();
 
+    let (negatives, negative_failures) = load_unlabelled(
+        &opts.negative_images,
+        &opts.limits,
+        NEGATIVE_IDS,
+        "negative images",
+    );
+    failures.extend(negative_failures);
+    if !negatives.is_empty() {
+        progress.message(&format!(
+            "{} images without posts: negatives for the detectors",
+            negatives.len()
+        ));
+    }
+    // The detectors learn from the labelled images and the post-free ones;
+    // floors and spacing from the labelled ones only.
+    let detector_images: Cow<'_, [LabelledImage]> = if negatives.is_empty() {
+        Cow::Borrowed(&images)
+    } else {
+        Cow::Owned(images.iter().cloned().chain(negatives).collect())
+    };
+
     let mut model = Model::new(floor_params);
     let rec = &mut model.training;
     rec.data = data;
@@ -271,7 +314,7 @@ pub fn train(
         cfg.samples.seed = opts.seed;
         cfg.samples.photometric.copies = opts.degraded_copies;
         cfg.rescore.enabled = opts.second_stage;
-        let (svm, report) = railwatch_detect::train_svm(&images, &cfg, progress)
+        let (svm, report) = railwatch_detect::train_svm(&detector_images, &cfg, progress)
             .map_err(|e| TrainError::Svm(e.to_string()))?;
         model
             .training
@@ -292,7 +335,7 @@ pub fn train(
         cfg.calibration_depth = opts.cascade_candidate_depth;
         cfg.stage_holdout_fraction = opts.cascade_stage_holdout;
         cfg.scales_per_octave = opts.scales_per_octave;
-        let (cascade, report) = railwatch_cascade::train_cascade(&images, &cfg, progress)
+        let (cascade, report) = railwatch_cascade::train_cascade(&detector_images, &cfg, progress)
             .map_err(|e| TrainError::Cascade(e.to_string()))?;
         model
             .training

@@ -49,6 +49,7 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         cascade_stage_holdout: a.cascade_stage_holdout,
         focal_px: a.focal_px,
         enclosed_images: a.enclosed_images.clone(),
+        negative_images: a.negative_images.clone(),
         ..Default::default()
     };
     let out = training::train(&loaded.dataset, &a.data, &topts, bars)?;

@@ -74,7 +74,7 @@ pub fn ffmpeg(args: &[&str]) {
 }
 
 /// A folder that lives as long as the test binary (under the target's tmp dir).
-fn scratch(name: &str) -> PathBuf {
+pub fn scratch(name: &str) -> PathBuf {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join(format!("cli-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
