@@ -226,7 +226,10 @@ pub fn train_cascade(
             cfg.calibration_fraction
         )));
     }
-    let (train, calib) = split_fold(images, cfg.calibration_fraction);
+    let (train, calib) = split_off(
+        images,
+        calibration_fold(images.len(), cfg.calibration_fraction),
+    );
     let posts: Vec<BBox> = train
         .iter()
         .flat_map(|li| li.posts.iter().copied())
@@ -285,7 +288,11 @@ pub fn train_cascade(
         pyramid.max_scale
     ));
 
-    let (fit_images, holdout_images) = split_holdout(&train, cfg.stage_holdout_fraction);
+    // The posts of every k-th training image only set the stage thresholds.
+    let (fit_images, holdout_images) = split_off(
+        &train,
+        every_kth(train.len(), cfg.stage_holdout_fraction, true),
+    );
     let (pos, skipped_posts) = positive_samples(&fit_images, &cfg.hog, &window, &cfg.samples);
     let n_features = window.descriptor_len(&cfg.hog);
     let positives: Vec<Vec<f32>> = (0..pos.len()).map(|i| pos.row(i).to_vec()).collect();
@@ -425,60 +432,44 @@ fn image_eval(li: &LabelledImage, dets: Vec<railwatch_core::Detection>) -> Image
     }
 }
 
-/// Whether image `i` of `n` is in the calibration fold of `fraction`: every
-/// k-th image (k = round(1 / fraction)); none for a fraction of 0 or fewer
-/// than two images.
-fn calibration_fold(n: usize, fraction: f64) -> impl Fn(usize) -> bool {
+/// Whether image `i` of `n` is one of every k-th image (k = round(1 /
+/// fraction), at least 2), counted from image `k - 1` (the calibration
+/// fold) or, with `from_first`, from image 0 (the stage holdout, so that the
+/// two folds differ when their fractions are equal); none for a fraction of
+/// 0 or fewer than two images.
+fn every_kth(n: usize, fraction: f64, from_first: bool) -> impl Fn(usize) -> bool {
     let k = if fraction <= 0.0 || n < 2 {
         usize::MAX
     } else {
         ((1.0 / fraction).round() as usize).max(2)
     };
-    move |i| k != usize::MAX && i % k == k - 1
+    let r = if from_first { 0 } else { k.wrapping_sub(1) };
+    move |i| k != usize::MAX && i % k == r
 }
 
-/// Splits `images` into those whose posts fit the stages and those held out
-/// for their thresholds: every k-th image from the first, k = round(1 /
-/// fraction) (at least 2); none held out for a fraction of 0 or fewer than
-/// two images. The calibration fold counts from the k-th image instead, so
-/// the two differ when their fractions are equal.
-fn split_holdout(
-    images: &[LabelledImage],
-    fraction: f64,
-) -> (Cow<'_, [LabelledImage]>, Vec<LabelledImage>) {
-    if fraction <= 0.0 || images.len() < 2 {
-        return (Cow::Borrowed(images), Vec::new());
-    }
-    let k = ((1.0 / fraction).round() as usize).max(2);
-    let (mut fit, mut held) = (Vec::new(), Vec::new());
-    for (i, li) in images.iter().enumerate() {
-        if i % k == 0 {
-            held.push(li.clone());
-        } else {
-            fit.push(li.clone());
-        }
-    }
-    (Cow::Owned(fit), held)
+/// The calibration fold of `fraction` (see [`every_kth`]).
+fn calibration_fold(n: usize, fraction: f64) -> impl Fn(usize) -> bool {
+    every_kth(n, fraction, false)
 }
 
-/// Splits off the calibration fold (see [`calibration_fold`]).
-fn split_fold(
+/// Splits `images` into those not picked by `picked` and those picked (by
+/// index); the first borrows `images` when none is picked.
+fn split_off(
     images: &[LabelledImage],
-    fraction: f64,
+    picked: impl Fn(usize) -> bool,
 ) -> (Cow<'_, [LabelledImage]>, Vec<LabelledImage>) {
-    if fraction <= 0.0 || images.len() < 2 {
+    if !(0..images.len()).any(&picked) {
         return (Cow::Borrowed(images), Vec::new());
     }
-    let in_calib = calibration_fold(images.len(), fraction);
-    let (mut train, mut calib) = (Vec::new(), Vec::new());
+    let (mut rest, mut part) = (Vec::new(), Vec::new());
     for (i, li) in images.iter().enumerate() {
-        if in_calib(i) {
-            calib.push(li.clone());
+        if picked(i) {
+            part.push(li.clone());
         } else {
-            train.push(li.clone());
+            rest.push(li.clone());
         }
     }
-    (Cow::Owned(train), calib)
+    (Cow::Owned(rest), part)
 }
 
 /// The `q` and `1 - q` quantiles of post heights (`q = 0`: smallest and largest).
