@@ -2,7 +2,9 @@
 //!
 //! [`train`] decodes the training images once, then
 //! 1. trains the detectors asked for (linear SVM with cross-validated C and
-//!    threshold; boosted cascade with per-stage negative mining);
+//!    threshold; boosted cascade with per-stage negative mining), on the
+//!    labelled images plus any images known to hold no post
+//!    ([`TrainOptions::negative_images`]);
 //! 2. finds the floor lines of every training image and fits the floor
 //!    filter's tolerance to the labelled posts' feet;
 //! 3. fits the spacing mixture to the gaps between neighbouring labelled posts
