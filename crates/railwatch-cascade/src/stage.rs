@@ -143,13 +143,8 @@ pub fn train_stage_with_holdout(
     let binned = BinnedFeatures::new(x, &cfg.binning);
     let mut booster = Booster::new(&binned, positive, cfg.boost);
     // Positives allowed to fall below the threshold.
-    let allowed_misses =
-        (((1.0 - cfg.true_positive_rate.clamp(0.0, 1.0)) * n_pos as f64) + 1e-9).floor() as usize;
-    let allowed_misses = allowed_misses.min(n_pos - 1);
-    let holdout_misses = (((1.0 - cfg.true_positive_rate.clamp(0.0, 1.0)) * holdout.len() as f64)
-        + 1e-9)
-        .floor() as usize;
-    let holdout_misses = holdout_misses.min(holdout.len().saturating_sub(1));
+    let allowed_misses = misses_allowed(cfg.true_positive_rate, n_pos);
+    let holdout_misses = misses_allowed(cfg.true_positive_rate, holdout.len());
     // The held-out positives' partial sums, one learner added per round.
     let mut held = vec![0.0f32; holdout.len()];
     let mut held_sorted = Vec::with_capacity(holdout.len());
@@ -199,6 +194,13 @@ pub fn train_stage_with_holdout(
         false_alarm_rate,
         holdout_hit_rate,
     })
+}
+
+/// Positives of `n` that may fall below a threshold keeping
+/// `true_positive_rate` of them (at most `n - 1`).
+fn misses_allowed(true_positive_rate: f64, n: usize) -> usize {
+    let m = (((1.0 - true_positive_rate.clamp(0.0, 1.0)) * n as f64) + 1e-9).floor() as usize;
+    m.min(n.saturating_sub(1))
 }
 
 #[cfg(test)]

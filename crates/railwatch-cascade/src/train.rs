@@ -346,23 +346,28 @@ mod tests {
     /// Positives near a prototype in 12 features, negatives uniform.
     fn problem(seed: u64) -> (Vec<Vec<f32>>, Vec<Vec<f32>>) {
         let mut rng = SplitMix64::new(seed);
-        let pos = (0..300)
+        let pos = prototype_rows(&mut rng, 300, 0.6);
+        let neg = (0..4000)
+            .map(|_| (0..12).map(|_| rng.next_f32()).collect())
+            .collect();
+        (pos, neg)
+    }
+
+    /// `n` rows of 12 features, every third uniform in `[low, 1)`, the others in `[0, 1)`.
+    fn prototype_rows(rng: &mut SplitMix64, n: usize, low: f32) -> Vec<Vec<f32>> {
+        (0..n)
             .map(|_| {
                 (0..12)
                     .map(|j| {
                         if j % 3 == 0 {
-                            0.6 + 0.4 * rng.next_f32()
+                            low + (1.0 - low) * rng.next_f32()
                         } else {
                             rng.next_f32()
                         }
                     })
                     .collect()
             })
-            .collect();
-        let neg = (0..4000)
-            .map(|_| (0..12).map(|_| rng.next_f32()).collect())
-            .collect();
-        (pos, neg)
+            .collect()
     }
 
     #[test]
@@ -401,20 +406,7 @@ mod tests {
     fn every_stage_keeps_its_hit_rate_on_the_held_out_positives_reaching_it() {
         let (pos, neg) = problem(21);
         // Held-out positives nearer the negatives than the fitted ones.
-        let mut rng = SplitMix64::new(77);
-        let held: Vec<Vec<f32>> = (0..200)
-            .map(|_| {
-                (0..12)
-                    .map(|j| {
-                        if j % 3 == 0 {
-                            0.45 + 0.55 * rng.next_f32()
-                        } else {
-                            rng.next_f32()
-                        }
-                    })
-                    .collect()
-            })
-            .collect();
+        let held = prototype_rows(&mut SplitMix64::new(77), 200, 0.45);
         let cfg = StageLoopConfig {
             num_cascade_stages: 4,
             ..StageLoopConfig::default()

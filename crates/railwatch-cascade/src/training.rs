@@ -257,7 +257,7 @@ pub fn train_cascade(
     let pyramid = match cfg.pyramid {
         Some(p) => p,
         None => {
-            let (lo, hi) = height_range(
+            let (lo, hi) = PyramidConfig::height_range(
                 posts.iter().map(|b| b.h),
                 cfg.min_height_quantile,
                 cfg.height_quantile,
@@ -470,17 +470,6 @@ fn split_off(
         }
     }
     (Cow::Owned(rest), part)
-}
-
-/// The `q` and `1 - q` quantiles of post heights (`q = 0`: smallest and largest).
-fn height_range(heights: impl Iterator<Item = f32>, q_min: f32, q: f32) -> (f32, f32) {
-    let mut hs: Vec<f32> = heights.collect();
-    if hs.is_empty() {
-        return (f32::MAX, 0.0);
-    }
-    hs.sort_by(f32::total_cmp);
-    let at = |f: f32| hs[((hs.len() - 1) as f32 * f).round() as usize];
-    (at(q_min.clamp(0.0, 0.5)), at(1.0 - q.clamp(0.0, 0.5)))
 }
 
 #[cfg(test)]

@@ -9,7 +9,7 @@ use common::*;
 /// shared small model and its training scenes.
 fn eval_rows(extra: &[&str]) -> Vec<serde_json::Value> {
     let model = trained_model();
-    let data = model.parent().unwrap().join("synth").join("train.json");
+    let data = trained_model_data();
     let mut args = vec![
         "eval",
         "--model",

@@ -9,11 +9,7 @@ use common::*;
 /// with exit code 1, and the model is still written.
 #[test]
 fn negative_images_join_the_detectors_training_and_a_bad_one_is_reported() {
-    let data = trained_model()
-        .parent()
-        .unwrap()
-        .join("synth")
-        .join("train.json");
+    let data = trained_model_data();
     let dir = scratch("negatives");
     let negs = dir.join("negatives");
     std::fs::create_dir_all(&negs).unwrap();

@@ -123,6 +123,26 @@ impl PyramidConfig {
             && self.scales_per_octave >= 1
     }
 
+    /// The heights a derived pyramid covers: the `q_min` quantile of
+    /// `heights` and the complement of the `q` quantile (both clamped to
+    /// `0..=0.5`; 0 gives the shortest and the tallest). `(f32::MAX, 0.0)`
+    /// for no heights.
+    ///
+    /// ```
+    /// use railwatch_detect::PyramidConfig;
+    /// let hs = (1..=101).map(|h| h as f32);
+    /// assert_eq!(PyramidConfig::height_range(hs, 0.03, 0.01), (4.0, 100.0));
+    /// ```
+    pub fn height_range(heights: impl IntoIterator<Item = f32>, q_min: f32, q: f32) -> (f32, f32) {
+        let mut hs: Vec<f32> = heights.into_iter().collect();
+        if hs.is_empty() {
+            return (f32::MAX, 0.0);
+        }
+        hs.sort_by(f32::total_cmp);
+        let at = |f: f32| hs[((hs.len() - 1) as f32 * f).round() as usize];
+        (at(q_min.clamp(0.0, 0.5)), at(1.0 - q.clamp(0.0, 0.5)))
+    }
+
     /// Scales that map objects of image height `min_h..=max_h` to `target_h`
     /// level pixels, widened by [`Self::HEIGHT_SLACK`] above `max_h`.
     ///

@@ -497,12 +497,11 @@ fn derived_pyramid(
     window: &WindowShape,
     posts: &[railwatch_core::BBox],
 ) -> PyramidConfig {
-    let mut hs: Vec<f32> = posts.iter().map(|b| b.h).collect();
-    hs.sort_by(f32::total_cmp);
-    let q = cfg.height_quantile.clamp(0.0, 0.5);
-    let q_min = cfg.min_height_quantile.clamp(0.0, 0.5);
-    let at = |f: f32| hs[((hs.len() - 1) as f32 * f).round() as usize];
-    let (min_h, max_h) = (at(q_min), at(1.0 - q));
+    let (min_h, max_h) = PyramidConfig::height_range(
+        posts.iter().map(|b| b.h),
+        cfg.min_height_quantile,
+        cfg.height_quantile,
+    );
     let mut p = PyramidConfig::for_object_heights(
         window.object_height_px(cfg.hog.cell),
         min_h,

@@ -123,6 +123,15 @@ pub fn trained_model() -> &'static Path {
     })
 }
 
+/// The COCO file of the scenes [`trained_model`] was trained on.
+pub fn trained_model_data() -> PathBuf {
+    trained_model()
+        .parent()
+        .unwrap()
+        .join("synth")
+        .join("train.json")
+}
+
 /// A textured 8-bit RGB image (so that the pipeline has gradients to work on).
 pub fn textured(w: u32, h: u32, seed: u32) -> image::RgbImage {
     image::RgbImage::from_fn(w, h, |x, y| {
