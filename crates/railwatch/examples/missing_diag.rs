@@ -8,7 +8,9 @@
 //! rule) by what is really there: a labelled missing post, a labelled post the
 //! detector did not report, or neither. For each it prints the slot's evidence
 //! ratio and the best candidate score in the slot (relative to the detector's
-//! threshold), so that rules separating the three can be judged. It then counts
+//! threshold) and its slot score (the cascade's best window score, stages
+//! passed plus margin, over small shifts and scalings of the slot), so that
+//! rules separating the three can be judged. It then counts
 //! the labelled missing posts no slot found, by whether their floor line was
 //! detected and how many of their labelled neighbours the detector reported.
 //! `SHOW=1` also lists where each found missing post is, and each unfound one
@@ -27,6 +29,40 @@ use railwatch_data::LoadOptions;
 fn near(a: &BBox, b: &BBox) -> bool {
     let (ca, cb) = (a.center(), b.center());
     ca.distance(cb) <= b.h.max(1.0)
+}
+
+/// A proposed slot: what is there, whether it was reported, its evidence
+/// ratio, its best candidate's score less the threshold, its slot score.
+type Slot<'a> = (&'a str, bool, Option<f32>, Option<f32>, Option<f32>);
+
+/// The cascade's best window score (stages passed plus margin) over small
+/// shifts and scalings of slot `b`; `None` when no shifted window fits.
+fn slot_score(
+    img: &image::RgbImage,
+    c: &railwatch_cascade::CascadeDetector,
+    b: &BBox,
+) -> Option<f32> {
+    let mut best: Option<f32> = None;
+    let u = b.h / 40.0;
+    for s in [0.9f32, 1.0, 1.1] {
+        for dx in [-4.0f32, -2.0, 0.0, 2.0, 4.0] {
+            for dy in [-2.0f32, 0.0, 2.0] {
+                let h = b.h * s;
+                let w = b.w * s;
+                let cx = b.x + 0.5 * b.w + dx * u;
+                let bottom = b.y2() + dy * u;
+                let bb = BBox::new(cx - 0.5 * w, bottom - h, w, h);
+                let Some(d) = railwatch_detect::mining::descriptor_for_box(
+                    img, &bb, &c.hog, &c.window, false,
+                ) else {
+                    continue;
+                };
+                let v = c.cascade.score(&d[..]);
+                best = Some(best.map_or(v, |m: f32| m.max(v)));
+            }
+        }
+    }
+    best
 }
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
@@ -51,8 +87,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (images, _) = load_labelled(&ds.dataset, &DecodeLimits::default(), &NoProgress);
     let tol = model.floors.tolerance;
     let thr = det.threshold();
-    // (kind, reported, ratio, best candidate score - thr)
-    let mut slots: Vec<(&str, bool, Option<f32>, Option<f32>)> = Vec::new();
+    let mut slots: Vec<Slot> = Vec::new();
     let mut unfound: std::collections::BTreeMap<(bool, usize), usize> = Default::default();
     let mut n_truth = 0;
     for li in &images {
@@ -99,7 +134,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     in_slot.len()
                 );
             }
-            slots.push((what, reported, *ratio, best.map(|s| s - thr)));
+            let ss = model
+                .cascade
+                .as_ref()
+                .and_then(|c| slot_score(&li.image, c, b));
+            slots.push((what, reported, *ratio, best.map(|s| s - thr), ss));
         }
         for (t, f) in truth.iter().zip(&found) {
             if *f {
@@ -137,6 +176,50 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     left.map(|b| (b.center().x as i32, b.y2() as i32)),
                     right.map(|b| (b.center().x as i32, b.y2() as i32)),
                 );
+                // Where the spacing stage put the two neighbours' detections.
+                let groups =
+                    railwatch_spacing::group_by_floor(&kept, &a.floors, |d| tol.tol_px(d.bbox.h));
+                for nb in [left, right].into_iter().flatten() {
+                    let Some(di) = (0..kept.len()).find(|&i| kept[i].bbox.iou(nb) >= 0.3) else {
+                        continue;
+                    };
+                    let g = groups.iter().position(|g| g.contains(&di));
+                    let members = g.map_or(0, |g| groups[g].len());
+                    let between = g.map_or(0, |g| {
+                        groups[g]
+                            .iter()
+                            .filter(|&&j| {
+                                let x = kept[j].bbox.center().x;
+                                (x - cx).abs() < (nb.center().x - cx).abs()
+                                    && (x - cx).signum() == (nb.center().x - cx).signum()
+                            })
+                            .count()
+                    });
+                    println!(
+                        "      neighbour detection {di} on line {g:?} ({members} there, {between} nearer the slot), kept by spacing {}",
+                        out.kept.contains(&di)
+                    );
+                    if std::env::var_os("SHOW").is_some_and(|v| v == "2") {
+                        if let Some(g) = g {
+                            let mut xs: Vec<(f32, f32, f32, bool)> = groups[g]
+                                .iter()
+                                .map(|&j| {
+                                    let b = kept[j].bbox;
+                                    (b.center().x, b.y2(), kept[j].score, out.kept.contains(&j))
+                                })
+                                .collect();
+                            xs.sort_by(|a, b| a.0.total_cmp(&b.0));
+                            let fd: Vec<_> = groups[g].iter().map(|&j| kept[j]).collect();
+                            let vp = railwatch::spacing_stage::horizontal_vp(&a);
+                            let sel =
+                                railwatch_spacing::select(spacing, &a.floors[g], vp.as_ref(), &fd);
+                            println!("        module_px {:.1} gaps {:?}", sel.module_px, sel.gaps);
+                            for (x, y, s, k) in xs {
+                                println!("        x {x:.0} y {y:.0} score {s:.2} kept {k}");
+                            }
+                        }
+                    }
+                }
             }
         }
     }
@@ -150,10 +233,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("slot holds {what}: {} ({rep} reported)", s.len());
         for x in &s {
             println!(
-                "    reported {} ratio {} best candidate {}",
+                "    reported {} ratio {} best candidate {} slot score {}",
                 x.1,
                 x.2.map_or("-".into(), |r| format!("{r:.2}")),
-                x.3.map_or("-".into(), |r| format!("{r:+.2}"))
+                x.3.map_or("-".into(), |r| format!("{r:+.2}")),
+                x.4.map_or("-".into(), |r| format!("{r:.2}"))
             );
         }
     }

@@ -4,7 +4,9 @@
 //! [`run`] assigns the detections that passed the floor filter to their floor
 //! lines, lets the dynamic programme of `railwatch_spacing::select` keep the
 //! most plausible posts on each floor, and then asks `railwatch_spacing` where
-//! posts are missing and which open spans have an open floor behind them.
+//! posts are missing (in each row of kept posts standing on one slab, which
+//! may be split between the slab's two or three lines) and which open spans
+//! have an open floor behind them.
 //! Detections on no floor line are kept (the floor stage judged them). Where
 //! the sequence has a gap, the slot is first searched among the detector's
 //! candidates below its threshold (`reserve`, what its second stage scored):
@@ -158,6 +160,8 @@ pub fn run(
     let tuning = dets.first().map(|d| model.tuning_for(d.detector));
     // Per floor line: its module and post height, for the open edges.
     let mut line_posts: Vec<LineScale> = Vec::with_capacity(floors.len());
+    // Per floor line: how many posts its own selection kept.
+    let mut own_kept: Vec<usize> = Vec::with_capacity(floors.len());
     for (fi, members) in groups.iter().enumerate() {
         let line = &floors[fi];
         for &i in members {
@@ -179,35 +183,26 @@ pub fn run(
         let module_px = module_px
             .filter(|m| m.is_finite() && *m > 0.0)
             .unwrap_or(post_h * MODULE_PER_POST_HEIGHT);
-        if kept_boxes.len() >= 2 {
-            for m in railwatch_spacing::missing_posts(model, line, vp, &kept_boxes, module_px) {
-                let recover = tuning
-                    .and_then(|t| t.recover_score)
-                    .and_then(|min| recover_candidate(&m.bbox, reserve).filter(|c| c.score >= min));
-                if let Some(c) = recover {
-                    if !out.recovered.iter().any(|r| r.bbox == c.bbox) {
-                        out.recovered.push(*c);
-                    }
-                    continue;
-                }
-                let ratio = evidence_ratio(img, &m, &kept_boxes);
-                let report = match (ratio, tuning.and_then(|t| t.missing_evidence_ratio)) {
-                    (Some(r), Some(max)) => r <= max,
-                    _ => true,
-                };
-                out.missing_candidates.push((m.bbox, ratio));
-                if report {
-                    out.missing_posts.push(m.bbox);
-                }
-            }
-        }
         line_posts.push(LineScale { module_px, post_h });
+        own_kept.push(kept_boxes.len());
     }
     // Posts on no floor line: the floor stage kept them, spacing has no say.
     out.kept.extend((0..dets.len()).filter(|i| !on_floor[*i]));
     out.kept.sort_unstable();
-    // Open edges, with every kept post standing on the slab.
     let all_kept: Vec<BBox> = out.kept.iter().map(|&i| dets[i].bbox).collect();
+    missing_in_rows(
+        model,
+        img,
+        floors,
+        vp,
+        &all_kept,
+        &line_posts,
+        &own_kept,
+        reserve,
+        tuning,
+        &mut out,
+    );
+    // Open edges, with every kept post standing on the slab.
     out.edge_candidates = edge_candidates(model, img, floors, vp, &all_kept, &line_posts);
     out.unprotected_edges = out
         .edge_candidates
@@ -225,6 +220,79 @@ pub fn run(
     out.missing_posts.retain(|b| !occupied(b));
     out.missing_candidates.retain(|(b, _)| !occupied(b));
     out
+}
+
+/// Missing posts, searched per row of kept posts standing on one slab.
+///
+/// A slab shows two or three floor lines a few pixels apart and each post went
+/// to the nearest, so one row of posts can be split between them and no line
+/// alone sees the gap a missing post leaves. Each line whose own selection
+/// kept at least two posts is searched, most posts first, with every kept post
+/// standing on its slab ([`slab_posts`]) and its own module; a rail
+/// ([`is_rail`]) is not searched, nor a twin of a line already searched (a
+/// few pixels away, see [`TWIN_LINE_POST_HEIGHTS`]): its own posts are fewer,
+/// so its module is the less reliable one. A slot is then first checked for a post
+/// the detector missed (`reserve`, see [`recover_candidate`]) and for post
+/// evidence (see [`evidence_ratio`]).
+#[allow(clippy::too_many_arguments)]
+fn missing_in_rows(
+    model: &SpacingModel,
+    img: &RgbImage,
+    floors: &[FloorLine],
+    vp: Option<&VanishingPoint>,
+    all_kept: &[BBox],
+    scales: &[LineScale],
+    own_kept: &[usize],
+    reserve: &[Detection],
+    tuning: Option<railwatch_spacing::DetectorTuning>,
+    out: &mut SpacingOutput,
+) {
+    let mut order: Vec<usize> = (0..floors.len()).filter(|&f| own_kept[f] >= 2).collect();
+    order.sort_by_key(|&f| std::cmp::Reverse(own_kept[f]));
+    let mut slots: Vec<BBox> = Vec::new();
+    // Lines already searched, with their post heights.
+    let mut searched: Vec<(FloorLine, f32)> = Vec::new();
+    for fi in order {
+        let (line, scale) = (&floors[fi], scales[fi]);
+        let mid = line.point_at(0.5);
+        let twin = searched.iter().any(|(l, h)| {
+            l.y_at(mid.x)
+                .is_some_and(|y| (y - mid.y).abs() < TWIN_LINE_POST_HEIGHTS * h.max(scale.post_h))
+        });
+        if twin || is_rail(line, all_kept) {
+            continue;
+        }
+        searched.push((*line, scale.post_h));
+        let row = slab_posts(line, all_kept, scale.post_h);
+        for m in railwatch_spacing::missing_posts(model, line, vp, &row, scale.module_px) {
+            let half = 0.5 * m.bbox.h.max(1.0);
+            if slots
+                .iter()
+                .any(|s| s.center().distance(m.bbox.center()) <= half)
+            {
+                continue;
+            }
+            slots.push(m.bbox);
+            let recover = tuning
+                .and_then(|t| t.recover_score)
+                .and_then(|min| recover_candidate(&m.bbox, reserve).filter(|c| c.score >= min));
+            if let Some(c) = recover {
+                if !out.recovered.iter().any(|r| r.bbox == c.bbox) {
+                    out.recovered.push(*c);
+                }
+                continue;
+            }
+            let ratio = evidence_ratio(img, &m, &row);
+            let report = match (ratio, tuning.and_then(|t| t.missing_evidence_ratio)) {
+                (Some(r), Some(max)) => r <= max,
+                _ => true,
+            };
+            out.missing_candidates.push((m.bbox, ratio));
+            if report {
+                out.missing_posts.push(m.bbox);
+            }
+        }
+    }
 }
 
 /// The module and post height in pixels along one floor line: its kept posts'
@@ -1167,5 +1235,37 @@ mod tests {
         assert!(out.kept.contains(&6), "{out:?}");
         assert!(!out.missing_posts.iter().any(near_220), "{out:?}");
         assert!(!out.missing_candidates.iter().any(|(b, _)| near_220(b)));
+    }
+
+    #[test]
+    fn a_row_split_between_a_slabs_two_lines_still_shows_its_missing_post() {
+        let img = RgbImage::new(1000, 400);
+        let bottom = FloorLine::new(Point::new(0.0, 300.0), Point::new(1000.0, 300.0), 2.0);
+        let top = FloorLine::new(Point::new(0.0, 294.0), Point::new(1000.0, 294.0), 1.0);
+        // A row at a 40 px module with the post at 220 missing: the posts left
+        // of the gap stand nearer the bottom line, those right of it nearer the
+        // top one, so neither line alone has posts on both sides of the gap.
+        let mut dets: Vec<Detection> = [100.0, 140.0, 180.0].iter().map(|&x| det(x, 1.0)).collect();
+        dets.extend(
+            [260.0, 300.0, 340.0]
+                .iter()
+                .map(|&x| Detection::new(post(x, 295.0, 18.0), 1.0, DetectorKind::Svm)),
+        );
+        let tol = FloorTolerance::default();
+        let groups =
+            railwatch_spacing::group_by_floor(&dets, &[bottom, top], |d| tol.tol_px(d.bbox.h));
+        assert_eq!(
+            groups,
+            vec![vec![0, 1, 2], vec![3, 4, 5]],
+            "the test needs a split row"
+        );
+        let out = run(&model(None), &img, &[bottom, top], None, &dets, &[], &tol);
+        let near_220 = |b: &BBox| (b.bottom_center().x - 220.0).abs() < 4.0;
+        assert_eq!(
+            out.missing_posts.iter().filter(|b| near_220(b)).count(),
+            1,
+            "{out:?}"
+        );
+        assert_eq!(out.missing_posts.len(), 1, "{out:?}");
     }
 }
