@@ -74,7 +74,9 @@ pub struct BenchArgs {
     /// fill, the largest and slowest, are not built; the other levels are the model's own.
     /// For footage flown close enough that every post is at least this tall it is faster
     /// at about the same accuracy; shorter posts are no longer found. Default: every height the
-    /// model was trained on (logged with -v). `railwatch eval --model M --data GT
+    /// model was trained on (logged with -v). Frames more than 1.25 times taller than the
+    /// model's training frames are shrunk to their height before detection, and the
+    /// pixels are then those of the shrunk frame. `railwatch eval --model M --data GT
     /// --by-height 0,25,30,40,1e9` shows the recall per height on labelled frames.
     #[arg(long, value_name = "PX", allow_negative_numbers = true)]
     pub min_post_px: Option<f32>,
@@ -289,7 +291,9 @@ pub struct DetectArgs {
     /// fill, the largest and slowest, are not built; the other levels are the model's own.
     /// For footage flown close enough that every post is at least this tall it is faster
     /// at about the same accuracy; shorter posts are no longer found. Default: every height the
-    /// model was trained on (logged with -v). `railwatch eval --model M --data GT
+    /// model was trained on (logged with -v). Frames more than 1.25 times taller than the
+    /// model's training frames are shrunk to their height before detection, and the
+    /// pixels are then those of the shrunk frame. `railwatch eval --model M --data GT
     /// --by-height 0,25,30,40,1e9` shows the recall per height on labelled frames.
     #[arg(long, value_name = "PX", allow_negative_numbers = true)]
     pub min_post_px: Option<f32>,
@@ -333,7 +337,9 @@ pub struct EvalArgs {
     /// fill, the largest and slowest, are not built; the other levels are the model's own.
     /// For footage flown close enough that every post is at least this tall it is faster
     /// at about the same accuracy; shorter posts are no longer found. Default: every height the
-    /// model was trained on (logged with -v). `railwatch eval --model M --data GT
+    /// model was trained on (logged with -v). Frames more than 1.25 times taller than the
+    /// model's training frames are shrunk to their height before detection, and the
+    /// pixels are then those of the shrunk frame. `railwatch eval --model M --data GT
     /// --by-height 0,25,30,40,1e9` shows the recall per height on labelled frames.
     #[arg(
         long,

@@ -45,3 +45,89 @@ fn eval_model_by_height_splits_each_rows_recall_over_the_bins() {
     // Without --by-height the rows carry no bins.
     assert!(eval_rows(&[])[0].get("recall_by_height").is_none());
 }
+
+/// F1 of the cascade's detector row of `railwatch eval --model MODEL --data DATA --json`.
+fn cascade_f1(model: &std::path::Path, data: &std::path::Path) -> f64 {
+    let o = run([
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    rows.as_array().unwrap()[0]["f1"].as_f64().unwrap()
+}
+
+#[test]
+fn frames_taller_than_the_training_frames_are_shrunk_for_detection() {
+    let model = trained_model();
+    let text = std::fs::read_to_string(model).unwrap();
+    let m: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(
+        m["training"]["frame_height"], 240,
+        "train records its frame height"
+    );
+    // The training scenes again at twice the size, labels in their pixels.
+    let dir = scratch("frames_2x");
+    let src = trained_model_data();
+    let mut coco: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&src).unwrap()).unwrap();
+    std::fs::create_dir_all(dir.join("images")).unwrap();
+    for im in coco["images"].as_array_mut().unwrap() {
+        let name = im["file_name"].as_str().unwrap().to_string();
+        let img = image::open(src.parent().unwrap().join(&name))
+            .unwrap()
+            .to_rgb8();
+        let (w, h) = (img.width() * 2, img.height() * 2);
+        let big = image::imageops::resize(&img, w, h, image::imageops::FilterType::Triangle);
+        let out = dir.join("images").join(format!("{}.png", im["id"]));
+        big.save(&out).unwrap();
+        im["file_name"] = format!("images/{}.png", im["id"]).into();
+        im["width"] = w.into();
+        im["height"] = h.into();
+        // Only the posts are scored here.
+        for key in ["missing_posts", "floor_lines"] {
+            if let Some(o) = im.as_object_mut() {
+                o.remove(key);
+            }
+        }
+    }
+    for a in coco["annotations"].as_array_mut().unwrap() {
+        let b: Vec<f64> = serde_json::from_value(a["bbox"].clone()).unwrap();
+        a["bbox"] = serde_json::json!(b.iter().map(|v| v * 2.0).collect::<Vec<_>>());
+        if let Some(area) = a["area"].as_f64() {
+            a["area"] = (area * 4.0).into();
+        }
+        if let Some(o) = a.as_object_mut() {
+            o.remove("foot");
+        }
+    }
+    let big_data = dir.join("train2x.json");
+    std::fs::write(&big_data, serde_json::to_string(&coco).unwrap()).unwrap();
+    // The same model without the record: frames detected at their own size.
+    let mut old = m.clone();
+    old["training"]
+        .as_object_mut()
+        .unwrap()
+        .remove("frame_height");
+    let old_model = dir.join("old_model.json");
+    std::fs::write(&old_model, serde_json::to_string(&old).unwrap()).unwrap();
+
+    let at_size = cascade_f1(model, &src);
+    let shrunk = cascade_f1(model, &big_data);
+    let unshrunk = cascade_f1(&old_model, &big_data);
+    // The small model is weak (F1 about 0.2 on its own scenes); shrunk frames
+    // keep most of it (0.77 of it here; the upscale and shrink blur them a
+    // little), frames at 2x lose most of it (0.44 of it).
+    assert!(
+        shrunk >= 0.6 * at_size,
+        "2x frames shrunk: F1 {shrunk:.3} against {at_size:.3} at the training size"
+    );
+    assert!(
+        shrunk >= 1.4 * unshrunk,
+        "2x frames shrunk: F1 {shrunk:.3}, detected at 2x: {unshrunk:.3}"
+    );
+}

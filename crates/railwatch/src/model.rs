@@ -42,6 +42,13 @@ pub struct TrainingRecord {
     pub seed: u64,
     /// Cross-validation folds.
     pub folds: usize,
+    /// Median height in pixels of the training images: the frame size the
+    /// detectors learnt their posts' sizes at. The pipeline shrinks taller
+    /// frames to it before detection (see
+    /// [`crate::pipeline::working_scale`]). `None` in models written before
+    /// it was recorded: their frames are detected at their own size.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame_height: Option<u32>,
     /// Seconds since the Unix epoch when training finished.
     pub created_unix: u64,
     /// Wall-clock seconds each part of training took.

@@ -4,6 +4,10 @@
 //! [`Inspection`]: kept posts, posts each stage removed, floor lines,
 //! vanishing points, missing posts and unprotected edges. Each stage is a plain
 //! call into its crate on owned data; no stage reaches back into an earlier one.
+//! The detector runs on a copy of the frame shrunk to the model's training
+//! frame height when the frame is more than [`RESIZE_TOLERANCE`] times
+//! taller ([`working_scale`]); its boxes are mapped back, and every later
+//! stage works on the frame itself.
 //!
 //! This module reads no files and writes none: [`crate::batch`] does the I/O.
 
@@ -13,7 +17,7 @@ use std::time::Instant;
 
 use image::RgbImage;
 
-use railwatch_core::{Detection, DetectorKind, Inspection, Removed, Stage};
+use railwatch_core::{BBox, Detection, DetectorKind, Inspection, Removed, Stage};
 use railwatch_detect::Detector;
 use railwatch_floors::FloorAnalysis;
 
@@ -58,6 +62,61 @@ pub struct StageTimes {
 impl StageTimes {
     pub fn total_ms(&self) -> f64 {
         self.detector_ms + self.floors_ms + self.spacing_ms
+    }
+}
+
+/// Frames up to this factor taller than the model's training frame height
+/// ([`crate::model::TrainingRecord::frame_height`]) are detected as they
+/// are: the pyramid's slack covers posts that much taller.
+pub const RESIZE_TOLERANCE: f32 = 1.25;
+
+/// The factor (below 1) by which a frame `height` pixels tall is shrunk
+/// before detection with a model trained on frames `frame_height` tall;
+/// `None` (not resized) for a frame at most [`RESIZE_TOLERANCE`] times the
+/// training height, or when the model does not record it.
+///
+/// The detectors search the post heights of their training frames, in
+/// pixels. The same view filmed at 4K instead of 1080p shows every post
+/// twice as tall, beyond the largest the pyramid searches: on 10 unseen
+/// 1080p scenes upscaled to 3840x2160, strict F1 fell from 0.783 to 0.335
+/// (cascade; 0.780 with the frames shrunk to 1080p). Shrinking assumes that
+/// the footage frames the building as the training scenes did (posts take
+/// the same share of the frame height); `--min-post-px` then counts pixels
+/// of the shrunk frame. Smaller frames are not enlarged: the same scenes at
+/// 1280x720 scored 0.794 as they are and 0.772 enlarged to 1080p (the
+/// pyramid's largest level already upsamples, and enlarged frames are
+/// blurred).
+pub fn working_scale(frame_height: Option<u32>, height: u32) -> Option<f32> {
+    let f = frame_height? as f32 / height.max(1) as f32;
+    (f < 1.0 / RESIZE_TOLERANCE).then_some(f)
+}
+
+/// `det`'s detections of `img`, detected on a copy shrunk by `scale` when
+/// one is given and mapped back to `img`'s pixels.
+fn detect_scaled(det: &dyn Detector, img: &RgbImage, scale: Option<f32>) -> Vec<Detection> {
+    let Some(f) = scale else {
+        return det.detect(img);
+    };
+    let w = ((img.width() as f32 * f).round() as u32).max(1);
+    let h = ((img.height() as f32 * f).round() as u32).max(1);
+    match railwatch_detect::pyramid::resize_rgb(img, w, h) {
+        Ok(small) => {
+            let (sx, sy) = (
+                img.width() as f32 / w as f32,
+                img.height() as f32 / h as f32,
+            );
+            det.detect(&small)
+                .into_iter()
+                .map(|d| Detection {
+                    bbox: BBox::new(d.bbox.x * sx, d.bbox.y * sy, d.bbox.w * sx, d.bbox.h * sy),
+                    ..d
+                })
+                .collect()
+        }
+        Err(e) => {
+            tracing::warn!("could not resize the frame for detection ({e}); detecting at its size");
+            det.detect(img)
+        }
     }
 }
 
@@ -156,11 +215,13 @@ impl<'m> Pipeline<'m> {
         };
         // With a second stage, its candidates below the threshold cost nothing
         // more and let the spacing stage look for posts the detector missed.
+        let scale = working_scale(self.model.training.frame_height, img.height());
         let (mut dets, reserve) = match &self.all_candidates {
-            Some(all) => {
-                crate::spacing_stage::split_reserve(all.detect(img), self.detector().threshold())
-            }
-            None => (self.detector().detect(img), Vec::new()),
+            Some(all) => crate::spacing_stage::split_reserve(
+                detect_scaled(all.as_ref(), img, scale),
+                self.detector().threshold(),
+            ),
+            None => (detect_scaled(self.detector(), img, scale), Vec::new()),
         };
         times.detector_ms = ms(t);
         let t = Instant::now();
@@ -230,5 +291,21 @@ impl<'m> Pipeline<'m> {
         insp.detections = dets;
         times.spacing_ms = ms(t);
         (insp, times)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::working_scale;
+
+    #[test]
+    fn only_frames_much_taller_than_the_training_frames_are_shrunk() {
+        assert_eq!(working_scale(Some(1080), 2160), Some(0.5));
+        assert_eq!(working_scale(Some(1080), 1440), Some(0.75));
+        // Within the tolerance, smaller, or no record: as they are.
+        assert_eq!(working_scale(Some(1080), 1300), None);
+        assert_eq!(working_scale(Some(1080), 1080), None);
+        assert_eq!(working_scale(Some(1080), 720), None);
+        assert_eq!(working_scale(None, 2160), None);
     }
 }

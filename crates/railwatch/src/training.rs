@@ -303,6 +303,11 @@ pub fn train(
     rec.posts = n_posts;
     rec.seed = opts.seed;
     rec.folds = opts.folds;
+    rec.frame_height = {
+        let mut h: Vec<u32> = images.iter().map(|li| li.image.height()).collect();
+        h.sort_unstable();
+        h.get(h.len() / 2).copied()
+    };
     rec.seconds.insert("floors".into(), floors_s.into());
 
     if opts.detectors.contains(&DetectorKind::Svm) {
