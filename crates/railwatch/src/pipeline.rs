@@ -99,6 +99,11 @@ fn detect_scaled(det: &dyn Detector, img: &RgbImage, scale: Option<f32>) -> Vec<
     };
     let w = ((img.width() as f32 * f).round() as u32).max(1);
     let h = ((img.height() as f32 * f).round() as u32).max(1);
+    tracing::debug!(
+        "detecting on the {}x{} frame shrunk to {w}x{h} (the model's training frame height)",
+        img.width(),
+        img.height()
+    );
     match railwatch_detect::pyramid::resize_rgb(img, w, h) {
         Ok(small) => {
             let (sx, sy) = (
