@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::refine::{refine_line, RefineParams};
 use crate::segments::{cross, Segment};
+use crate::sweep::{sweep, Samples, SweepPencil};
 
 /// Parameters of floor-line merging and selection.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,7 +36,8 @@ pub struct FloorLineParams {
     /// test split's posts kept fell below 96%.) 64 (was 48) with the closer
     /// `min_separation_frac` below, whose edge pairs share the limit: see there.
     /// 80 (was 64) for the lower edges of thin bands the refinement adds
-    /// (`RefineParams::lower_px`, see there).
+    /// (`RefineParams::lower_px`, see there). 120 (was 80) with the pencil
+    /// sweep (`sweep_min_step`, see there), whose lines compete for the limit.
     pub max_floors: usize,
     /// A floor line must cover at least this fraction of the image width,
     /// measured along the line (steep, converging floors count fully).
@@ -100,13 +102,30 @@ pub struct FloorLineParams {
     /// 62.2 % of floors instead of 59.8 %, but on the real drone frames it added a
     /// ground crack and a drain grate as "floors" (7 and 5 lines in two frames).
     pub free_second_vp_ratio: f32,
+    /// With the image, lines of each floor pencil are also found without
+    /// segments, by sweeping the pencil over the full-resolution image (see
+    /// `crate::sweep`): an edge stepping by at least this many grey levels on
+    /// average over a strip of columns, followed across strips; 0 disables.
+    /// 8 (was 0), with `max_floors` 120 (was 80): synthetic non-ignored floors
+    /// found, 36 training-split scenes 246 -> 289 of 334 (73.7 -> 86.5 %; a
+    /// step of 6: 284, 10: 289, 12: 284; with `max_floors` 80 or 100 the swept
+    /// lines crowded others out: 264 and 276 in an earlier version of the
+    /// sweep), 12 + 12 scenes train 83 -> 96 of 100 (see the crate's
+    /// `synth_eval` for the test split). Refining the labelled lines
+    /// themselves had shown an edge within 1-2 px at full resolution for most
+    /// misses, among them long main-facade slab edges in dark or hazy scenes
+    /// that LSD on the downscaled copy does not segment at all. Model files
+    /// written before the field existed read as 0, so that they find the
+    /// floors they found.
+    #[serde(default)]
+    pub sweep_min_step: f32,
 }
 
 impl Default for FloorLineParams {
     fn default() -> Self {
         Self {
             merge_tol_frac: 0.0015,
-            max_floors: 80,
+            max_floors: 120,
             min_coverage_frac: 0.03,
             min_separation_frac: 0.0015,
             second_vp_support_ratio: 0.2,
@@ -119,6 +138,7 @@ impl Default for FloorLineParams {
             step_weight_min: 0.2,
             refine: RefineParams::default(),
             free_second_vp_ratio: 0.2,
+            sweep_min_step: 8.0,
         }
     }
 }
@@ -380,6 +400,8 @@ fn find_floors_impl(
                 f.support >= params.free_second_vp_ratio as f64 * vps[first].0.support as f64
             });
         let mut second_support = 0.0f32;
+        // Pencils of the floors' VPs and their group, for the sweep.
+        let mut swept: Vec<(Pencil, usize)> = Vec::new();
         for (g, k) in use_vps.into_iter().enumerate() {
             if g > 0 {
                 second_support += vps[k].0.support;
@@ -399,6 +421,7 @@ fn find_floors_impl(
                         c
                     }),
             );
+            swept.push((pencil, g.min(1)));
         }
         if let Some(f) = free {
             second_support += f.support as f32;
@@ -413,6 +436,28 @@ fn find_floors_impl(
                         .map(|mut c| {
                             c.group = 1;
                             c
+                        }),
+                );
+                swept.push((pencil, 1));
+            }
+        }
+        if let Some(img) = img.filter(|_| params.sweep_min_step > 0.0 && !swept.is_empty()) {
+            let min_cov = params.min_coverage_frac * width as f32;
+            let samples = Samples::new(img);
+            for (pencil, group) in swept {
+                let sp = match pencil {
+                    Pencil::Point { v, .. } => SweepPencil::Point(v),
+                    Pencil::Direction { d } => SweepPencil::Direction(d),
+                };
+                cands.extend(
+                    sweep(&samples, sp, params.sweep_min_step, min_cov)
+                        .into_iter()
+                        .map(|l| Candidate {
+                            line: l.line,
+                            coverage: l.coverage,
+                            contrast: 0.0,
+                            score: l.coverage,
+                            group,
                         }),
                 );
             }
@@ -434,7 +479,13 @@ fn find_floors_impl(
         let pencil = Pencil::Direction { d: [1.0, 0.0] };
         cands.extend(merge_pencil(segments, &idx, pencil, tol));
     }
-    if let Some(img) = img {
+    // The contrast serves only the top-edge move and the step test: without
+    // them it is not measured (0, as without an image); lines too narrow to
+    // be kept are not measured either.
+    let min_cov = params.min_coverage_frac * width as f32;
+    cands.retain(|c| c.coverage >= min_cov);
+    let needs_contrast = params.pair_max_frac > 0.0 || params.step_offset_px > 0.0;
+    if let Some(img) = img.filter(|_| needs_contrast) {
         let off = params.contrast_offset_px * long as f32 / 1920.0;
         for c in &mut cands {
             c.contrast = contrast(img, &c.line, off.max(1.0));
@@ -941,6 +992,49 @@ mod tests {
             ..FloorLineParams::default()
         };
         assert_eq!(find_floors(&segs, &vps, 1280, 720, &off).len(), 6);
+    }
+
+    #[test]
+    fn a_faint_slab_edge_without_segments_is_found_by_the_sweep() {
+        // A dark facade with a faint step (12 grey levels) along a line of the
+        // VP's pencil; one strong segment of another floor is all LSD gave.
+        let vp = VanishingPoint {
+            h: [3000.0, 300.0, 1.0],
+            support: 1.0,
+        };
+        let on = |y0: f32, x: f32| y0 + (300.0 - y0) * x / 3000.0;
+        let img = RgbImage::from_fn(1280, 720, |x, y| {
+            let xc = x as f32 + 0.5;
+            let g = if (y as f32 + 0.5) > on(500.0, xc) && (100..1100).contains(&x) {
+                42
+            } else {
+                30
+            };
+            image::Rgb([g, g, g])
+        });
+        let segs = vec![seg(
+            (100.0, on(200.0, 100.0)),
+            (1100.0, on(200.0, 1100.0)),
+            0,
+        )];
+        let found = |params: &FloorLineParams| {
+            find_floors_in_image(&segs, &[(vp, true)], &img, params)
+                .iter()
+                .any(|f| (f.y_at(600.0).unwrap() - on(500.0, 600.0)).abs() < 1.0)
+        };
+        assert!(found(&FloorLineParams::default()));
+        let off = FloorLineParams {
+            sweep_min_step: 0.0,
+            ..FloorLineParams::default()
+        };
+        assert!(!found(&off));
+    }
+
+    #[test]
+    fn model_files_from_before_the_sweep_keep_it_off() {
+        let old: FloorLineParams = serde_json::from_str(r#"{"max_floors": 80}"#).unwrap();
+        assert_eq!(old.sweep_min_step, 0.0);
+        assert!(FloorLineParams::default().sweep_min_step > 0.0);
     }
 
     #[test]
