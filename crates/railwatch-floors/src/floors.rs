@@ -36,8 +36,8 @@ pub struct FloorLineParams {
     /// test split's posts kept fell below 96%.) 64 (was 48) with the closer
     /// `min_separation_frac` below, whose edge pairs share the limit: see there.
     /// 80 (was 64) for the lower edges of thin bands the refinement adds
-    /// (`RefineParams::lower_px`, see there). 120 (was 80) with the pencil
-    /// sweep (`sweep_min_step`, see there), whose lines compete for the limit.
+    /// (`RefineParams::lower_px`, see there). Use 120 with the pencil sweep
+    /// (`sweep_min_step`, see there), whose lines compete for the limit.
     pub max_floors: usize,
     /// A floor line must cover at least this fraction of the image width,
     /// measured along the line (steep, converging floors count fully).
@@ -106,7 +106,7 @@ pub struct FloorLineParams {
     /// segments, by sweeping the pencil over the full-resolution image (see
     /// `crate::sweep`): an edge stepping by at least this many grey levels on
     /// average over a strip of columns, followed across strips; 0 disables.
-    /// 8 (was 0), with `max_floors` 120 (was 80): synthetic non-ignored floors
+    /// 0 by default. With 8 and `max_floors` 120: synthetic non-ignored floors
     /// found, 36 training-split scenes 246 -> 289 of 334 (73.7 -> 86.5 %; a
     /// step of 6: 284, 10: 289, 12: 284; with `max_floors` 80 or 100 the swept
     /// lines crowded others out: 264 and 276 in an earlier version of the
@@ -114,9 +114,14 @@ pub struct FloorLineParams {
     /// `synth_eval` for the test split). Refining the labelled lines
     /// themselves had shown an edge within 1-2 px at full resolution for most
     /// misses, among them long main-facade slab edges in dark or hazy scenes
-    /// that LSD on the downscaled copy does not segment at all. Model files
-    /// written before the field existed read as 0, so that they find the
-    /// floors they found.
+    /// that LSD on the downscaled copy does not segment at all. It is off by
+    /// default because end to end it did not help: retrained on 50 mixed-style
+    /// scenes (d50m) with it, the cascade pipeline's strict F1 on 30 + 30
+    /// unseen scenes went 0.693 -> 0.691 / 0.538 -> 0.533, its missing posts
+    /// P/R 0.569/0.250 -> 0.512/0.297 and 0.432/0.167 -> 0.333/0.132 (default /
+    /// hard style), and on the 75 real frames of finished facades the floor
+    /// lines went 3271 -> 7578 and the false unprotected edges 728 -> 811.
+    /// Model files written before the field existed read as 0.
     #[serde(default)]
     pub sweep_min_step: f32,
 }
@@ -125,7 +130,7 @@ impl Default for FloorLineParams {
     fn default() -> Self {
         Self {
             merge_tol_frac: 0.0015,
-            max_floors: 120,
+            max_floors: 80,
             min_coverage_frac: 0.03,
             min_separation_frac: 0.0015,
             second_vp_support_ratio: 0.2,
@@ -138,7 +143,7 @@ impl Default for FloorLineParams {
             step_weight_min: 0.2,
             refine: RefineParams::default(),
             free_second_vp_ratio: 0.2,
-            sweep_min_step: 8.0,
+            sweep_min_step: 0.0,
         }
     }
 }
@@ -1022,19 +1027,22 @@ mod tests {
                 .iter()
                 .any(|f| (f.y_at(600.0).unwrap() - on(500.0, 600.0)).abs() < 1.0)
         };
-        assert!(found(&FloorLineParams::default()));
-        let off = FloorLineParams {
-            sweep_min_step: 0.0,
+        let on = FloorLineParams {
+            sweep_min_step: 8.0,
+            max_floors: 120,
             ..FloorLineParams::default()
         };
-        assert!(!found(&off));
+        assert!(found(&on));
+        assert!(
+            !found(&FloorLineParams::default()),
+            "the sweep is off by default"
+        );
     }
 
     #[test]
     fn model_files_from_before_the_sweep_keep_it_off() {
         let old: FloorLineParams = serde_json::from_str(r#"{"max_floors": 80}"#).unwrap();
         assert_eq!(old.sweep_min_step, 0.0);
-        assert!(FloorLineParams::default().sweep_min_step > 0.0);
     }
 
     #[test]

@@ -8,8 +8,9 @@
 //!    polar grid, refined by re-weighted least squares on the Gaussian sphere),
 //!    strongest first, each marked vertical or horizontal.
 //! 3. [`floors`]: segments of the dominant horizontal VP merged by their line
-//!    through the VP, with lines of the same pencils found by sweeping them over
-//!    the full-resolution image (`sweep`: faint edges LSD does not segment),
+//!    through the VP (optionally with lines of the same pencils found by
+//!    sweeping them over the full-resolution image, `sweep`: faint edges LSD
+//!    does not segment; off by default, see `FloorLineParams::sweep_min_step`),
 //!    ranked by x-coverage; the top ones are the floors, each
 //!    re-fitted on the full-resolution image by [`refine`] (and the upper edge of
 //!    a slab-face band, or the lower edge of a thin band such as a toe board,
