@@ -5,11 +5,12 @@ mod common;
 
 use common::*;
 
-/// The rows of `railwatch eval --model M --data D --json EXTRA...` on the
-/// shared small model and its training scenes.
-fn eval_rows(extra: &[&str]) -> Vec<serde_json::Value> {
-    let model = trained_model();
-    let data = trained_model_data();
+/// The rows of `railwatch eval --model MODEL --data DATA --json EXTRA...`.
+fn eval_json(
+    model: &std::path::Path,
+    data: &std::path::Path,
+    extra: &[&str],
+) -> Vec<serde_json::Value> {
     let mut args = vec![
         "eval",
         "--model",
@@ -23,6 +24,12 @@ fn eval_rows(extra: &[&str]) -> Vec<serde_json::Value> {
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     rows.as_array().unwrap().clone()
+}
+
+/// The rows of `railwatch eval --json EXTRA...` on the shared small model and
+/// its training scenes.
+fn eval_rows(extra: &[&str]) -> Vec<serde_json::Value> {
+    eval_json(trained_model(), &trained_model_data(), extra)
 }
 
 #[test]
@@ -46,19 +53,9 @@ fn eval_model_by_height_splits_each_rows_recall_over_the_bins() {
     assert!(eval_rows(&[])[0].get("recall_by_height").is_none());
 }
 
-/// F1 of the cascade's detector row of `railwatch eval --model MODEL --data DATA --json`.
+/// F1 of the cascade's detector row of `railwatch eval --model MODEL --data DATA`.
 fn cascade_f1(model: &std::path::Path, data: &std::path::Path) -> f64 {
-    let o = run([
-        "eval",
-        "--model",
-        model.to_str().unwrap(),
-        "--data",
-        data.to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let rows: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    rows.as_array().unwrap()[0]["f1"].as_f64().unwrap()
+    eval_json(model, data, &[])[0]["f1"].as_f64().unwrap()
 }
 
 #[test]
