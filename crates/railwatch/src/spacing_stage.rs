@@ -254,12 +254,7 @@ fn missing_in_rows(
     let mut searched: Vec<(FloorLine, f32)> = Vec::new();
     for fi in order {
         let (line, scale) = (&floors[fi], scales[fi]);
-        let mid = line.point_at(0.5);
-        let twin = searched.iter().any(|(l, h)| {
-            l.y_at(mid.x)
-                .is_some_and(|y| (y - mid.y).abs() < TWIN_LINE_POST_HEIGHTS * h.max(scale.post_h))
-        });
-        if twin || is_rail(line, all_kept) {
+        if is_twin(&searched, line, scale.post_h) || is_rail(line, all_kept) {
             continue;
         }
         searched.push((*line, scale.post_h));
@@ -322,6 +317,17 @@ fn slab_posts(line: &FloorLine, kept: &[BBox], post_h: f32) -> Vec<BBox> {
         .collect()
 }
 
+/// Whether `line` lies within [`TWIN_LINE_POST_HEIGHTS`] post heights (the
+/// larger of `post_h` and the searched line's) of a line of `searched` at its
+/// midpoint: the other edge of the same slab.
+fn is_twin(searched: &[(FloorLine, f32)], line: &FloorLine, post_h: f32) -> bool {
+    let mid = line.point_at(0.5);
+    searched.iter().any(|(l, h)| {
+        l.y_at(mid.x)
+            .is_some_and(|y| (y - mid.y).abs() < TWIN_LINE_POST_HEIGHTS * h.max(post_h))
+    })
+}
+
 /// Whether `line` runs through [`RAIL_MIN_POSTS`] or more kept posts above
 /// their feet: a rail of their guardrail, not a slab edge.
 fn is_rail(line: &FloorLine, kept: &[BBox]) -> bool {
@@ -364,12 +370,7 @@ fn edge_candidates(
         let post_h = scale.post_h;
         let on_slab = slab_posts(line, kept, post_h);
         let strong = line.support >= HAZARD_MIN_SUPPORT_SHARE * max_support || on_slab.len() >= 2;
-        let mid = line.point_at(0.5);
-        let twin = searched.iter().any(|(l, h)| {
-            l.y_at(mid.x)
-                .is_some_and(|y| (y - mid.y).abs() < TWIN_LINE_POST_HEIGHTS * h.max(post_h))
-        });
-        if strong && !twin {
+        if strong && !is_twin(&searched, line, post_h) {
             searched.push((*line, post_h));
             out.extend(railwatch_spacing::edge_candidates(
                 model,
