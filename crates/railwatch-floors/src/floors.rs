@@ -388,6 +388,8 @@ fn find_floors_impl(
 ) -> Vec<FloorLine> {
     let long = width.max(height) as f64;
     let tol = params.merge_tol_frac as f64 * long;
+    // Narrowest line kept (see `select`), pixels along the line.
+    let min_cov = params.min_coverage_frac * width as f32;
     let horizontals: Vec<usize> = (0..vps.len()).filter(|&k| vps[k].1).collect();
     let mut cands = Vec::new();
     let mut caps = [params.max_floors, 0];
@@ -447,7 +449,6 @@ fn find_floors_impl(
             }
         }
         if let Some(img) = img.filter(|_| params.sweep_min_step > 0.0 && !swept.is_empty()) {
-            let min_cov = params.min_coverage_frac * width as f32;
             let samples = Samples::new(img);
             for (pencil, group) in swept {
                 let sp = match pencil {
@@ -487,7 +488,6 @@ fn find_floors_impl(
     // The contrast serves only the top-edge move and the step test: without
     // them it is not measured (0, as without an image); lines too narrow to
     // be kept are not measured either.
-    let min_cov = params.min_coverage_frac * width as f32;
     cands.retain(|c| c.coverage >= min_cov);
     let needs_contrast = params.pair_max_frac > 0.0 || params.step_offset_px > 0.0;
     if let Some(img) = img.filter(|_| needs_contrast) {
@@ -1027,12 +1027,12 @@ mod tests {
                 .iter()
                 .any(|f| (f.y_at(600.0).unwrap() - on(500.0, 600.0)).abs() < 1.0)
         };
-        let on = FloorLineParams {
+        let with_sweep = FloorLineParams {
             sweep_min_step: 8.0,
             max_floors: 120,
             ..FloorLineParams::default()
         };
-        assert!(found(&on));
+        assert!(found(&with_sweep));
         assert!(
             !found(&FloorLineParams::default()),
             "the sweep is off by default"

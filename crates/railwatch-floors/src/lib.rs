@@ -77,8 +77,8 @@ pub struct FloorParams {
     pub tolerance: FloorTolerance,
 }
 
-/// What [`analyze`] found in one image.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// What [`analyze`] found in one image (the default: nothing).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct FloorAnalysis {
     /// All segments (full-resolution pixels), with their VP group.
     pub segments: Vec<Segment>,

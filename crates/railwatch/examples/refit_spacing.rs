@@ -28,13 +28,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let (images, _) = load_labelled(&ds.dataset, &DecodeLimits::default(), &NoProgress);
     let analyses: Vec<FloorAnalysis> = images
         .par_iter()
-        .map(|li| {
-            railwatch_floors::analyze(&li.image, &model.floors, None).unwrap_or(FloorAnalysis {
-                segments: Vec::new(),
-                vanishing_points: Vec::new(),
-                floors: Vec::new(),
-            })
-        })
+        .map(|li| railwatch_floors::analyze(&li.image, &model.floors, None).unwrap_or_default())
         .collect();
     let spacing = fit_spacing(
         &ds.dataset,

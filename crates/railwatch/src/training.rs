@@ -235,11 +235,7 @@ pub fn train(
         let a = railwatch_floors::analyze(&li.image, &floor_params, opts.focal_px).unwrap_or_else(
             |e| {
                 tracing::warn!("image {}: floor analysis failed: {e}", li.image_id);
-                FloorAnalysis {
-                    segments: Vec::new(),
-                    vanishing_points: Vec::new(),
-                    floors: Vec::new(),
-                }
+                FloorAnalysis::default()
             },
         );
         progress.inc(1);
