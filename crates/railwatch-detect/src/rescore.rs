@@ -638,6 +638,14 @@ pub struct RescoreReport {
     pub threshold: f32,
     /// Whether the second stage is used: only when it beats the first stage in cross-validation.
     pub used: bool,
+    /// Per training image, in order: its candidates after non-maximum
+    /// suppression, scored by the trees fitted without the image's fold,
+    /// as the second stage would score an image it never saw (the final
+    /// trees, fitted on every image, score their own training images too
+    /// well to tune later stages on). Empty when the stage is not used;
+    /// not written to model files.
+    #[serde(skip)]
+    pub out_of_fold: Vec<Vec<Detection>>,
 }
 
 impl RescoreReport {
@@ -769,6 +777,7 @@ pub fn train_rescorer(
         first_stage_f1: 0.0,
         threshold: f32::MAX,
         used: false,
+        out_of_fold: Vec::new(),
     };
     let n = images.len();
     let k = cfg.folds.clamp(2, n.max(2));
@@ -784,22 +793,25 @@ pub fn train_rescorer(
             scored[i] = per_image[i].0.iter().map(|f| m.predict(f)).collect();
         }
     }
-    let evals: Vec<ImageEval> = images
+    let out_of_fold: Vec<Vec<Detection>> = cands
         .iter()
-        .zip(cands)
         .zip(&scored)
-        .map(|((li, c), s)| {
+        .map(|(c, s)| {
             let rescored = c.iter().zip(s).map(|(d, &s)| Detection { score: s, ..*d });
-            let kept: Vec<Detection> = if cfg.before_nms {
+            if cfg.before_nms {
                 nms(rescored.collect(), nms_cfg)
             } else {
                 rescored.collect()
-            };
-            ImageEval {
-                gt: li.posts.clone(),
-                ignored: li.ignored.clone(),
-                dets: kept.iter().map(|d| (d.bbox, d.score)).collect(),
             }
+        })
+        .collect();
+    let evals: Vec<ImageEval> = images
+        .iter()
+        .zip(&out_of_fold)
+        .map(|(li, kept)| ImageEval {
+            gt: li.posts.clone(),
+            ignored: li.ignored.clone(),
+            dets: kept.iter().map(|d| (d.bbox, d.score)).collect(),
         })
         .collect();
     let (threshold, m) = best_threshold(&evals, iou);
@@ -820,6 +832,7 @@ pub fn train_rescorer(
     if !report.used {
         return (None, report);
     }
+    report.out_of_fold = out_of_fold;
     let model = Gbt::fit(&rows, &labels, &cfg.gbt);
     (
         Some(Rescorer {
@@ -957,6 +970,47 @@ mod tests {
         let kept: Vec<_> = out.iter().filter(|d| d.score >= r.threshold).collect();
         assert_eq!(kept.len(), 8);
         assert!(kept.iter().all(|d| d.bbox.y == 60.0));
+    }
+
+    #[test]
+    fn out_of_fold_candidates_are_scored_by_trees_that_never_saw_their_image() {
+        let (images, cands) = scenes(6);
+        let cfg = RescoreConfig {
+            gbt: GbtConfig {
+                trees: 20,
+                min_child_hessian: 0.5,
+                ..GbtConfig::default()
+            },
+            folds: 3,
+            ..RescoreConfig::default()
+        };
+        let scores = |images: &[LabelledImage]| {
+            let (r, rep) = train_rescorer(images, &cands, &NmsConfig::default(), 0.0, &cfg, 0.5);
+            assert!(r.is_some() && rep.used, "{rep:?}");
+            assert_eq!(rep.out_of_fold.len(), images.len());
+            rep.out_of_fold
+                .iter()
+                .map(|d| d.iter().map(|d| d.score.to_bits()).collect::<Vec<_>>())
+                .collect::<Vec<_>>()
+        };
+        let clean = scores(&images);
+        // Image 0 labelled wrongly: its posts are said to be the slab's
+        // candidates. Only the trees that learn from image 0 change: those
+        // of the other folds, not those that score image 0 (fold 0: images
+        // 0 and 3).
+        let mut poisoned = images.clone();
+        poisoned[0].posts = cands[0]
+            .iter()
+            .filter(|d| d.bbox.y != 60.0)
+            .map(|d| d.bbox)
+            .collect();
+        let dirty = scores(&poisoned);
+        assert_eq!(dirty[0], clean[0]);
+        assert_eq!(dirty[3], clean[3]);
+        assert_ne!(dirty[1], clean[1]);
+        // Without a second stage there is nothing out of fold.
+        let (r, rep) = train_rescorer(&images, &cands, &NmsConfig::default(), 0.95, &cfg, 0.5);
+        assert!(r.is_none() && rep.out_of_fold.is_empty());
     }
 
     #[test]

@@ -5,7 +5,10 @@
 //! `cargo run --release -p railwatch --example refit_spacing -- MODEL TRAIN.json OUT`
 //!
 //! The floors are found with the model's own floor parameters (no focal
-//! length), as `railwatch train` does; no enclosed images are used.
+//! length), as `railwatch train` does; no enclosed images are used. The
+//! detectors run on the training images with their final second stages
+//! (training tunes on the second stages' out-of-fold candidates instead,
+//! which this example does not have).
 
 use std::path::PathBuf;
 
@@ -35,6 +38,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         &images,
         &analyses,
         &model,
+        Vec::new(),
         (Vec::new(), Vec::new()),
         &NoProgress,
     )?;

@@ -19,8 +19,9 @@
 //! data set has them, detected floors otherwise), fits the mixture, fits the
 //! open/enclosed classifier on labelled edge states, and tunes, per detector
 //! (scores are on each detector's own scale), the threshold, score weight, keep
-//! score and smallest floor on what that detector finds on the training images,
-//! scored by image-level F1 and preferring, within 0.01 F1 of the best, the
+//! score and smallest floor on what that detector finds on the training images
+//! (with a second stage, as its cross-validation scored them when the caller
+//! passes them: see [`fit_spacing`]), scored by image-level F1 and preferring, within 0.01 F1 of the best, the
 //! setting that keeps the most detections (so a stage that cannot help on the
 //! training images does nothing). It then tunes the post-evidence rule for
 //! missing posts (a slot as post-like as its neighbours is more likely a missed
@@ -747,6 +748,32 @@ impl DetectorRun {
     }
 }
 
+impl DetectorRun {
+    /// The run of `kind`'s detector of `model` whose scored candidates, per
+    /// image, are `all` (as the detector with its second stage reports them
+    /// below its threshold, for example the second stage's out-of-fold
+    /// candidates of the training images); `None` when the model lacks the
+    /// detector.
+    pub fn from_candidates(
+        model: &Model,
+        kind: DetectorKind,
+        all: Vec<Vec<Detection>>,
+    ) -> Option<Self> {
+        let det: &dyn railwatch_detect::Detector = match kind {
+            DetectorKind::Cascade => model.cascade.as_ref()?,
+            DetectorKind::Svm => model.svm.as_ref()?,
+        };
+        let threshold = det.threshold();
+        let (dets, reserve) = all.into_iter().map(|a| split_reserve(a, threshold)).unzip();
+        Some(Self {
+            kind,
+            threshold,
+            dets,
+            reserve,
+        })
+    }
+}
+
 /// Splits every scored candidate into the detections at `threshold` and the reserve below it.
 pub fn split_reserve(all: Vec<Detection>, threshold: f32) -> (Vec<Detection>, Vec<Detection>) {
     all.into_iter().partition(|d| d.score >= threshold)
@@ -1036,17 +1063,29 @@ fn fit_edge_classifier(
 ///
 /// `enclosed` are images known to hold no unprotected edge, with their floor
 /// analyses (see [`EnclosedImages`]); they may be empty.
+///
+/// `known` are detector runs on `images` already at hand, used for a
+/// detector with a second stage instead of running it again: training
+/// passes the second stages' out-of-fold candidates
+/// ([`railwatch_detect::rescore::RescoreReport::out_of_fold`]), so that the
+/// spacing stage is tuned on detections as good as on new images, not on the
+/// final trees' near-perfect scoring of their own training images.
 pub fn fit_spacing(
     ds: &Dataset,
     images: &[LabelledImage],
     analyses: &[FloorAnalysis],
     model: &Model,
+    known: Vec<DetectorRun>,
     enclosed: (Vec<LabelledImage>, Vec<FloorAnalysis>),
     progress: &dyn Progress,
 ) -> Result<SpacingModel, String> {
+    let mut known = known;
     let runs: Vec<DetectorRun> = [DetectorKind::Cascade, DetectorKind::Svm]
         .into_iter()
-        .filter_map(|kind| DetectorRun::new(model, kind, images, progress))
+        .filter_map(|kind| match known.iter().position(|r| r.kind == kind) {
+            Some(i) if model.has_second_stage(kind) => Some(known.swap_remove(i)),
+            _ => DetectorRun::new(model, kind, images, progress),
+        })
         .collect();
     let (e_images, e_analyses) = enclosed;
     let enclosed = match runs.first() {

@@ -9,7 +9,12 @@
 //!    filter's tolerance to the labelled posts' feet;
 //! 3. fits the spacing mixture to the gaps between neighbouring labelled posts
 //!    on each floor, then tunes its threshold and score weight on the
-//!    detections the trained detector makes on the training images.
+//!    detections the trained detector makes on the training images: for a
+//!    detector with a second stage, those its second stage's cross-validation
+//!    scored with trees fitted without each image
+//!    ([`RescoreReport::out_of_fold`](railwatch_detect::rescore::RescoreReport::out_of_fold)),
+//!    because the final trees score their own training images far better than
+//!    new ones.
 //!
 //! The algorithms live in their crates; this module only sequences them and
 //! records what each reported in [`TrainingRecord`](crate::model::TrainingRecord).
@@ -306,6 +311,9 @@ pub fn train(
     };
     rec.seconds.insert("floors".into(), floors_s.into());
 
+    // Per detector with a second stage: its out-of-fold candidates of the
+    // labelled images, for tuning the spacing stage.
+    let mut out_of_fold = Vec::new();
     if opts.detectors.contains(&DetectorKind::Svm) {
         let t = Instant::now();
         let mut cfg = railwatch_detect::SvmTrainConfig {
@@ -317,8 +325,12 @@ pub fn train(
         cfg.samples.seed = opts.seed;
         cfg.samples.photometric.copies = opts.degraded_copies;
         cfg.rescore.enabled = opts.second_stage;
-        let (svm, report) = railwatch_detect::train_svm(&detector_images, &cfg, progress)
+        let (svm, mut report) = railwatch_detect::train_svm(&detector_images, &cfg, progress)
             .map_err(|e| TrainError::Svm(e.to_string()))?;
+        out_of_fold.push((
+            DetectorKind::Svm,
+            take_out_of_fold(&mut report.rescore, images.len()),
+        ));
         model
             .training
             .seconds
@@ -338,8 +350,13 @@ pub fn train(
         cfg.calibration_depth = opts.cascade_candidate_depth;
         cfg.stage_holdout_fraction = opts.cascade_stage_holdout;
         cfg.scales_per_octave = opts.scales_per_octave;
-        let (cascade, report) = railwatch_cascade::train_cascade(&detector_images, &cfg, progress)
-            .map_err(|e| TrainError::Cascade(e.to_string()))?;
+        let (cascade, mut report) =
+            railwatch_cascade::train_cascade(&detector_images, &cfg, progress)
+                .map_err(|e| TrainError::Cascade(e.to_string()))?;
+        out_of_fold.push((
+            DetectorKind::Cascade,
+            take_out_of_fold(&mut report.rescore, images.len()),
+        ));
         model
             .training
             .seconds
@@ -352,11 +369,18 @@ pub fn train(
     }
 
     let t = Instant::now();
+    let known = out_of_fold
+        .into_iter()
+        .filter_map(|(kind, all)| {
+            crate::spacing_stage::DetectorRun::from_candidates(&model, kind, all?)
+        })
+        .collect();
     let spacing = crate::spacing_stage::fit_spacing(
         ds,
         &images,
         &analyses,
         &model,
+        known,
         (enclosed, enclosed_analyses),
         progress,
     )
@@ -371,4 +395,53 @@ pub fn train(
         .map(|d| d.as_secs())
         .unwrap_or(0);
     Ok(TrainOutput { model, failures })
+}
+
+/// A second stage's out-of-fold candidates of the first `n` training images
+/// (the labelled ones; post-free images follow them), taken out of its
+/// report; `None` without a second stage or when they do not cover them.
+fn take_out_of_fold(
+    report: &mut Option<railwatch_detect::rescore::RescoreReport>,
+    n: usize,
+) -> Option<Vec<Vec<railwatch_core::Detection>>> {
+    let mut all = std::mem::take(&mut report.as_mut()?.out_of_fold);
+    (all.len() >= n).then(|| {
+        all.truncate(n);
+        all
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use railwatch_core::{BBox, Detection};
+    use railwatch_detect::rescore::RescoreReport;
+
+    fn report(images: usize) -> Option<RescoreReport> {
+        let det = Detection::new(BBox::new(1.0, 2.0, 3.0, 4.0), 0.5, DetectorKind::Cascade);
+        Some(RescoreReport {
+            candidates: images,
+            positive_candidates: images,
+            cv_f1: 1.0,
+            cv_precision: 1.0,
+            cv_recall: 1.0,
+            first_stage_f1: 0.5,
+            threshold: 0.0,
+            used: true,
+            out_of_fold: vec![vec![det]; images],
+        })
+    }
+
+    #[test]
+    fn out_of_fold_candidates_cover_the_labelled_images_only() {
+        // Two labelled images, then a post-free one.
+        let mut r = report(3);
+        let oof = take_out_of_fold(&mut r, 2).unwrap();
+        assert_eq!(oof.len(), 2);
+        // Taken out of the report, not copied.
+        assert!(r.unwrap().out_of_fold.is_empty());
+        // Too few to cover the labelled images, or no second stage: none.
+        assert!(take_out_of_fold(&mut report(1), 2).is_none());
+        assert!(take_out_of_fold(&mut None, 2).is_none());
+    }
 }
