@@ -22,6 +22,7 @@ use std::time::Instant;
 
 use railwatch_core::{BBox, LabelledImage, Progress};
 use railwatch_data::eval::{best_threshold, ImageEval};
+use railwatch_detect::gbt::GbtConfig;
 use railwatch_detect::hog::HogParams;
 use railwatch_detect::mining::{positive_samples, SampleConfig};
 use railwatch_detect::nms::{nms, NmsConfig};
@@ -163,7 +164,22 @@ impl Default for CascadeTrainConfig {
             // none (6.2 GB): 107.2 and 108.8 s of cascade training.
             full_pyramid_bytes: 0,
             regress: RegressConfig::default(),
-            rescore: RescoreConfig::default(),
+            // Larger trees than the SVM's second stage: on 50 1080p scenes
+            // the cascade's 77 k training candidates hold 22 k posts, the
+            // SVM's 77 k only 8 k. Refitted on two 50-scene training draws (seeds 15
+            // and 17) and scored on four unseen sets (30 + 30 and a fresh
+            // 20 + 20), 250 trees of depth 6 against 150 of depth 4 raised
+            // the cascade's strict F1 on 7 of the 8 (mean +0.010, -0.001 to
+            // +0.016) and its AP on 7 (mean +0.018), for about 6 % more time
+            // per frame (`examples/refit_rescorer.rs` in the railwatch crate).
+            rescore: RescoreConfig {
+                gbt: GbtConfig {
+                    trees: 250,
+                    depth: 6,
+                    ..GbtConfig::default()
+                },
+                ..RescoreConfig::default()
+            },
         }
     }
 }
