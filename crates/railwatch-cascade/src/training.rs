@@ -28,7 +28,7 @@ use railwatch_detect::mining::{positive_samples, SampleConfig};
 use railwatch_detect::nms::{nms, NmsConfig};
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig};
 use railwatch_detect::regress::{fit_box_regressor, RegressConfig};
-use railwatch_detect::rescore::{train_rescorer, RescoreConfig, RescoreReport};
+use railwatch_detect::rescore::{train_rescorer, LargerTrees, RescoreConfig, RescoreReport};
 use railwatch_detect::window::WindowShape;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -164,20 +164,26 @@ impl Default for CascadeTrainConfig {
             // none (6.2 GB): 107.2 and 108.8 s of cascade training.
             full_pyramid_bytes: 0,
             regress: RegressConfig::default(),
-            // Larger trees than the SVM's second stage: on 50 1080p scenes
-            // the cascade's 77 k training candidates hold 22 k posts, the
-            // SVM's 77 k only 8 k. Refitted on two 50-scene training draws (seeds 15
-            // and 17) and scored on four unseen sets (30 + 30 and a fresh
-            // 20 + 20), 250 trees of depth 6 against 150 of depth 4 raised
-            // the cascade's strict F1 on 7 of the 8 (mean +0.010, -0.001 to
-            // +0.016) and its AP on 7 (mean +0.018), for about 6 % more time
-            // per frame (`examples/refit_rescorer.rs` in the railwatch crate).
+            // Larger trees for many candidates. On 50 1080p scenes (the
+            // cascade's 77 k training candidates, 22 k of them posts), 250
+            // trees of depth 6 against 150 of depth 4, retrained on three
+            // 50-scene draws and scored on four unseen sets (30 + 30 and a
+            // fresh 20 + 20): strict F1 up on 11 of the 12 (mean +0.010), AP
+            // mean +0.025, no measurable cost in time per frame. Refitted on
+            // the first 25 of those scenes (34 k candidates) and the first
+            // 12 (17 k) the two were even (mean F1 0.606 / 0.607, 0.601 /
+            // 0.599); on the demo's 16 720p scenes (3.5 k) the larger trees
+            // lost (0.501 -> 0.488). `examples/refit_rescorer.rs` in the
+            // railwatch crate refits them.
             rescore: RescoreConfig {
-                gbt: GbtConfig {
-                    trees: 250,
-                    depth: 6,
-                    ..GbtConfig::default()
-                },
+                larger: Some(LargerTrees {
+                    from_candidates: 50_000,
+                    gbt: GbtConfig {
+                        trees: 250,
+                        depth: 6,
+                        ..GbtConfig::default()
+                    },
+                }),
                 ..RescoreConfig::default()
             },
         }

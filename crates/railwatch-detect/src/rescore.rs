@@ -593,6 +593,29 @@ pub struct RescoreConfig {
     /// keeps the best-rescored window of each post, instead of rescoring
     /// the survivors of NMS by the first stage's scores.
     pub before_nms: bool,
+    /// Other trees for large training sets: from this many training
+    /// candidates on, these trees instead of [`Self::gbt`] (`None`: always
+    /// `gbt`).
+    pub larger: Option<LargerTrees>,
+}
+
+/// The trees of [`RescoreConfig::larger`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct LargerTrees {
+    /// Training candidates (labelled rows) from which on `gbt` is used.
+    pub from_candidates: usize,
+    /// The trees.
+    pub gbt: GbtConfig,
+}
+
+impl RescoreConfig {
+    /// The trees fitted on `candidates` training rows.
+    pub fn gbt_for(&self, candidates: usize) -> GbtConfig {
+        match self.larger {
+            Some(l) if candidates >= l.from_candidates => l.gbt,
+            _ => self.gbt,
+        }
+    }
 }
 
 impl Default for RescoreConfig {
@@ -616,6 +639,7 @@ impl Default for RescoreConfig {
             // duplicates apart).
             features: FeatureSet::Support,
             before_nms: true,
+            larger: None,
         }
     }
 }
@@ -784,11 +808,12 @@ pub fn train_rescorer(
     if n < 2 || report.positive_candidates == 0 {
         return (None, report);
     }
+    let gbt = cfg.gbt_for(rows.len());
     // Out-of-fold rescored candidates of every image.
     let mut scored: Vec<Vec<f32>> = vec![Vec::new(); n];
     for fold in 0..k {
         let (r, l) = rows_of(&|i| i % k != fold);
-        let m = Gbt::fit(&r, &l, &cfg.gbt);
+        let m = Gbt::fit(&r, &l, &gbt);
         for i in (0..n).filter(|i| i % k == fold) {
             scored[i] = per_image[i].0.iter().map(|f| m.predict(f)).collect();
         }
@@ -833,12 +858,12 @@ pub fn train_rescorer(
         return (None, report);
     }
     report.out_of_fold = out_of_fold;
-    let model = Gbt::fit(&rows, &labels, &cfg.gbt);
+    let model = Gbt::fit(&rows, &labels, &gbt);
     (
         Some(Rescorer {
             candidate_threshold,
             threshold,
-            config: cfg.gbt,
+            config: gbt,
             features: cfg.features,
             before_nms: cfg.before_nms,
             model,
@@ -1011,6 +1036,36 @@ mod tests {
         // Without a second stage there is nothing out of fold.
         let (r, rep) = train_rescorer(&images, &cands, &NmsConfig::default(), 0.95, &cfg, 0.5);
         assert!(r.is_none() && rep.out_of_fold.is_empty());
+    }
+
+    #[test]
+    fn larger_trees_are_fitted_only_from_their_candidate_count() {
+        let (images, cands) = scenes(6);
+        let small = GbtConfig {
+            trees: 20,
+            depth: 3,
+            min_child_hessian: 0.5,
+            ..GbtConfig::default()
+        };
+        let large = GbtConfig { depth: 4, ..small };
+        let cfg = |from_candidates| RescoreConfig {
+            gbt: small,
+            larger: Some(LargerTrees {
+                from_candidates,
+                gbt: large,
+            }),
+            ..RescoreConfig::default()
+        };
+        // 96 candidates.
+        for (from, want) in [(96, large), (97, small)] {
+            let (r, _) =
+                train_rescorer(&images, &cands, &NmsConfig::default(), 0.0, &cfg(from), 0.5);
+            assert_eq!(r.unwrap().config, want, "from {from}");
+        }
+        assert_eq!(
+            RescoreConfig::default().gbt_for(usize::MAX),
+            GbtConfig::default()
+        );
     }
 
     #[test]
