@@ -972,17 +972,22 @@ mod tests {
         (images, cands)
     }
 
-    #[test]
-    fn the_second_stage_learns_what_the_score_cannot_tell() {
-        let (images, cands) = scenes(6);
-        let cfg = RescoreConfig {
+    /// Settings with trees small enough for the test scenes.
+    fn small_trees() -> RescoreConfig {
+        RescoreConfig {
             gbt: GbtConfig {
                 trees: 20,
                 min_child_hessian: 0.5,
                 ..GbtConfig::default()
             },
             ..RescoreConfig::default()
-        };
+        }
+    }
+
+    #[test]
+    fn the_second_stage_learns_what_the_score_cannot_tell() {
+        let (images, cands) = scenes(6);
+        let cfg = small_trees();
         // The first stage alone: every candidate kept, precision 0.5.
         let (r, rep) = train_rescorer(&images, &cands, &NmsConfig::default(), 0.0, &cfg, 0.5);
         assert!((rep.first_stage_f1 - 2.0 / 3.0).abs() < 1e-9);
@@ -1001,13 +1006,8 @@ mod tests {
     fn out_of_fold_candidates_are_scored_by_trees_that_never_saw_their_image() {
         let (images, cands) = scenes(6);
         let cfg = RescoreConfig {
-            gbt: GbtConfig {
-                trees: 20,
-                min_child_hessian: 0.5,
-                ..GbtConfig::default()
-            },
             folds: 3,
-            ..RescoreConfig::default()
+            ..small_trees()
         };
         let scores = |images: &[LabelledImage]| {
             let (r, rep) = train_rescorer(images, &cands, &NmsConfig::default(), 0.0, &cfg, 0.5);

@@ -20,9 +20,10 @@ use railwatch::model::Model;
 use railwatch::training::load_labelled;
 use railwatch_cascade::CascadeTrainConfig;
 use railwatch_core::image_io::DecodeLimits;
-use railwatch_core::NoProgress;
+use railwatch_core::{Detection, LabelledImage, NoProgress};
 use railwatch_data::LoadOptions;
-use railwatch_detect::pyramid::FeaturePyramid;
+use railwatch_detect::hog::HogParams;
+use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig};
 use railwatch_detect::rescore::train_rescorer;
 use railwatch_detect::SvmTrainConfig;
 use rayon::prelude::*;
@@ -57,30 +58,35 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .as_ref()
             .ok_or("the SVM has no second stage to refit")?
             .candidate_threshold;
-        let windows: Vec<_> = images
-            .par_iter()
-            .map(|li| {
-                let pyr = FeaturePyramid::build(&li.image, &det.hog, &det.pyramid);
-                det.windows_with_threshold(&pyr, floor)
-            })
-            .collect();
+        let windows = candidates(&images, &det.hog, &det.pyramid, |p| {
+            det.windows_with_threshold(p, floor)
+        });
         let (r, rep) = train_rescorer(&images, &windows, &det.nms, floor, &cfg, 0.5);
         eprintln!("{}", rep.summary("SVM"));
         det.rescorer = r;
     } else {
         let det = model.cascade.as_mut().ok_or("the model has no cascade")?;
         let min_score = det.candidate_threshold();
-        let windows: Vec<_> = images
-            .par_iter()
-            .map(|li| {
-                let pyr = FeaturePyramid::build(&li.image, &det.hog, &det.pyramid);
-                det.raw_windows(&pyr, min_score)
-            })
-            .collect();
+        let windows = candidates(&images, &det.hog, &det.pyramid, |p| {
+            det.raw_windows(p, min_score)
+        });
         let (r, rep) = train_rescorer(&images, &windows, &det.nms, min_score, &cfg, 0.5);
         eprintln!("{}", rep.summary("cascade"));
         det.rescorer = r;
     }
     model.save(&PathBuf::from(&args[2]))?;
     Ok(())
+}
+
+/// `windows` of each image's pyramid.
+fn candidates(
+    images: &[LabelledImage],
+    hog: &HogParams,
+    pyramid: &PyramidConfig,
+    windows: impl Fn(&FeaturePyramid) -> Vec<Detection> + Sync,
+) -> Vec<Vec<Detection>> {
+    images
+        .par_iter()
+        .map(|li| windows(&FeaturePyramid::build(&li.image, hog, pyramid)))
+        .collect()
 }
