@@ -168,8 +168,8 @@ impl Default for CascadeTrainConfig {
             // cascade's 77 k training candidates, 22 k of them posts), 250
             // trees of depth 6 against 150 of depth 4, retrained on three
             // 50-scene draws and scored on four unseen sets (30 + 30 and a
-            // fresh 20 + 20): strict F1 up on 11 of the 12 (mean +0.010), AP
-            // mean +0.025, no measurable cost in time per frame. Refitted on
+            // fresh 20 + 20): strict F1 up on 11 of the 12 (mean +0.009), AP
+            // mean +0.022, no measurable cost in time per frame. Refitted on
             // the first 25 of those scenes (34 k candidates) and the first
             // 12 (17 k) the two were even (mean F1 0.606 / 0.607, 0.601 /
             // 0.599); on the demo's 16 720p scenes (3.5 k) the larger trees
