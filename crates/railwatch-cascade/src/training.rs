@@ -22,13 +22,12 @@ use std::time::Instant;
 
 use railwatch_core::{BBox, LabelledImage, Progress};
 use railwatch_data::eval::{best_threshold, ImageEval};
-use railwatch_detect::gbt::GbtConfig;
 use railwatch_detect::hog::HogParams;
 use railwatch_detect::mining::{positive_samples, SampleConfig};
 use railwatch_detect::nms::{nms, NmsConfig};
 use railwatch_detect::pyramid::{FeaturePyramid, PyramidConfig};
 use railwatch_detect::regress::{fit_box_regressor, RegressConfig};
-use railwatch_detect::rescore::{train_rescorer, LargerTrees, RescoreConfig, RescoreReport};
+use railwatch_detect::rescore::{train_rescorer, RescoreConfig, RescoreReport};
 use railwatch_detect::window::WindowShape;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -164,28 +163,15 @@ impl Default for CascadeTrainConfig {
             // none (6.2 GB): 107.2 and 108.8 s of cascade training.
             full_pyramid_bytes: 0,
             regress: RegressConfig::default(),
-            // Larger trees for many candidates. On 50 1080p scenes (the
-            // cascade's 77 k training candidates, 22 k of them posts), 250
-            // trees of depth 6 against 150 of depth 4, retrained on three
-            // 50-scene draws and scored on four unseen sets (30 + 30 and a
-            // fresh 20 + 20): strict F1 up on 11 of the 12 (mean +0.009), AP
-            // mean +0.022, no measurable cost in time per frame. Refitted on
-            // the first 25 of those scenes (34 k candidates) and the first
-            // 12 (17 k) the two were even (mean F1 0.606 / 0.607, 0.601 /
-            // 0.599); on the demo's 16 720p scenes (3.5 k) the larger trees
-            // lost (0.501 -> 0.488). `examples/refit_rescorer.rs` in the
-            // railwatch crate refits them.
-            rescore: RescoreConfig {
-                larger: Some(LargerTrees {
-                    from_candidates: 50_000,
-                    gbt: GbtConfig {
-                        trees: 250,
-                        depth: 6,
-                        ..GbtConfig::default()
-                    },
-                }),
-                ..RescoreConfig::default()
-            },
+            // The SVM's trees (150 of depth 4), also for many candidates.
+            // `RescoreConfig::larger` with 250 trees of depth 6 from 50 000
+            // candidates raised the cascade's strict F1 on unseen synthetic
+            // scenes (three 50-scene training draws, four test sets: 11 of
+            // 12 up, mean +0.009, AP +0.022), but its false posts on the 75
+            // real frames of finished facades went 33 -> 59: the larger
+            // trees learn more of what only our renderer draws, and a false
+            // post on an open edge hides it.
+            rescore: RescoreConfig::default(),
         }
     }
 }
