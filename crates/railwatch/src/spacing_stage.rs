@@ -21,8 +21,8 @@
 //! (scores are on each detector's own scale), the threshold, score weight, keep
 //! score and smallest floor on what that detector finds on the training images
 //! (with a second stage, as its cross-validation scored them when the caller
-//! passes them: see [`fit_spacing`]), scored by image-level F1 and preferring, within 0.01 F1 of the best, the
-//! setting that keeps the most detections (so a stage that cannot help on the
+//! passes them: see [`fit_spacing`]), scored by image-level F1 and preferring,
+//! within 0.01 F1 of the best, the setting that keeps the most detections (so a stage that cannot help on the
 //! training images does nothing). It then tunes the post-evidence rule for
 //! missing posts (a slot as post-like as its neighbours is more likely a missed
 //! detection) on the training images' labelled missing posts, then the
@@ -717,10 +717,7 @@ impl DetectorRun {
         images: &[LabelledImage],
         progress: &dyn Progress,
     ) -> Option<Self> {
-        let det: &dyn railwatch_detect::Detector = match kind {
-            DetectorKind::Cascade => model.cascade.as_ref()?,
-            DetectorKind::Svm => model.svm.as_ref()?,
-        };
+        let det = detector_of(model, kind)?;
         let threshold = det.threshold();
         let all = model.candidate_detector(kind);
         progress.start(
@@ -746,9 +743,7 @@ impl DetectorRun {
             reserve,
         })
     }
-}
 
-impl DetectorRun {
     /// The run of `kind`'s detector of `model` whose scored candidates, per
     /// image, are `all` (as the detector with its second stage reports them
     /// below its threshold, for example the second stage's out-of-fold
@@ -759,11 +754,7 @@ impl DetectorRun {
         kind: DetectorKind,
         all: Vec<Vec<Detection>>,
     ) -> Option<Self> {
-        let det: &dyn railwatch_detect::Detector = match kind {
-            DetectorKind::Cascade => model.cascade.as_ref()?,
-            DetectorKind::Svm => model.svm.as_ref()?,
-        };
-        let threshold = det.threshold();
+        let threshold = detector_of(model, kind)?.threshold();
         let (dets, reserve) = all.into_iter().map(|a| split_reserve(a, threshold)).unzip();
         Some(Self {
             kind,
@@ -771,6 +762,14 @@ impl DetectorRun {
             dets,
             reserve,
         })
+    }
+}
+
+/// `kind`'s detector of `model`, if it has one.
+fn detector_of(model: &Model, kind: DetectorKind) -> Option<&dyn railwatch_detect::Detector> {
+    match kind {
+        DetectorKind::Cascade => Some(model.cascade.as_ref()?),
+        DetectorKind::Svm => Some(model.svm.as_ref()?),
     }
 }
 
@@ -1075,11 +1074,10 @@ pub fn fit_spacing(
     images: &[LabelledImage],
     analyses: &[FloorAnalysis],
     model: &Model,
-    known: Vec<DetectorRun>,
+    mut known: Vec<DetectorRun>,
     enclosed: (Vec<LabelledImage>, Vec<FloorAnalysis>),
     progress: &dyn Progress,
 ) -> Result<SpacingModel, String> {
-    let mut known = known;
     let runs: Vec<DetectorRun> = [DetectorKind::Cascade, DetectorKind::Svm]
         .into_iter()
         .filter_map(|kind| match known.iter().position(|r| r.kind == kind) {
