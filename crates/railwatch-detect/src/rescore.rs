@@ -1042,10 +1042,8 @@ mod tests {
     fn larger_trees_are_fitted_only_from_their_candidate_count() {
         let (images, cands) = scenes(6);
         let small = GbtConfig {
-            trees: 20,
             depth: 3,
-            min_child_hessian: 0.5,
-            ..GbtConfig::default()
+            ..small_trees().gbt
         };
         let large = GbtConfig { depth: 4, ..small };
         let cfg = |from_candidates| RescoreConfig {
