@@ -14,7 +14,10 @@
 //! the labelled missing posts no slot found, by whether their floor line was
 //! detected and how many of their labelled neighbours the detector reported.
 //! `SHOW=1` also lists where each found missing post is, and each unfound one
-//! whose floor and both neighbours were detected.
+//! whose floor and both neighbours were detected (`SHOW=2` with the posts of
+//! their lines); `SHOW=gaps` gives, for each unfound one on a detected floor,
+//! the distance to the nearest kept post on each side in labelled modules. It
+//! also counts the posts the stage recovered in slots by what the slot holds.
 
 use std::path::PathBuf;
 
@@ -89,6 +92,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let thr = det.threshold();
     let mut slots: Vec<Slot> = Vec::new();
     let mut unfound: std::collections::BTreeMap<(bool, usize), usize> = Default::default();
+    let mut recovered: std::collections::BTreeMap<&str, usize> = Default::default();
     let mut n_truth = 0;
     for li in &images {
         let Some(rec) = ds.dataset.images.iter().find(|r| r.id == li.image_id) else {
@@ -101,6 +105,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let (kept, out) = run_on_detections(spacing, &li.image, &a, &dets, &reserve, &tol);
         let posts: Vec<BBox> = li.posts.iter().chain(&li.ignored).copied().collect();
         let mut found = vec![false; truth.len()];
+        // Posts the spacing stage recovered from the detector's reserve in a slot.
+        for r in &out.recovered {
+            let what = if truth.iter().any(|t| near(&r.bbox, t)) {
+                "a labelled missing post"
+            } else if posts.iter().any(|p| p.iou(&r.bbox) >= 0.5) {
+                "a labelled post"
+            } else {
+                "nothing"
+            };
+            *recovered.entry(what).or_default() += 1;
+        }
         for (b, ratio) in &out.missing_candidates {
             let what = if let Some(k) = truth.iter().position(|t| near(b, t)) {
                 found[k] = true;
@@ -167,6 +182,33 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 |p: Option<&&BBox>| p.is_some_and(|p| kept.iter().any(|d| d.bbox.iou(p) >= 0.3));
             let n = usize::from(detected(left)) + usize::from(detected(right));
             *unfound.entry((on_floor, n)).or_default() += 1;
+            if std::env::var_os("SHOW").is_some_and(|v| v == "gaps") && on_floor {
+                // The gap the kept posts of the row leave around the slot, in
+                // labelled modules (the slot's distance to its labelled neighbours).
+                let gt_module = match (left, right) {
+                    (Some(l), Some(r)) => 0.5 * (r.center().x - l.center().x),
+                    (Some(l), None) => cx - l.center().x,
+                    (None, Some(r)) => r.center().x - cx,
+                    (None, None) => f32::NAN,
+                };
+                let final_kept: Vec<BBox> = out.kept.iter().map(|&i| kept[i].bbox).collect();
+                let kl = final_kept
+                    .iter()
+                    .filter(|b| b.center().x < cx && (b.y2() - t.y2()).abs() < 0.4 * t.h)
+                    .map(|b| cx - b.center().x)
+                    .fold(f32::INFINITY, f32::min);
+                let kr = final_kept
+                    .iter()
+                    .filter(|b| b.center().x > cx && (b.y2() - t.y2()).abs() < 0.4 * t.h)
+                    .map(|b| b.center().x - cx)
+                    .fold(f32::INFINITY, f32::min);
+                println!(
+                    "  GAP n={n} image {} left {:.2} right {:.2} modules (module {gt_module:.0} px)",
+                    li.image_id,
+                    kl / gt_module,
+                    kr / gt_module
+                );
+            }
             if std::env::var_os("SHOW").is_some() && on_floor && n == 2 {
                 println!(
                     "  unfound with both neighbours detected: image {} at ({:.0}, {:.0}), neighbours at {:?} {:?}",
@@ -223,6 +265,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
     }
+    println!("slots recovered as posts, by what they hold: {recovered:?}");
     println!(
         "{n_truth} labelled missing posts; {} slots proposed",
         slots.len()
