@@ -126,6 +126,13 @@ pub struct SynthArgs {
     /// Scene style.
     #[arg(long, value_enum, default_value_t = StyleArg::Default)]
     pub style: StyleArg,
+    /// How many floors each view frames, drawn between MIN and MAX (default: the style's,
+    /// 3-8 for the default style): fewer floors is a closer flight or a narrower lens, with
+    /// taller posts (at 1080p, `1.5,3` gave posts of median 90 px and up to 265 px, the
+    /// default style's median is 42 px). Only the camera's distance changes; the scenes are
+    /// otherwise those of the same seed.
+    #[arg(long, value_name = "MIN,MAX", value_parser = parse_range)]
+    pub floors_in_view: Option<(f32, f32)>,
     /// Render a flight video around the building instead of still images (H.264 MP4), with a
     /// sidecar COCO file FLIGHT.json for its frames. Width/height default to 1280x720 here.
     #[arg(long, value_name = "FLIGHT.mp4")]
@@ -464,4 +471,17 @@ fn holdout_fraction(s: &str) -> Result<f64, String> {
     } else {
         Err(format!("{f} is outside [0, 0.9)"))
     }
+}
+
+/// A range of two numbers, `MIN,MAX` (the synthesiser checks the bounds).
+fn parse_range(s: &str) -> Result<(f32, f32), String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("`{s}` is not MIN,MAX"))?;
+    let num = |t: &str| {
+        t.trim()
+            .parse::<f32>()
+            .map_err(|_| format!("`{t}` is not a number"))
+    };
+    Ok((num(a)?, num(b)?))
 }

@@ -78,6 +78,11 @@ pub struct SynthConfig {
     pub jpeg_quality: (u8, u8),
     /// Labelling thresholds (ignore flags, shortest floor line).
     pub labels: LabelParams,
+    /// How many floors each view frames, drawn uniformly from this range,
+    /// instead of the style's (3-8 for the default style): fewer floors is a
+    /// closer flight or a narrower lens, with taller posts. Only the camera's
+    /// distance changes; the rest of each scene is the same.
+    pub floors_in_view: Option<(f32, f32)>,
 }
 
 impl Default for SynthConfig {
@@ -91,6 +96,7 @@ impl Default for SynthConfig {
             shadow_res: 2048,
             jpeg_quality: (55, 95),
             labels: LabelParams::default(),
+            floors_in_view: None,
         }
     }
 }
@@ -182,6 +188,18 @@ impl SynthConfig {
                 self.width, self.height
             )));
         }
+        if let Some((lo, hi)) = self.floors_in_view {
+            if !(lo.is_finite()
+                && hi.is_finite()
+                && (0.5..=30.0).contains(&lo)
+                && lo <= hi
+                && hi <= 30.0)
+            {
+                return Err(SynthError::Config(format!(
+                    "floors in view {lo}..{hi} invalid: need 0.5 <= min <= max <= 30"
+                )));
+            }
+        }
         let (a, b) = self.jpeg_quality;
         if a == 0 || b > 100 || a > b {
             return Err(SynthError::Config(format!(
@@ -210,7 +228,10 @@ pub fn render_sample(cfg: &SynthConfig, split: Split, index: u64) -> Sample {
             .wrapping_add(split.key().rotate_left(17))
             .wrapping_add(index),
     ));
-    let knobs = style.knobs();
+    let mut knobs = style.knobs();
+    if let Some(range) = cfg.floors_in_view {
+        knobs.floors = range;
+    }
     let mut rng = Rng::from_keys(&[cfg.seed, split.key(), index]);
     let b = building::BuildingSpec::sample(&mut rng.fork(10));
     let (cam, pose) = world::sample_camera(&mut rng.fork(11), &knobs, &b, width, height);

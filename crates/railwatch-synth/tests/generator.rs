@@ -282,3 +282,31 @@ fn style_names_parse() {
     };
     assert!(bad.validate().is_err());
 }
+
+#[test]
+fn fewer_floors_in_view_show_the_same_scenes_with_taller_posts() {
+    let median_h = |cfg: &SynthConfig| {
+        let mut hs: Vec<f32> = (0..4)
+            .flat_map(|i| render_sample(cfg, Split::Test, i).annotations)
+            .filter(|a| !a.ignore)
+            .map(|a| a.bbox.h)
+            .collect();
+        hs.sort_by(f32::total_cmp);
+        hs[hs.len() / 2]
+    };
+    let wide = small(5);
+    let close = SynthConfig {
+        floors_in_view: Some((1.5, 2.0)),
+        ..small(5)
+    };
+    assert!(close.validate().is_ok());
+    let (a, b) = (median_h(&wide), median_h(&close));
+    assert!(b > 1.8 * a, "median post {a} px, closer {b} px");
+    for bad in [(0.1, 2.0), (3.0, 2.0), (2.0, f32::NAN)] {
+        let cfg = SynthConfig {
+            floors_in_view: Some(bad),
+            ..small(5)
+        };
+        assert!(cfg.validate().is_err(), "{bad:?} accepted");
+    }
+}

@@ -23,6 +23,7 @@ pub fn run(a: SynthArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         seed: a.seed,
         width: a.width,
         height: a.height,
+        floors_in_view: a.floors_in_view,
         ..SynthConfig::default()
     };
     if let Some(video) = &a.video {
