@@ -353,9 +353,11 @@ impl CascadeDetector {
         Ok(d)
     }
 
-    /// True when pyramid level `l` lies in this detector's scale range.
+    /// True when pyramid level `l` lies in this detector's scale range (for
+    /// the frame `l` was built from: see `PyramidConfig::min_scale_for`).
     fn uses_level(&self, l: &PyramidLevel) -> bool {
-        l.scale >= self.pyramid.min_scale * (1.0 - SCALE_TOLERANCE)
+        let frame_h = (l.height as f32 / l.scale_y.max(1e-6)).round() as u32;
+        l.scale >= self.pyramid.min_scale_for(frame_h) * (1.0 - SCALE_TOLERANCE)
             && l.scale <= self.pyramid.max_scale * (1.0 + SCALE_TOLERANCE)
     }
 

@@ -538,6 +538,7 @@ mod tests {
                 max_scale: 1.0 / 0.9,
                 scales_per_octave: 4,
                 approx_levels: 0,
+                frame_min_scale_px: None,
             }),
             stages: StageLoopConfig {
                 num_cascade_stages: 6,
@@ -591,6 +592,41 @@ mod tests {
             whole.len()
         );
         assert_eq!(banded, whole);
+    }
+
+    #[test]
+    fn levels_for_tall_frames_find_posts_taller_than_any_trained_one() {
+        let train: Vec<LabelledImage> = (1..=3).map(scene).collect();
+        let (mut det, _) = train_cascade(&train, &small_config(), &NoProgress).unwrap();
+        // An unseen scene 2.5 times as large: 60 px posts, beyond the trained
+        // levels (posts of 22-27 px).
+        let small = scene(99);
+        let (w, h) = small.image.dimensions();
+        let img = image::imageops::resize(
+            &small.image,
+            w * 5 / 2,
+            h * 5 / 2,
+            image::imageops::FilterType::Triangle,
+        );
+        let gt: Vec<BBox> = small.posts.iter().map(|b| b.scaled(2.5)).collect();
+        let f1 = |det: &CascadeDetector| {
+            let eval = ImageEval {
+                gt: gt.clone(),
+                ignored: vec![],
+                dets: det.detect(&img).iter().map(|d| (d.bbox, d.score)).collect(),
+            };
+            railwatch_data::eval::evaluate(&[eval], 0.5).strict.f1
+        };
+        let before = f1(&det);
+        assert!(before < 0.2, "F1 {before} without the tall-frame levels");
+        // Levels down to 125 / 350 = 0.36 for this 350 px tall frame: the
+        // window's 24 px object height maps posts up to 67 px.
+        det.pyramid.frame_min_scale_px = Some(125.0);
+        let after = f1(&det);
+        assert!(
+            after > 0.6,
+            "F1 {after} with the tall-frame levels (before: {before})"
+        );
     }
 
     #[test]

@@ -51,6 +51,7 @@ fn pyramid_1080p_cell4(bencher: divan::Bencher) {
         max_scale: 1.0,
         scales_per_octave: 3,
         approx_levels: 0,
+        frame_min_scale_px: None,
     };
     bencher.bench(|| FeaturePyramid::build(divan::black_box(&img), &p, &c));
 }

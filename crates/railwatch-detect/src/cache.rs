@@ -110,6 +110,7 @@ mod tests {
             max_scale: 1.3,
             scales_per_octave: 3,
             approx_levels: 0,
+            frame_min_scale_px: None,
         }
     }
 

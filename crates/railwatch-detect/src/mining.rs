@@ -685,6 +685,7 @@ mod tests {
             max_scale: 1.0,
             scales_per_octave: 2,
             approx_levels: 0,
+            frame_min_scale_px: None,
         };
         let pyr = FeaturePyramid::build(&li.image, &hog, &pc);
         let w = WindowShape::default();
@@ -709,6 +710,7 @@ mod tests {
             max_scale: 1.0,
             scales_per_octave: 1,
             approx_levels: 0,
+            frame_min_scale_px: None,
         };
         let w = WindowShape::default();
         // Score = position, so the top windows are bottom-right ones.

@@ -61,6 +61,12 @@ pub struct PyramidConfig {
     /// documentation). `0`, the default (and what older model files load
     /// as), computes every level exactly.
     pub approx_levels: usize,
+    /// At detection, a frame `h` pixels tall is also searched at the smaller
+    /// scales series down to `frame_min_scale_px / h`: levels for objects up
+    /// to a fixed share of the frame's height, whatever the training objects'
+    /// heights (see [`PyramidConfig::TALLEST_POST_FRAME_SHARE`]). `None`, the
+    /// default (and what older model files load as): down to `min_scale` only.
+    pub frame_min_scale_px: Option<f32>,
 }
 
 impl Default for PyramidConfig {
@@ -70,6 +76,7 @@ impl Default for PyramidConfig {
             max_scale: 1.0,
             scales_per_octave: 4,
             approx_levels: 0,
+            frame_min_scale_px: None,
         }
     }
 }
@@ -90,11 +97,46 @@ impl PyramidConfig {
     /// stages 1.4x faster on one thread.
     pub const MIN_HEIGHT_QUANTILE: f32 = 0.03;
 
+    /// The share of a frame's height up to which `railwatch train` makes its
+    /// detectors search posts, beyond the training posts' heights (through
+    /// [`PyramidConfig::frame_min_scale_px`]): 0.22 is a 1.07 m post 5 m from
+    /// a camera with an 80° horizontal field of view (1080p: 238 px). The
+    /// training scenes rarely show posts taller than a tenth of the frame, and
+    /// a closer flight or a narrower lens showed none of its taller posts
+    /// found. On 30 close-up scenes (`railwatch synth --out d1080c --train 0
+    /// --test 30 --seed 25 --floors-in-view 1.5,3`, posts of median 90 px, up
+    /// to 265 px), the three d50m-recipe models went from cascade strict F1
+    /// 0.365, 0.260, 0.352 to 0.549, 0.509, 0.540 (SVM 0.382, 0.243, 0.343 to
+    /// 0.538, 0.463, 0.504); on ordinary unseen scenes they moved by -0.002 to
+    /// +0.011. The levels added are the smallest and cheapest.
+    pub const TALLEST_POST_FRAME_SHARE: f32 = 0.22;
+
+    /// The smallest level scale for a frame `height` pixels tall: `min_scale`,
+    /// or [`Self::frame_min_scale_px`]` / height` when that is set and smaller.
+    ///
+    /// ```
+    /// use railwatch_detect::PyramidConfig;
+    /// let mut c = PyramidConfig { min_scale: 0.4, ..PyramidConfig::default() };
+    /// assert_eq!(c.min_scale_for(1080), 0.4);
+    /// c.frame_min_scale_px = Some(216.0);
+    /// assert_eq!(c.min_scale_for(1080), 0.2);
+    /// assert_eq!(c.min_scale_for(360), 0.4);
+    /// ```
+    pub fn min_scale_for(&self, height: u32) -> f32 {
+        match self
+            .frame_min_scale_px
+            .filter(|p| p.is_finite() && *p > 0.0)
+        {
+            Some(px) => self.min_scale.min(px / height.max(1) as f32),
+            None => self.min_scale,
+        }
+    }
+
     /// The scales of the levels, largest first. Empty for an invalid config.
     ///
     /// ```
     /// use railwatch_detect::PyramidConfig;
-    /// let c = PyramidConfig { min_scale: 0.25, max_scale: 1.0, scales_per_octave: 2, approx_levels: 0 };
+    /// let c = PyramidConfig { min_scale: 0.25, max_scale: 1.0, scales_per_octave: 2, approx_levels: 0, frame_min_scale_px: None };
     /// let s = c.scales();
     /// assert_eq!(s.len(), 5);
     /// assert!((s[1] - 0.7071).abs() < 1e-3 && (s[4] - 0.25).abs() < 1e-5);
@@ -114,13 +156,17 @@ impl PyramidConfig {
         out
     }
 
-    /// True when `0 < min_scale <= max_scale` and `scales_per_octave >= 1`.
+    /// True when `0 < min_scale <= max_scale`, `scales_per_octave >= 1` and
+    /// `frame_min_scale_px`, when set, is positive.
     pub fn is_valid(&self) -> bool {
         self.min_scale.is_finite()
             && self.max_scale.is_finite()
             && self.min_scale > 0.0
             && self.min_scale <= self.max_scale
             && self.scales_per_octave >= 1
+            && self
+                .frame_min_scale_px
+                .is_none_or(|p| p.is_finite() && p > 0.0)
     }
 
     /// The heights a derived pyramid covers: the `q_min` quantile of
@@ -171,6 +217,7 @@ impl PyramidConfig {
             max_scale: hi.max(lo),
             scales_per_octave: scales_per_octave.max(1),
             approx_levels: 0,
+            frame_min_scale_px: None,
         }
     }
 
@@ -182,6 +229,11 @@ impl PyramidConfig {
             scales_per_octave: self.scales_per_octave.max(other.scales_per_octave),
             // The more exact of the two.
             approx_levels: self.approx_levels.min(other.approx_levels),
+            // The larger reach to tall objects (the smaller scales).
+            frame_min_scale_px: match (self.frame_min_scale_px, other.frame_min_scale_px) {
+                (Some(a), Some(b)) => Some(a.min(b)),
+                (a, b) => a.or(b),
+            },
         }
     }
 }
@@ -498,9 +550,15 @@ impl FeaturePyramid {
     }
 
     /// The scales of `cfg` whose level of a `w x h` image holds at least one
-    /// HOG block, largest first: the levels [`Self::build`] makes.
+    /// HOG block, largest first: the levels [`Self::build`] makes (down to
+    /// [`PyramidConfig::frame_min_scale_px`]` / h` when that is set and smaller
+    /// than `min_scale`).
     pub fn scales_for(w: u32, h: u32, hog: &HogParams, cfg: &PyramidConfig) -> Vec<f32> {
         let min_side = (hog.cell * hog.block.max(1)) as f32;
+        let cfg = PyramidConfig {
+            min_scale: cfg.min_scale_for(h),
+            ..*cfg
+        };
         cfg.scales()
             .into_iter()
             .filter(|s| (w as f32 * s).round() >= min_side && (h as f32 * s).round() >= min_side)
@@ -1032,6 +1090,7 @@ mod tests {
             max_scale: 1.6,
             scales_per_octave: 3,
             approx_levels: 0,
+            frame_min_scale_px: None,
         };
         let s = c.scales();
         assert!((s[0] - 1.6).abs() < 1e-6);
@@ -1045,6 +1104,7 @@ mod tests {
             max_scale: 1.0,
             scales_per_octave: 3,
             approx_levels: 0,
+            frame_min_scale_px: None,
         };
         assert!(bad.scales().is_empty());
     }
@@ -1082,7 +1142,36 @@ mod tests {
             max_scale: 1.5,
             scales_per_octave: 4,
             approx_levels,
+            frame_min_scale_px: None,
         }
+    }
+
+    #[test]
+    fn tall_frames_get_the_smaller_scales_of_the_same_series() {
+        let plain = cfg(0);
+        let tall = PyramidConfig {
+            frame_min_scale_px: Some(120.0),
+            ..plain
+        };
+        let hog = HogParams::default();
+        let base = FeaturePyramid::scales_for(1920, 1080, &hog, &plain);
+        // 120 / 1080: levels down to 0.111 for a 1080 px frame; a 300 px
+        // frame gets none beyond the trained 0.3 (120 / 300 = 0.4).
+        let more = FeaturePyramid::scales_for(1920, 1080, &hog, &tall);
+        assert_eq!(&more[..base.len()], &base[..]);
+        assert!(more.len() > base.len());
+        assert!(*more.last().unwrap() >= 120.0 / 1080.0 * (1.0 - 1e-6));
+        assert!(*more.last().unwrap() < 0.15);
+        assert_eq!(
+            FeaturePyramid::scales_for(400, 300, &hog, &tall),
+            FeaturePyramid::scales_for(400, 300, &hog, &plain)
+        );
+        assert!(tall.is_valid());
+        assert!(!PyramidConfig {
+            frame_min_scale_px: Some(0.0),
+            ..plain
+        }
+        .is_valid());
     }
 
     /// Relative L1 difference of two grids' blocks.
@@ -1231,6 +1320,7 @@ mod tests {
             max_scale: 1.8,
             scales_per_octave: 2,
             approx_levels: 0,
+            frame_min_scale_px: None,
         };
         let banding = Banding {
             max_block_bytes: 20 << 10,
@@ -1347,6 +1437,7 @@ mod tests {
             max_scale: 1.5,
             scales_per_octave: 2,
             approx_levels: 0,
+            frame_min_scale_px: None,
         };
         let p = FeaturePyramid::build(&img, &hog, &cfg);
         assert_eq!(p.levels[0].width, 300);

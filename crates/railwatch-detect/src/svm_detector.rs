@@ -686,6 +686,7 @@ mod tests {
                 max_scale: 1.0,
                 scales_per_octave: 1,
                 approx_levels: 0,
+                frame_min_scale_px: None,
             },
             weights,
             bias: -0.5,
@@ -726,6 +727,7 @@ mod tests {
             max_scale: 1.6,
             scales_per_octave: 2,
             approx_levels: 0,
+            frame_min_scale_px: None,
         };
         m.threshold = -0.5;
         let mut buffers = LevelBuffers::default();
@@ -857,6 +859,7 @@ mod tests {
             max_scale: 1.5,
             scales_per_octave: 3,
             approx_levels: 0,
+            frame_min_scale_px: None,
         };
         m.threshold = -0.3;
         let pyr = FeaturePyramid::build(&img, &hog, &m.pyramid);

@@ -407,6 +407,31 @@ impl Model {
     }
 }
 
+impl Model {
+    /// Makes every detector also search each frame for posts up to `share` of
+    /// the frame's height (the frame the detector sees: frames shrunk to the
+    /// training height are measured shrunk), by levels below its trained
+    /// range ([`railwatch_detect::PyramidConfig::frame_min_scale_px`]); the
+    /// trained levels stay as they are. Training posts rarely reach a tenth
+    /// of the frame; a closer flight or a narrower lens shows taller ones,
+    /// which the trained levels would not find at all. A `share` that is not
+    /// positive and finite changes nothing.
+    pub fn search_tall_posts(&mut self, share: f32) {
+        if !(share.is_finite() && share > 0.0) {
+            return;
+        }
+        let px = |window: &railwatch_detect::window::WindowShape, cell: usize| {
+            Some(window.object_height_px(cell) / share)
+        };
+        if let Some(d) = &mut self.cascade {
+            d.pyramid.frame_min_scale_px = px(&d.window, d.hog.cell);
+        }
+        if let Some(d) = &mut self.svm {
+            d.pyramid.frame_min_scale_px = px(&d.window, d.hog.cell);
+        }
+    }
+}
+
 /// Fails on the first `null` inside `v` (the JSON form of a non-finite number
 /// in parameters that have no optional fields), naming its path.
 fn non_finite(v: &serde_json::Value, at: &str) -> Result<(), String> {
@@ -453,6 +478,7 @@ mod tests {
             max_scale: 1.9,
             scales_per_octave: 4,
             approx_levels: 0,
+            frame_min_scale_px: None,
         };
         let object = window.object_height_px(cell);
         let before = full.scales();

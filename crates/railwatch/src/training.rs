@@ -69,6 +69,10 @@ pub struct TrainOptions {
     /// Images known to hold no post: all their windows are negatives for
     /// the detectors (not used by the floors or spacing models).
     pub negative_images: Vec<PathBuf>,
+    /// The trained detectors also search every frame for posts up to this
+    /// share of its height, beyond the training posts' heights (see
+    /// [`Model::search_tall_posts`]; 0 leaves them at the training heights).
+    pub tallest_post_frame_share: f32,
 }
 
 impl Default for TrainOptions {
@@ -92,6 +96,7 @@ impl Default for TrainOptions {
             limits: DecodeLimits::default(),
             enclosed_images: Vec::new(),
             negative_images: Vec::new(),
+            tallest_post_frame_share: railwatch_detect::PyramidConfig::TALLEST_POST_FRAME_SHARE,
         }
     }
 }
@@ -368,6 +373,9 @@ pub fn train(
         model.cascade = Some(cascade);
     }
 
+    if opts.tallest_post_frame_share > 0.0 {
+        model.search_tall_posts(opts.tallest_post_frame_share);
+    }
     let t = Instant::now();
     let known = out_of_fold
         .into_iter()
