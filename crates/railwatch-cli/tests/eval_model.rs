@@ -104,6 +104,18 @@ fn frames_taller_than_the_training_frames_are_shrunk_for_detection() {
     }
     let big_data = dir.join("train2x.json");
     std::fs::write(&big_data, serde_json::to_string(&coco).unwrap()).unwrap();
+    // Without the levels for posts taller than the training ones (which
+    // find some of the 2x posts on their own), so that only the shrinking
+    // is measured.
+    let mut m = m;
+    for det in ["cascade", "svm"] {
+        if let Some(p) = m[det]["pyramid"].as_object_mut() {
+            p.remove("frame_min_scale_px");
+        }
+    }
+    let trained_heights = dir.join("model_trained_heights.json");
+    std::fs::write(&trained_heights, serde_json::to_string(&m).unwrap()).unwrap();
+    let model = trained_heights.as_path();
     // The same model without the record: frames detected at their own size.
     let mut old = m.clone();
     old["training"]
