@@ -177,7 +177,7 @@ fn min_post_px_out_of_the_models_range_is_a_usage_error_naming_the_range() {
             &o,
             2,
             &[if px == "100000" {
-                "searches posts of"
+                "searches posts "
             } else {
                 "positive"
             }],

@@ -99,7 +99,7 @@ impl PyramidConfig {
 
     /// The share of a frame's height up to which `railwatch train` makes its
     /// detectors search posts, beyond the training posts' heights (through
-    /// [`PyramidConfig::frame_min_scale_px`]): 0.22 is a 1.07 m post 5 m from
+    /// [`PyramidConfig::frame_min_scale_px`]): 0.22 is about a 1.07 m post 5 m from
     /// a camera with an 80° horizontal field of view (1080p: 238 px). The
     /// training scenes rarely show posts taller than a tenth of the frame, and
     /// a closer flight or a narrower lens showed none of its taller posts

@@ -299,11 +299,18 @@ pub struct SearchedHeights {
     pub min_px: f32,
     /// The largest: the object box at the smallest level scale.
     pub max_px: f32,
+    /// In each frame, posts up to this share of its height are searched too
+    /// (see [`Model::search_tall_posts`]), when more than `max_px`.
+    pub frame_share: Option<f32>,
 }
 
 impl std::fmt::Display for SearchedHeights {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{:.0}-{:.0} px", self.min_px, self.max_px)
+        write!(f, "{:.0}-{:.0} px tall", self.min_px, self.max_px)?;
+        if let Some(share) = self.frame_share {
+            write!(f, ", and up to {share:.2} of each frame's height")?;
+        }
+        Ok(())
     }
 }
 
@@ -317,6 +324,10 @@ fn searched(
     SearchedHeights {
         min_px: object / pyramid.max_scale,
         max_px: object / pyramid.min_scale,
+        frame_share: pyramid
+            .frame_min_scale_px
+            .filter(|p| p.is_finite() && *p > 0.0)
+            .map(|p| object / p),
     }
 }
 
@@ -346,7 +357,7 @@ fn cap_pyramid(
 pub enum HeightLimitError {
     #[error("the smallest post height must be a positive number of pixels, not {0}")]
     NotPositive(f32),
-    #[error("the {kind} searches posts of {searched} tall: none is {min_px} px or taller")]
+    #[error("the {kind} searches posts {searched}: no trained level is for posts of {min_px} px or taller")]
     AboveRange {
         kind: DetectorKind,
         searched: SearchedHeights,

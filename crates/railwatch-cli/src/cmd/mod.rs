@@ -42,7 +42,7 @@ pub fn load_model(
         railwatch::core::DetectorKind::Svm,
     ] {
         if let Some(h) = model.searched_heights(kind) {
-            tracing::info!("{kind}: searching posts of {h} tall");
+            tracing::info!("{kind}: searching posts {h}");
         }
     }
     Ok(model)
