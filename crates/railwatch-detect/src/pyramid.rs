@@ -521,9 +521,12 @@ impl FeaturePyramid {
         mut f: impl FnMut(&PyramidLevel),
     ) {
         let (w, h) = img.dimensions();
-        for g in plan(w, h, hog, cfg) {
+        let groups = plan(w, h, hog, cfg);
+        buffers.share_sizes(w, h, hog, groups.iter().map(|g| g.exact));
+        for g in groups {
             g.for_each(img, hog, buffers, &mut f);
         }
+        buffers.end_frame();
     }
 
     /// [`Self::for_each_level_reusing`], but a level whose blocks would take
@@ -542,11 +545,14 @@ impl FeaturePyramid {
         mut f: impl FnMut(&PyramidLevel),
     ) {
         let (w, h) = img.dimensions();
-        for g in plan(w, h, hog, cfg) {
+        let groups = plan(w, h, hog, cfg);
+        buffers.share_sizes(w, h, hog, groups.iter().map(|g| g.exact));
+        for g in groups {
             if !g.approx.is_empty() || !buffers.banded_level(img, hog, g.exact, banding, &mut f) {
                 g.for_each(img, hog, buffers, &mut f);
             }
         }
+        buffers.end_frame();
     }
 
     /// The scales of `cfg` whose level of a `w x h` image holds at least one
@@ -649,9 +655,21 @@ impl PyramidLevel {
 /// in perf samples of the cascade detecting the 10 1080p test frames of
 /// d1080, the kernel's page clearing fell from 4.7 % to 2.0 % of the time
 /// with these buffers (the frames' own decoding and the report are the rest).
+/// Within one frame, an image resized for a level with half-size cells is
+/// kept for the level one octave smaller, which resizes to the same size
+/// (the same image, so the same grids): on a 1080p frame, three of the
+/// cascade's thirteen resizes.
 #[derive(Debug, Default)]
 pub struct LevelBuffers {
     rgb: Vec<u8>,
+    /// Resized images of the frame being built that a later level of it
+    /// resizes to again (a level with half-size cells computes its grid on
+    /// the image of the level one octave smaller), with their sizes; and
+    /// the sizes wanted twice (see [`LevelBuffers::share_sizes`]).
+    shared: Vec<((u32, u32), Vec<u8>)>,
+    share: Vec<(u32, u32)>,
+    /// Image memory of shared images once used, for the next frame's.
+    spare: Vec<Vec<u8>>,
     hog: HogBuffers,
     /// The resizer and its intermediate image (the horizontal pass's
     /// output), made on first use.
@@ -672,6 +690,8 @@ impl LevelBuffers {
     /// Bytes held.
     pub fn bytes(&self) -> usize {
         self.rgb.capacity()
+            + self.shared.iter().map(|(_, v)| v.capacity()).sum::<usize>()
+            + self.spare.iter().map(Vec::capacity).sum::<usize>()
             + self.hog.bytes()
             + self
                 .resizer
@@ -741,15 +761,79 @@ impl LevelBuffers {
             lend(img, self);
             return true;
         }
-        let resizer = self.resizer.get_or_insert_with(Resizer::new);
-        match resize_crop_rgb_into(img, None, rw, rh, std::mem::take(&mut self.rgb), resizer) {
-            Ok(r) => {
+        match self.resized(img, rw, rh) {
+            Ok((r, reused)) => {
                 lend(&r, self);
-                self.rgb = r.into_raw();
+                self.release(r, reused);
             }
             Err(e) => tracing::warn!("pyramid level {scale} skipped: {e}"),
         }
         true
+    }
+
+    /// Notes which resized sizes more than one of the levels of a `w x h`
+    /// frame at `scales` (exact levels) uses, so that the image resized for
+    /// the first is kept for the second instead of resized again: with
+    /// half-size cells above 1x, the levels at `s > 1` and `s / 2` compute
+    /// their grids on the same image. Forgets what the previous frame kept.
+    fn share_sizes(&mut self, w: u32, h: u32, hog: &HogParams, scales: impl Iterator<Item = f32>) {
+        self.end_frame();
+        let sizes: Vec<(u32, u32)> = scales
+            .map(|s| LevelShape::of(w, h, hog, s).source)
+            .filter(|&d| d != (w, h))
+            .collect();
+        for (i, d) in sizes.iter().enumerate() {
+            if sizes[..i].contains(d) && !self.share.contains(d) {
+                self.share.push(*d);
+            }
+        }
+    }
+
+    /// Drops the frame's shared images (their memory goes to `spare`).
+    fn end_frame(&mut self) {
+        self.share.clear();
+        let kept = std::mem::take(&mut self.shared);
+        for (_, v) in kept {
+            self.keep_spare(v);
+        }
+    }
+
+    fn keep_spare(&mut self, v: Vec<u8>) {
+        const MAX_SPARE: usize = 4;
+        if self.spare.len() < MAX_SPARE {
+            self.spare.push(v);
+        }
+    }
+
+    /// `img` resized to `w x h`: the frame's shared image of that size when
+    /// one is kept (`true`), else resized now into held memory (`false`).
+    fn resized(&mut self, img: &RgbImage, w: u32, h: u32) -> Result<(RgbImage, bool), String> {
+        if let Some(i) = self.shared.iter().position(|(d, _)| *d == (w, h)) {
+            let (_, v) = self.shared.swap_remove(i);
+            return RgbImage::from_raw(w, h, v)
+                .map(|r| (r, true))
+                .ok_or_else(|| "shared resized image has the wrong size".to_string());
+        }
+        let buf = if self.share.contains(&(w, h)) {
+            self.spare.pop().unwrap_or_default()
+        } else {
+            std::mem::take(&mut self.rgb)
+        };
+        let resizer = self.resizer.get_or_insert_with(Resizer::new);
+        resize_crop_rgb_into(img, None, w, h, buf, resizer).map(|r| (r, false))
+    }
+
+    /// Gives back an image from [`Self::resized`] once its grid is built:
+    /// kept for the frame's later level of the same size, or its memory held.
+    fn release(&mut self, r: RgbImage, reused: bool) {
+        let d = r.dimensions();
+        if reused {
+            self.keep_spare(r.into_raw());
+        } else if self.share.contains(&d) {
+            self.shared.push((d, r.into_raw()));
+        } else {
+            self.rgb = r.into_raw();
+        }
     }
 
     /// `compute` on `img` resized to `w x h` in the held image memory,
@@ -764,11 +848,10 @@ impl LevelBuffers {
         compute: impl FnOnce(&RgbImage, HogBuffers) -> HogGrid,
     ) -> Option<HogGrid> {
         let hog = std::mem::take(&mut self.hog);
-        let resizer = self.resizer.get_or_insert_with(Resizer::new);
-        match resize_crop_rgb_into(img, None, w, h, std::mem::take(&mut self.rgb), resizer) {
-            Ok(r) => {
+        match self.resized(img, w, h) {
+            Ok((r, reused)) => {
                 let grid = compute(&r, hog);
-                self.rgb = r.into_raw();
+                self.release(r, reused);
                 Some(grid)
             }
             Err(e) => {
@@ -1305,6 +1388,37 @@ mod tests {
         }
         // Nothing larger was needed, so nothing more was allocated.
         assert_eq!(buffers.bytes(), held);
+    }
+
+    #[test]
+    fn levels_sharing_a_resized_image_are_those_built_alone() {
+        // Half-size cells above 1x: the level at 1.5 is computed on the image
+        // at 0.75, the very image of the level at 0.75 (and 1.26 / 0.63, 1.06 / 0.53).
+        let hog = HogParams {
+            cell: 4,
+            half_cells_from: Some(1.0),
+            ..HogParams::default()
+        };
+        let scales = FeaturePyramid::scales_for(160, 120, &hog, &cfg(0));
+        let mut buffers = LevelBuffers::default();
+        buffers.share_sizes(160, 120, &hog, scales.iter().copied());
+        assert_eq!(buffers.share.len(), 3, "{:?}", buffers.share);
+        for (i, img) in [multiscale(160, 120, 0), multiscale(160, 120, 9)]
+            .iter()
+            .enumerate()
+        {
+            let mut streamed = Vec::new();
+            FeaturePyramid::for_each_level_reusing(img, &hog, &cfg(0), &mut buffers, |l| {
+                streamed.push(l.clone())
+            });
+            assert_eq!(streamed.len(), scales.len());
+            for (l, &s) in streamed.iter().zip(&scales) {
+                let alone = FeaturePyramid::level(img, &hog, s).unwrap();
+                assert_eq!(l.grid, alone.grid, "frame {i}, level {s}");
+            }
+            // The frame's shared images are given back when it is done.
+            assert!(buffers.shared.is_empty() && buffers.share.is_empty());
+        }
     }
 
     #[test]
