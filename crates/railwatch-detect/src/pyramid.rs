@@ -62,7 +62,7 @@ pub struct PyramidConfig {
     /// as), computes every level exactly.
     pub approx_levels: usize,
     /// At detection, a frame `h` pixels tall is also searched at the smaller
-    /// scales series down to `frame_min_scale_px / h`: levels for objects up
+    /// scales of the same series, down to `frame_min_scale_px / h`: levels for objects up
     /// to a fixed share of the frame's height, whatever the training objects'
     /// heights (see [`PyramidConfig::TALLEST_POST_FRAME_SHARE`]). `None`, the
     /// default (and what older model files load as): down to `min_scale` only.
@@ -798,6 +798,7 @@ impl LevelBuffers {
         }
     }
 
+    /// Holds `v` for a later frame's shared image, up to a few of them.
     fn keep_spare(&mut self, v: Vec<u8>) {
         const MAX_SPARE: usize = 4;
         if self.spare.len() < MAX_SPARE {

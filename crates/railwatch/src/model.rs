@@ -416,9 +416,7 @@ impl Model {
         }
         Ok(())
     }
-}
 
-impl Model {
     /// Makes every detector also search each frame for posts up to `share` of
     /// the frame's height (the frame the detector sees: frames shrunk to the
     /// training height are measured shrunk), by levels below its trained

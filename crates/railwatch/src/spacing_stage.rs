@@ -332,13 +332,13 @@ fn slab_posts(line: &FloorLine, kept: &[BBox], post_h: f32) -> Vec<BBox> {
         .collect()
 }
 
-/// `row` (posts standing on `line`'s visible part) grown beyond the line's ends
-/// by the kept posts that continue it: each next post's foot within
+/// `row` (posts standing on `line`'s visible part) grown beyond the line's
+/// ends by the kept posts that continue it: each next post's foot within
 /// [`ROW_EXTENSION_POST_HEIGHTS`] of its height from the line's extension and
-/// at most `reach` pixels along it from the row's last post (or first). A floor line is
-/// often found only in pieces (a rail or a post hides the slab edge), and a
-/// row that ends with its line's piece would hide the gap of a missing post
-/// just beyond it.
+/// at most `reach` pixels along it from the row's last (or first) post. A
+/// floor line is often found only in pieces (a rail or a post hides the slab
+/// edge), and a row that ends with its line's piece would hide the gap of a
+/// missing post just beyond it.
 fn extend_row(line: &FloorLine, kept: &[BBox], mut row: Vec<BBox>, reach: f32) -> Vec<BBox> {
     let len = line.length();
     if row.is_empty() || len < 1e-3 || !reach.is_finite() {
@@ -352,13 +352,10 @@ fn extend_row(line: &FloorLine, kept: &[BBox], mut row: Vec<BBox>, reach: f32) -
         .map(|b| (line.param_of(b.bottom_center()) * len, *b))
         .collect();
     rest.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let along: Vec<f32> = row
+    let (mut lo, mut hi) = row
         .iter()
         .map(|b| line.param_of(b.bottom_center()) * len)
-        .collect();
-    let (mut lo, mut hi) = along
-        .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), &u| {
+        .fold((f32::INFINITY, f32::NEG_INFINITY), |(l, h), u| {
             (l.min(u), h.max(u))
         });
     for &(u, b) in &rest {
