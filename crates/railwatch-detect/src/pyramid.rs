@@ -650,7 +650,8 @@ impl PyramidLevel {
 
 /// Memory kept from one pyramid level to the next: the resized image and
 /// the HOG grid's arrays. Levels come largest first, so after the first
-/// level of the first image nothing more is allocated. A fresh allocation
+/// image nothing more is allocated (the images kept for a second level of
+/// the same size, below, reuse their memory from frame to frame). A fresh allocation
 /// of tens of megabytes costs a page fault and a cleared page per 4 KiB:
 /// in perf samples of the cascade detecting the 10 1080p test frames of
 /// d1080, the kernel's page clearing fell from 4.7 % to 2.0 % of the time

@@ -189,12 +189,7 @@ impl SynthConfig {
             )));
         }
         if let Some((lo, hi)) = self.floors_in_view {
-            if !(lo.is_finite()
-                && hi.is_finite()
-                && (0.5..=30.0).contains(&lo)
-                && lo <= hi
-                && hi <= 30.0)
-            {
+            if !((0.5..=30.0).contains(&lo) && (lo..=30.0).contains(&hi)) {
                 return Err(SynthError::Config(format!(
                     "floors in view {lo}..{hi} invalid: need 0.5 <= min <= max <= 30"
                 )));

@@ -299,8 +299,9 @@ pub struct SearchedHeights {
     pub min_px: f32,
     /// The largest: the object box at the smallest level scale.
     pub max_px: f32,
-    /// In each frame, posts up to this share of its height are searched too
-    /// (see [`Model::search_tall_posts`]), when more than `max_px`.
+    /// In each frame, posts up to this share of its height are searched too,
+    /// by levels below the trained ones (see [`Model::search_tall_posts`]);
+    /// `None` when the model searches the trained heights only.
     pub frame_share: Option<f32>,
 }
 

@@ -4,7 +4,9 @@
 //! 1. trains the detectors asked for (linear SVM with cross-validated C and
 //!    threshold; boosted cascade with per-stage negative mining), on the
 //!    labelled images plus any images known to hold no post
-//!    ([`TrainOptions::negative_images`]);
+//!    ([`TrainOptions::negative_images`]), and lets them also search every
+//!    frame for posts taller than the training ones
+//!    ([`TrainOptions::tallest_post_frame_share`]);
 //! 2. finds the floor lines of every training image and fits the floor
 //!    filter's tolerance to the labelled posts' feet;
 //! 3. fits the spacing mixture to the gaps between neighbouring labelled posts
@@ -373,9 +375,7 @@ pub fn train(
         model.cascade = Some(cascade);
     }
 
-    if opts.tallest_post_frame_share > 0.0 {
-        model.search_tall_posts(opts.tallest_post_frame_share);
-    }
+    model.search_tall_posts(opts.tallest_post_frame_share);
     let t = Instant::now();
     let known = out_of_fold
         .into_iter()
