@@ -128,10 +128,34 @@ impl FeatureSet {
 
 /// Summed-area tables of the three colour channels of an image,
 /// interleaved (one `[u32; 3]` per pixel corner).
+///
+/// The tables' memory is handed back to the thread when they are dropped
+/// and reused by the thread's next tables (up to [`KEEP_TABLE_BYTES`]): a
+/// 1080p frame's tables take 25 MB, which freshly allocated cost a page
+/// fault per 4 KiB and a zero fill every frame.
 pub struct ColourIntegral {
     w: usize,
     h: usize,
     sums: Vec<[u32; 3]>,
+}
+
+/// Most bytes of table memory a thread keeps for its next
+/// [`ColourIntegral`]: a 2560x1440 frame's tables.
+pub const KEEP_TABLE_BYTES: usize = 48 << 20;
+
+thread_local! {
+    /// The memory of the thread's last dropped [`ColourIntegral`].
+    static SPARE_TABLE: std::cell::Cell<Vec<[u32; 3]>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
+impl Drop for ColourIntegral {
+    fn drop(&mut self) {
+        let sums = std::mem::take(&mut self.sums);
+        if sums.capacity() * std::mem::size_of::<[u32; 3]>() <= KEEP_TABLE_BYTES {
+            // `try_with`: nothing to keep once the thread is shutting down.
+            let _ = SPARE_TABLE.try_with(|c| c.set(sums));
+        }
+    }
 }
 
 impl ColourIntegral {
@@ -139,19 +163,30 @@ impl ColourIntegral {
     pub fn new(img: &RgbImage) -> Self {
         let (w, h) = (img.width() as usize, img.height() as usize);
         let stride = w + 1;
-        let mut sums = vec![[0u32; 3]; stride * (h + 1)];
+        let n = stride * (h + 1);
+        let mut sums = SPARE_TABLE.try_with(|c| c.take()).unwrap_or_default();
+        // Every entry is written below: the first row and column here, the
+        // rest from the image, so reused memory needs no clearing.
+        sums.truncate(n);
+        sums.resize(n, [0u32; 3]);
+        sums[..stride].fill([0; 3]);
         let raw = img.as_raw();
         for y in 0..h {
             let (done, rest) = sums.split_at_mut((y + 1) * stride);
             let prev = &done[y * stride..];
             let cur = &mut rest[..stride];
-            let src = &raw[y * w * 3..(y + 1) * w * 3];
-            let mut row = [0u32; 3];
-            for ((out, up), px) in cur[1..].iter_mut().zip(&prev[1..]).zip(src.chunks_exact(3)) {
-                for c in 0..3 {
-                    row[c] = row[c].wrapping_add(px[c] as u32);
-                    out[c] = up[c].wrapping_add(row[c]);
-                }
+            cur[0] = [0; 3];
+            let src = raw[y * w * 3..(y + 1) * w * 3].chunks_exact(3);
+            let (mut r0, mut r1, mut r2) = (0u32, 0u32, 0u32);
+            for ((out, up), px) in cur[1..].iter_mut().zip(&prev[1..]).zip(src) {
+                r0 = r0.wrapping_add(px[0] as u32);
+                r1 = r1.wrapping_add(px[1] as u32);
+                r2 = r2.wrapping_add(px[2] as u32);
+                *out = [
+                    up[0].wrapping_add(r0),
+                    up[1].wrapping_add(r1),
+                    up[2].wrapping_add(r2),
+                ];
             }
         }
         Self { w, h, sums }
@@ -164,10 +199,16 @@ impl ColourIntegral {
         if x1 <= 0.0 || y1 <= 0.0 || x0 >= self.w as f32 || y0 >= self.h as f32 {
             return None;
         }
-        let clampx = |v: f32| (v.max(0.0) as usize).min(self.w);
-        let clampy = |v: f32| (v.max(0.0) as usize).min(self.h);
-        let (mut a, mut b) = (clampx(x0.floor()), clampx(x1.ceil()));
-        let (mut c, mut d) = (clampy(y0.floor()), clampy(y1.ceil()));
+        // `floor` and `ceil` of a value clamped at 0 without `f32::floor`
+        // and `f32::ceil`, which are libm calls on baseline x86-64: a cast
+        // truncates, and truncation is the floor of a non-negative value.
+        let floor0 = |v: f32| v.max(0.0) as usize;
+        let ceil0 = |v: f32| {
+            let t = v.max(0.0) as usize;
+            t.saturating_add(usize::from((t as f32) < v))
+        };
+        let (mut a, mut b) = (floor0(x0).min(self.w), ceil0(x1).min(self.w));
+        let (mut c, mut d) = (floor0(y0).min(self.h), ceil0(y1).min(self.h));
         if b <= a {
             (a, b) = (a.min(self.w - 1), a.min(self.w - 1) + 1);
         }
@@ -254,8 +295,18 @@ pub fn candidate_features(img: &RgbImage, dets: &[Detection]) -> Vec<Vec<f32>> {
     let cx = |b: &BBox| b.x + b.w / 2.0;
     order.sort_by(|&a, &b| cx(&dets[a].bbox).total_cmp(&cx(&dets[b].bbox)));
     let xs: Vec<f32> = order.iter().map(|&i| cx(&dets[i].bbox)).collect();
+    // What the row and column tests read of each candidate, in the same
+    // order, side by side: bottom, centre height, height (at least 1), score.
+    let near: Vec<[f32; 4]> = order
+        .iter()
+        .map(|&i| {
+            let o = &dets[i];
+            [o.bbox.y2(), o.bbox.center().y, o.bbox.h.max(1.0), o.score]
+        })
+        .collect();
     dets.iter()
-        .map(|d| {
+        .enumerate()
+        .map(|(i, d)| {
             let mut f = Vec::with_capacity(N_FEATURES);
             let b = d.bbox;
             let h = b.h.max(1.0);
@@ -360,30 +411,35 @@ pub fn candidate_features(img: &RgbImage, dets: &[Detection]) -> Vec<Vec<f32>> {
             let (mut n_row, mut best_l, mut best_r) = (0f32, -2f32, -2f32);
             let mut ratio_sum = 0f32;
             let (mut n_col, mut best_col) = (0f32, -2f32);
-            for &j in &order[lo..hi] {
-                let o = &dets[j];
-                if std::ptr::eq(o, d) {
+            let cy0 = b.center().y;
+            let pairs = order[lo..hi].iter().zip(&xs[lo..hi]).zip(&near[lo..hi]);
+            for ((&j, &o_x), &[o_y2, o_cy, o_h, o_score]) in pairs {
+                if j == i {
                     continue;
                 }
-                let dx = cx(&o.bbox) - c0;
-                let rel = (o.bbox.h.max(1.0) / h).ln();
-                let dbottom = (o.bbox.y2() - yb).abs();
-                if dx.abs() > 0.4 * h && rel.abs() < 0.35 && dbottom < 0.25 * h + 0.6 * dx.abs() {
-                    n_row += 1.0;
-                    ratio_sum += rel;
-                    let rs = o.score - d.score;
-                    if dx < 0.0 {
-                        best_l = best_l.max(rs);
-                    } else {
-                        best_r = best_r.max(rs);
+                let dx = o_x - c0;
+                let dbottom = (o_y2 - yb).abs();
+                // The cheap tests first: most pairs are on other floors, and
+                // the logarithm is the costly part.
+                if dx.abs() > 0.4 * h && dbottom < 0.25 * h + 0.6 * dx.abs() {
+                    let rel = (o_h / h).ln();
+                    if rel.abs() < 0.35 {
+                        n_row += 1.0;
+                        ratio_sum += rel;
+                        let rs = o_score - d.score;
+                        if dx < 0.0 {
+                            best_l = best_l.max(rs);
+                        } else {
+                            best_r = best_r.max(rs);
+                        }
                     }
                 }
-                if b.x_overlap_ratio(&o.bbox) > 0.5
-                    && !b.intersects(&o.bbox)
-                    && (o.bbox.center().y - b.center().y).abs() < 3.0 * h
+                if (o_cy - cy0).abs() < 3.0 * h
+                    && b.x_overlap_ratio(&dets[j].bbox) > 0.5
+                    && !b.intersects(&dets[j].bbox)
                 {
                     n_col += 1.0;
-                    best_col = best_col.max(o.score - d.score);
+                    best_col = best_col.max(o_score - d.score);
                 }
             }
             f.push(n_row.ln_1p());
@@ -422,6 +478,11 @@ pub fn support_features(dets: &[Detection], windows: &[Detection]) -> Vec<[f32; 
     order.sort_by(|a, b| cx(&a.bbox).total_cmp(&cx(&b.bbox)));
     let xs: Vec<f32> = order.iter().map(|w| cx(&w.bbox)).collect();
     let q = 8.0 / std::f32::consts::LN_2;
+    // Each window's scale bin, once (not once per overlapping pair).
+    let bins: Vec<i32> = order
+        .iter()
+        .map(|w| (w.bbox.h.max(1.0).ln() * q).floor() as i32)
+        .collect();
     dets.iter()
         .map(|d| {
             let b = d.bbox;
@@ -432,9 +493,11 @@ pub fn support_features(dets: &[Detection], windows: &[Detection]) -> Vec<[f32; 
             let (mut count, mut mass, mut rivals) = (0f32, 0f32, 0f32);
             let (mut sx, mut sxx, mut sb, mut sbb) = (0f32, 0f32, 0f32, 0f32);
             let mut scales: Vec<i32> = Vec::new();
-            for w in &order[lo..hi] {
+            for (w, &k) in order[lo..hi].iter().zip(&bins[lo..hi]) {
                 let o = w.bbox;
-                let iou = b.iou(&o);
+                // Boxes apart have IoU 0: no need for its f64 arithmetic.
+                let apart = o.x >= b.x2() || o.x2() <= b.x || o.y >= b.y2() || o.y2() <= b.y;
+                let iou = if apart { 0.0 } else { b.iou(&o) };
                 if iou >= 0.5 {
                     count += 1.0;
                 }
@@ -446,7 +509,6 @@ pub fn support_features(dets: &[Detection], windows: &[Detection]) -> Vec<[f32; 
                     sxx += wt * dx * dx;
                     sb += wt * db;
                     sbb += wt * db * db;
-                    let k = (o.h.max(1.0).ln() * q).floor() as i32;
                     if !scales.contains(&k) {
                         scales.push(k);
                     }
@@ -918,6 +980,55 @@ mod tests {
         assert!(ci.mean(40.0, 0.0, 50.0, 5.0).is_none());
         // Clipped to the image, at least one pixel.
         assert!(ci.mean(-5.0, -5.0, 0.2, 0.2).is_some());
+    }
+
+    #[test]
+    fn tables_in_reused_memory_and_fractional_boxes_read_whole_pixels() {
+        let direct = |img: &RgbImage, x0: u32, y0: u32, x1: u32, y1: u32| -> [f32; 3] {
+            let n = ((x1 - x0) * (y1 - y0)) as f32;
+            std::array::from_fn(|c| {
+                let s: u32 = (y0..y1)
+                    .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+                    .map(|(x, y)| img.get_pixel(x, y)[c] as u32)
+                    .sum();
+                s as f32 / n
+            })
+        };
+        // A larger frame's tables first, left behind for the next ones.
+        let big = RgbImage::from_fn(90, 61, |x, y| Rgb([200, (x + y) as u8, 255]));
+        let first = ColourIntegral::new(&big);
+        assert_eq!(
+            first.mean(0.0, 0.0, 90.0, 61.0),
+            Some(direct(&big, 0, 0, 90, 61))
+        );
+        drop(first);
+        let img = RgbImage::from_fn(37, 23, |x, y| Rgb([(x * 7) as u8, (y * 11) as u8, 3]));
+        let ci = ColourIntegral::new(&img);
+        for (x0, y0, x1, y1) in [
+            (0, 0, 37, 23),
+            (0, 0, 1, 1),
+            (5, 2, 6, 20),
+            (36, 22, 37, 23),
+        ] {
+            let want = direct(&img, x0, y0, x1, y1);
+            let m = ci.mean(x0 as f32, y0 as f32, x1 as f32, y1 as f32);
+            assert_eq!(m, Some(want), "({x0}, {y0}, {x1}, {y1})");
+        }
+        // Fractional bounds round outwards: [2.5, 7.01) x [3.99, 4.0) reads
+        // columns 2-7 of row 3.
+        assert_eq!(
+            ci.mean(2.5, 3.99, 7.01, 4.0),
+            Some(direct(&img, 2, 3, 8, 4))
+        );
+        // Clipped to the image, at least one pixel, also for bounds past it.
+        assert_eq!(
+            ci.mean(-3.5, 21.2, 0.4, f32::INFINITY),
+            Some(direct(&img, 0, 21, 1, 23))
+        );
+        assert_eq!(
+            ci.mean(30.0, 5.0, 30.0, 5.0),
+            Some(direct(&img, 30, 5, 31, 6))
+        );
     }
 
     #[test]

@@ -8,8 +8,10 @@
 //! Prints one table per detector: per level its scale, its windows (cascade),
 //! the median milliseconds of each part over the images, and for the cascade
 //! the mean number of windows per image that pass at least 1, 2, 3, 5, 10 and
-//! 17 stages (counted in an untimed pass over every window). The second
-//! stage, which runs after all levels, is not timed.
+//! 17 stages (counted in an untimed pass over every window). Then, per
+//! detector, the median over the images of the fastest of five runs of what
+//! runs after all levels (NMS and the second stage: `Detector::finish`), and
+//! how many candidates it got.
 
 use std::path::Path;
 use std::time::Instant;
@@ -76,6 +78,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
         println!("| total | | {th:.1} | {ts:.1} | |");
+        finish_time("cascade", c, &imgs);
     }
     if let Some(svm) = &model.svm {
         let (w, h) = imgs[0].dimensions();
@@ -103,6 +106,32 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             println!("| {s:.3} | {mg:.1} | {me:.1} | {n} |");
         }
         println!("| total | {th:.1} | {ts:.1} | |");
+        finish_time("svm", svm, &imgs);
     }
     Ok(())
+}
+
+/// Prints the median time of `det`'s NMS and second stage over `imgs`.
+fn finish_time(name: &str, det: &dyn Detector, imgs: &[image::RgbImage]) {
+    let mut buffers = LevelBuffers::default();
+    let (mut t_ms, mut n) = (Vec::new(), Vec::new());
+    for img in imgs {
+        let cands = det.candidates_with(img, &mut buffers);
+        n.push(cands.len() as f64);
+        // The fastest of five runs: the machine's noise only adds.
+        let best = (0..5)
+            .map(|_| {
+                let c = cands.clone();
+                let t = Instant::now();
+                std::hint::black_box(det.finish(img, c));
+                t.elapsed().as_secs_f64() * 1e3
+            })
+            .fold(f64::INFINITY, f64::min);
+        t_ms.push(best);
+    }
+    println!(
+        "{name}: NMS and second stage {:.1} ms for {:.0} candidates (medians)",
+        median(&mut t_ms),
+        median(&mut n)
+    );
 }
