@@ -307,7 +307,8 @@ pub fn candidate_features(img: &RgbImage, dets: &[Detection]) -> Vec<Vec<f32>> {
     dets.iter()
         .enumerate()
         .map(|(i, d)| {
-            let mut f = Vec::with_capacity(N_FEATURES);
+            // Room for the support features too: `features_of` appends them.
+            let mut f = Vec::with_capacity(N_FEATURES + N_SUPPORT);
             let b = d.bbox;
             let h = b.h.max(1.0);
             f.push(d.score);
