@@ -111,7 +111,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     Ok(())
 }
 
-/// Prints the median time of `det`'s NMS and second stage over `imgs`.
+/// Prints the median over `imgs` of the fastest of five runs of `det`'s NMS
+/// and second stage, and the median number of candidates they got.
 fn finish_time(name: &str, det: &dyn Detector, imgs: &[image::RgbImage]) {
     let mut buffers = LevelBuffers::default();
     let (mut t_ms, mut n) = (Vec::new(), Vec::new());
