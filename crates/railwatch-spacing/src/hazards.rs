@@ -2,9 +2,9 @@
 //!
 //! * **Missing posts** ([`missing_posts`]): a gap between two kept neighbours that
 //!   the mixture explains as two or more modules (the components with a mean of
-//!   at least 1.5 modules hold most of its responsibility, or it lies beyond the
-//!   mixture but within `max_missing + 1` modules) means `n - 1` posts are
-//!   missing, `n = round(gap / module)`. Each is placed at the `j/n` point of
+//!   at least 1.5 modules hold at least `min_responsibility` of it, or it lies
+//!   beyond the mixture but within `max_missing + 1` modules) means `n - 1` posts
+//!   are missing, `n = round(gap / module)` and at least 2. Each is placed at the `j/n` point of
 //!   the gap in the rectified coordinate (so the placement is
 //!   perspective-correct), its size interpolated between the neighbours, its
 //!   bottom centre on the floor line.
@@ -29,7 +29,12 @@ use crate::openness::{edge_openness, Openness};
 pub struct HazardConfig {
     /// At most this many posts missing in one gap; longer gaps are open spans.
     pub max_missing: usize,
-    /// Responsibility of the multi-module components needed to call a gap missing posts.
+    /// Responsibility of the multi-module components needed to call a gap missing
+    /// posts, unless the detector's tuning has its own (see
+    /// [`crate::model::DetectorTuning::min_responsibility`]). 0.5 calls a gap
+    /// missing posts when the mixture gives it to them more than to one module:
+    /// with the synthetic training labels' narrow modes, only from about 1.85
+    /// modules on.
     pub min_responsibility: f64,
     /// Shortest open stretch (modules) reported at the ends of a line.
     pub end_min_modules: f64,
@@ -76,11 +81,20 @@ fn module_u(model: &SpacingModel, module_px: f32, frame: &LineFrame) -> f64 {
     f64::from(module_px) / frame.px_per_u(0.0)
 }
 
-/// Number of modules the mixture sees in normalised gap `g`, when it is a
-/// missing-post gap; `None` when it is an ordinary gap or too long.
-fn missing_count(model: &SpacingModel, g: f64) -> Option<usize> {
+/// Gaps of at most this many modules hold no missing post, whatever the mixture
+/// says: a one-module gap measured a fifth too long is still one module.
+pub const MIN_MISSING_GAP: f64 = 1.2;
+
+/// Number of posts missing in normalised gap `g`, when the mixture explains it
+/// as two or more modules; `None` when it is an ordinary gap or too long.
+///
+/// The gap holds `n = round(g / module)` modules, at least two when the
+/// multi-module components (means of 1.5 modules or more) hold at least
+/// `min_responsibility` of it; a gap of at most [`MIN_MISSING_GAP`] modules
+/// never holds a missing post.
+fn missing_count(model: &SpacingModel, g: f64, min_responsibility: f64) -> Option<usize> {
     let n = (g / model.module).round() as usize;
-    if n < 2 || n > model.hazards.max_missing + 1 {
+    if g <= MIN_MISSING_GAP * model.module || n > model.hazards.max_missing + 1 {
         return None;
     }
     let comps = &model.gmm.components;
@@ -100,7 +114,7 @@ fn missing_count(model: &SpacingModel, g: f64) -> Option<usize> {
             .map(|(r, _)| r)
             .sum()
     };
-    (multi >= model.hazards.min_responsibility).then_some(n - 1)
+    (multi >= min_responsibility).then_some(n.max(2) - 1)
 }
 
 /// Boxes where posts are missing between neighbouring `posts` of one floor.
@@ -115,6 +129,22 @@ pub fn missing_posts(
     posts: &[BBox],
     module_px: f32,
 ) -> Vec<MissingPost> {
+    let min = model.hazards.min_responsibility;
+    missing_posts_with(model, line, vp, posts, module_px, min)
+}
+
+/// [`missing_posts`] with the responsibility a gap's multi-module components
+/// need given (a detector's tuned one, see
+/// [`crate::model::DetectorTuning::min_responsibility`]) instead of the model's
+/// [`HazardConfig::min_responsibility`].
+pub fn missing_posts_with(
+    model: &SpacingModel,
+    line: &FloorLine,
+    vp: Option<&VanishingPoint>,
+    posts: &[BBox],
+    module_px: f32,
+    min_responsibility: f64,
+) -> Vec<MissingPost> {
     let frame = LineFrame::new(line, vp, model.normalisation);
     let m = module_u(model, module_px, &frame);
     if m.is_nan() || m <= 0.0 {
@@ -125,7 +155,7 @@ pub fn missing_posts(
     for w in ord.windows(2) {
         let ((ia, ua), (ib, ub)) = (w[0], w[1]);
         let g = (ub - ua) / m * model.module;
-        let Some(k) = missing_count(model, g) else {
+        let Some(k) = missing_count(model, g, min_responsibility) else {
             continue;
         };
         let (a, b) = (posts[ia], posts[ib]);
@@ -314,6 +344,44 @@ mod tests {
         assert!((spans[1].modules - 9.0).abs() < 1e-3);
         let empty = open_spans(&model, &line, None, &[], 50.0);
         assert_eq!(empty.len(), 1);
+    }
+
+    #[test]
+    fn a_lower_responsibility_calls_shorter_gaps_missing_posts() {
+        let model = fitted();
+        let line = FloorLine::new(Point::new(0.0, 300.0), Point::new(1000.0, 300.0), 1.0);
+        let multi_of = |g: f64| -> f64 {
+            model
+                .gmm
+                .responsibilities(g)
+                .iter()
+                .zip(&model.gmm.components)
+                .filter(|(_, c)| c.mean >= 1.5 * model.module)
+                .map(|(r, _)| r)
+                .sum()
+        };
+        // The shortest gap (module 50 px) the mixture does not give wholly to
+        // either side: between one and two modules.
+        let gap = (51..100)
+            .map(|p| p as f32)
+            .find(|&p| (0.02..0.98).contains(&multi_of(f64::from(p) / 50.0 * model.module)))
+            .expect("a gap between the modes");
+        assert!(gap > 55.0 && gap < 95.0, "{gap}");
+        let multi = multi_of(f64::from(gap) / 50.0 * model.module);
+        // Gaps of 1, 1, `gap` and exactly 1 module.
+        let xs = [100.0, 150.0, 200.0, 200.0 + gap, 250.0 + gap];
+        let posts: Vec<BBox> = xs.iter().map(|&x| post(x, 300.0, 20.0)).collect();
+        let above = missing_posts_with(&model, &line, None, &posts, 50.0, multi * 1.01);
+        assert!(above.is_empty(), "{above:?}");
+        let below = missing_posts_with(&model, &line, None, &posts, 50.0, multi * 0.99);
+        assert_eq!(below.len(), 1, "{below:?}");
+        assert_eq!(below[0].between, (2, 3));
+        assert!((below[0].bbox.bottom_center().x - (200.0 + 0.5 * gap)).abs() < 1e-3);
+        // No responsibility makes a gap of one module hold a missing post.
+        assert_eq!(
+            missing_posts_with(&model, &line, None, &posts, 50.0, 0.0).len(),
+            1
+        );
     }
 
     #[test]

@@ -149,6 +149,13 @@ pub struct DetectorTuning {
     /// missing post is reported (`None`: slots are not checked).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recover_score: Option<f32>,
+    /// Responsibility of the mixture's multi-module components a gap between
+    /// this detector's posts needs to be called missing posts (`None`: the
+    /// model's [`crate::HazardConfig::min_responsibility`]). Tuned on the
+    /// training images: gaps between detections spread wider than the labelled
+    /// gaps the mixture was fitted on.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_responsibility: Option<f64>,
 }
 
 /// What the report's spacing histogram (the paper's figure 8) needs.
@@ -318,6 +325,7 @@ impl SpacingModel {
                 min_dets: 0,
                 missing_evidence_ratio: None,
                 recover_score: None,
+                min_responsibility: None,
             })
     }
 

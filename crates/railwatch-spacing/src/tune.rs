@@ -146,6 +146,7 @@ pub fn tune_detector(
                 min_dets: 0,
                 missing_evidence_ratio: current.missing_evidence_ratio,
                 recover_score: current.recover_score,
+                min_responsibility: current.min_responsibility,
             };
             m.set_tuning(t);
             let chains: Vec<Vec<bool>> = validation

@@ -23,8 +23,11 @@
 //! score and smallest floor on what that detector finds on the training images
 //! (with a second stage, as its cross-validation scored them when the caller
 //! passes them: see [`fit_spacing`]), scored by image-level F1 and preferring,
-//! within 0.01 F1 of the best, the setting that keeps the most detections (so a stage that cannot help on the
-//! training images does nothing). It then tunes the post-evidence rule for
+//! within 0.01 F1 of the best, the setting that keeps the most detections (so a
+//! stage that cannot help on the training images does nothing). It then tunes,
+//! together, how much of a gap the mixture's multi-module components must hold
+//! for it to be missing posts (gaps between detections spread wider than the
+//! labelled gaps the mixture was fitted on) and the post-evidence rule for
 //! missing posts (a slot as post-like as its neighbours is more likely a missed
 //! detection) on the training images' labelled missing posts, then the
 //! recover score, by the summed post F1 and missing-post F1 on the training
@@ -259,6 +262,9 @@ fn missing_in_rows(
 ) {
     let mut order: Vec<usize> = (0..floors.len()).filter(|&f| own_kept[f] >= 2).collect();
     order.sort_by_key(|&f| std::cmp::Reverse(own_kept[f]));
+    let min_responsibility = tuning
+        .and_then(|t| t.min_responsibility)
+        .unwrap_or(model.hazards.min_responsibility);
     let mut slots: Vec<BBox> = Vec::new();
     // Lines already searched, with their post heights.
     let mut searched: Vec<(FloorLine, f32)> = Vec::new();
@@ -274,7 +280,14 @@ fn missing_in_rows(
             slab_posts(line, all_kept, scale.post_h),
             scale.module_px * ROW_EXTENSION_MODULES,
         );
-        for m in railwatch_spacing::missing_posts(model, line, vp, &row, scale.module_px) {
+        for m in railwatch_spacing::missing_posts_with(
+            model,
+            line,
+            vp,
+            &row,
+            scale.module_px,
+            min_responsibility,
+        ) {
             let half = 0.5 * m.bbox.h.max(1.0);
             if slots
                 .iter()
@@ -599,39 +612,80 @@ const EVIDENCE_RATIOS: [Option<f32>; 8] = [
     Some(0.2),
 ];
 
-/// The evidence ratio (see [`railwatch_spacing::DetectorTuning::missing_evidence_ratio`])
-/// with the best missing-post F1 on the training images that label missing posts;
-/// `None` (no rule) when none does or no ratio beats it.
-fn tune_missing_evidence(
+/// Responsibilities of the multi-module components a gap needs to be called
+/// missing posts, tried by [`tune_missing`], the model's own (0.5) first. With
+/// the mixture of the README's training scenes they call a gap missing posts
+/// from about 1.85, 1.75, 1.65, 1.6, 1.5, 1.4 and 1.3 modules on.
+const MIN_RESPONSIBILITIES: [f64; 7] = [0.5, 0.35, 0.2, 0.15, 0.1, 0.07, 0.045];
+
+/// The responsibility a gap needs (see
+/// [`railwatch_spacing::DetectorTuning::min_responsibility`]) and the evidence
+/// ratio (see [`railwatch_spacing::DetectorTuning::missing_evidence_ratio`])
+/// with the best missing-post F1 on the training images that label missing
+/// posts, both from `spacing`'s tuning for the detector of `dets` when no
+/// image labels them. A setting must beat the ones tried before it (the model's
+/// own responsibility first, no evidence rule first) to be chosen.
+fn tune_missing(
     ds: &Dataset,
     images: &[LabelledImage],
     analyses: &[FloorAnalysis],
     dets: &[Vec<Detection>],
     spacing: &SpacingModel,
     tol: &FloorTolerance,
-) -> Option<f32> {
-    // Per image: the candidates with their evidence ratios, and the labelled missing posts.
-    type Candidates = (Vec<(BBox, Option<f32>)>, Vec<BBox>);
-    let per_image: Vec<Candidates> = images
-        .par_iter()
-        .zip(analyses)
-        .zip(dets)
-        .filter_map(|((li, a), d)| {
-            let truth = ds
-                .images
+) -> (Option<f64>, Option<f32>) {
+    let Some(kind) = dets.iter().flatten().next().map(|d| d.detector) else {
+        return (None, None);
+    };
+    let base = spacing.tuning_for(kind);
+    let truths: Vec<Option<Vec<BBox>>> = images
+        .iter()
+        .map(|li| {
+            ds.images
                 .iter()
-                .find(|r| r.id == li.image_id)?
-                .missing_posts()?;
-            let (_, out) = run_on_detections(spacing, &li.image, a, d, &[], tol);
-            Some((out.missing_candidates, truth))
+                .find(|r| r.id == li.image_id)
+                .and_then(|r| r.missing_posts())
         })
         .collect();
-    if per_image.is_empty() {
-        return None;
+    if truths.iter().all(Option::is_none) {
+        return (base.min_responsibility, base.missing_evidence_ratio);
     }
+    let mut m = spacing.clone();
+    let mut best: (Option<f64>, Option<f32>, f64) = (None, None, f64::NEG_INFINITY);
+    for (k, &r) in MIN_RESPONSIBILITIES.iter().enumerate() {
+        let min_responsibility = (k > 0).then_some(r);
+        m.set_tuning(railwatch_spacing::DetectorTuning {
+            min_responsibility,
+            ..base
+        });
+        let per_image: Vec<ImageSlots> = images
+            .par_iter()
+            .zip(analyses)
+            .zip(dets)
+            .zip(&truths)
+            .filter_map(|(((li, a), d), truth)| {
+                let truth = truth.as_ref()?;
+                let (_, out) = run_on_detections(&m, &li.image, a, d, &[], tol);
+                Some((out.missing_candidates, truth))
+            })
+            .collect();
+        let (ratio, f) = best_evidence_ratio(&per_image);
+        if f > best.2 + 1e-9 {
+            best = (min_responsibility, ratio, f);
+        }
+    }
+    (best.0, best.1)
+}
+
+/// One training image's missing-post candidates with their evidence ratios, and
+/// its labelled missing posts.
+type ImageSlots<'a> = (Vec<(BBox, Option<f32>)>, &'a Vec<BBox>);
+
+/// The evidence ratio of [`EVIDENCE_RATIOS`] with the best missing-post F1 over
+/// `per_image` (candidates with their ratios, labelled missing posts), and that F1.
+fn best_evidence_ratio(per_image: &[ImageSlots]) -> (Option<f32>, f64) {
     let f1_of = |max: Option<f32>| {
         let (mut tp, mut fp, mut fn_) = (0usize, 0usize, 0usize);
-        for (cands, truth) in &per_image {
+        for (cands, truth) in per_image {
             let pred: Vec<BBox> = cands
                 .iter()
                 .filter(|(_, r)| match (r, max) {
@@ -658,7 +712,7 @@ fn tune_missing_evidence(
             best = (r, f);
         }
     }
-    best.0
+    best
 }
 
 /// Recover scores tried by [`tune_recover`], as offsets below the detector's
@@ -909,9 +963,10 @@ pub fn fit_spacing_with(
             &DetectorGrid::default(),
         );
         spacing.set_tuning(t);
-        let ratio = tune_missing_evidence(ds, images, analyses, d, &spacing, &tol);
+        let (min_responsibility, ratio) = tune_missing(ds, images, analyses, d, &spacing, &tol);
         let t = railwatch_spacing::DetectorTuning {
             missing_evidence_ratio: ratio,
+            min_responsibility,
             ..t
         };
         spacing.set_tuning(t);
@@ -922,13 +977,15 @@ pub fn fit_spacing_with(
         };
         spacing.set_tuning(t);
         progress.message(&format!(
-            "spacing tuned for the {kind} on {} floors: threshold {:.3}, score weight {:.3}, keep score {}, floors of {}+ detections; training F1 {:.3}; missing posts need a slot evidence ratio of at most {}",
+            "spacing tuned for the {kind} on {} floors: threshold {:.3}, score weight {:.3}, keep score {}, floors of {}+ detections; training F1 {:.3}; missing posts need a gap the mixture's multi-module components hold {:.3} of and a slot evidence ratio of at most {}",
             cases.len(),
             t.threshold,
             t.score_weight,
             t.keep_score.map_or("none".to_string(), |s| format!("{s:.3}")),
             t.min_dets,
             score.f1,
+            t.min_responsibility
+                .unwrap_or(spacing.hazards.min_responsibility),
             t.missing_evidence_ratio.map_or("any".to_string(), |r| format!("{r:.2}")),
         ));
         progress.message(&format!(
@@ -1198,6 +1255,7 @@ mod tests {
             min_dets: 0,
             missing_evidence_ratio: None,
             recover_score,
+            min_responsibility: None,
         });
         m
     }
