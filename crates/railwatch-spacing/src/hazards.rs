@@ -175,6 +175,71 @@ pub fn missing_posts_with(
     out
 }
 
+/// Where a row of posts would go on beyond one of its ends.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EndSlot {
+    /// The slot: bottom centre on the floor line, sized like the end post
+    /// (scaled by the perspective along the line).
+    pub bbox: BBox,
+    /// Index (into the posts given) of the end post it continues.
+    pub from: usize,
+    /// Modules from the end post.
+    pub modules: usize,
+    /// True beyond the row's last post along the line, false before its first.
+    pub after: bool,
+}
+
+/// The slots 1 to `max_modules` modules beyond each end of a row of `posts`
+/// standing on `line` (any order), in the rectified coordinate as
+/// [`missing_posts`] places its boxes. Nothing for an empty row or an unusable
+/// module; slots beyond the vanishing point are left out. The caller decides
+/// what stands in them (the image, the detector's candidates below its
+/// threshold).
+pub fn end_slots(
+    model: &SpacingModel,
+    line: &FloorLine,
+    vp: Option<&VanishingPoint>,
+    posts: &[BBox],
+    module_px: f32,
+    max_modules: usize,
+) -> Vec<EndSlot> {
+    let frame = LineFrame::new(line, vp, model.normalisation);
+    let m = module_u(model, module_px, &frame);
+    let ord = ordered_positions(&frame, posts);
+    let (Some(&first), Some(&last)) = (ord.first(), ord.last()) else {
+        return Vec::new();
+    };
+    if !m.is_finite() || m <= 0.0 {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    for (after, (i, u_end)) in [(false, first), (true, last)] {
+        let b = posts[i];
+        let scale_end = frame.px_per_u(u_end);
+        let sign = if after { 1.0 } else { -1.0 };
+        for k in 1..=max_modules {
+            let u = u_end + sign * k as f64 * m;
+            // Past the vanishing point the coordinate turns back on itself.
+            if frame.is_rectified() && frame.u_of_arc(frame.arc_of_u(u)).is_none() {
+                break;
+            }
+            let p = frame.point_of_u(u);
+            let r = (frame.px_per_u(u) / scale_end) as f32;
+            if !r.is_finite() || r <= 0.0 {
+                break;
+            }
+            let (w, h) = (b.w * r, b.h * r);
+            out.push(EndSlot {
+                bbox: BBox::new(p.x - 0.5 * w, p.y - h, w, h),
+                from: i,
+                modules: k,
+                after,
+            });
+        }
+    }
+    out
+}
+
 /// Evidence of an upright post in box `b`: the strongest step of the box's
 /// column profile (grey level averaged over the box's rows), in grey levels.
 ///

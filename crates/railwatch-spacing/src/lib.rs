@@ -27,8 +27,8 @@ pub mod ubiquity;
 pub use gaps::{normalised_gaps, FloorPosts, LineFrame, Normalisation};
 pub use gmm::{BicFit, Component, Gmm, GmmConfig, GmmError};
 pub use hazards::{
-    edge_candidates, missing_posts, missing_posts_with, open_spans, post_evidence,
-    unprotected_edges, HazardConfig, MissingPost, OpenSpan, UnprotectedEdge,
+    edge_candidates, end_slots, missing_posts, missing_posts_with, open_spans, post_evidence,
+    unprotected_edges, EndSlot, HazardConfig, MissingPost, OpenSpan, UnprotectedEdge,
 };
 pub use model::{DetectorTuning, PlotData, SpacingConfig, SpacingError, SpacingModel};
 pub use openness::{

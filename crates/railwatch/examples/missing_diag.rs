@@ -18,6 +18,7 @@
 //! their lines); `SHOW=gaps` gives, for each unfound one on a detected floor,
 //! the distance to the nearest kept post on each side in labelled modules. It
 //! also counts the posts the stage recovered in slots by what the slot holds.
+//! `SHOW=nothing` lists the slots that hold neither a post nor a missing one.
 
 use std::path::PathBuf;
 
@@ -139,6 +140,15 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 .chain(kept.iter().filter(|d| near(&d.bbox, b)).map(|d| d.score))
                 .fold(None, |m: Option<f32>, s| Some(m.map_or(s, |m| m.max(s))));
             let reported = out.missing_posts.contains(b);
+            if what == "nothing" && std::env::var_os("SHOW").is_some_and(|v| v == "nothing") {
+                println!(
+                    "  empty slot in image {} at ({:.0}, {:.0}), h {:.0}, reported {reported}",
+                    li.image_id,
+                    b.bottom_center().x,
+                    b.y2(),
+                    b.h
+                );
+            }
             let in_slot: Vec<usize> = (0..kept.len())
                 .filter(|&i| recover_candidate(b, &kept[i..=i]).is_some())
                 .collect();

@@ -14,7 +14,11 @@
 //! one scoring at least the detector's tuned recover score is a post the
 //! detector missed and is kept ([`SpacingOutput::recovered`]); only an empty
 //! slot is reported as a missing post, and a slot where a kept post stands (on
-//! the slab's other edge line, or on no line) is not empty.
+//! the slab's other edge line, or on no line) is not empty. The same candidates
+//! grow a row beyond its ends (one standing a module beyond the end post, or
+//! two modules beyond with an empty slot between), so that a missing post just
+//! past the detector's last found one is not hidden. Each pair of neighbouring
+//! posts is judged once, by the line with the most posts of its own.
 //!
 //! [`fit_spacing`] builds the training floors (labelled `floor_lines` when the
 //! data set has them, detected floors otherwise), fits the mixture, fits the
@@ -244,9 +248,11 @@ pub fn run(
 /// standing on its slab ([`slab_posts`]) and its own module; a rail
 /// ([`is_rail`]) is not searched, nor a twin of a line already searched (a
 /// few pixels away, see [`TWIN_LINE_POST_HEIGHTS`]): its own posts are fewer,
-/// so its module is the less reliable one. A slot is then first checked for a post
+/// so its module is the less reliable one; nor a pair of neighbouring posts
+/// already judged on such a line. A slot is then first checked for a post
 /// the detector missed (`reserve`, see [`recover_candidate`]) and for post
-/// evidence (see [`evidence_ratio`]).
+/// evidence (see [`evidence_ratio`]), and the row is grown beyond its ends
+/// ([`grow_row_ends`]).
 #[allow(clippy::too_many_arguments)]
 fn missing_in_rows(
     model: &SpacingModel,
@@ -268,6 +274,9 @@ fn missing_in_rows(
     let mut slots: Vec<BBox> = Vec::new();
     // Lines already searched, with their post heights.
     let mut searched: Vec<(FloorLine, f32)> = Vec::new();
+    // Neighbouring posts of the rows already searched: their gap was judged
+    // with the module of a line with more posts of its own.
+    let mut judged: Vec<(BBox, BBox)> = Vec::new();
     for fi in order {
         let (line, scale) = (&floors[fi], scales[fi]);
         if is_twin(&searched, line, scale.post_h) || is_rail(line, all_kept) {
@@ -288,34 +297,139 @@ fn missing_in_rows(
             scale.module_px,
             min_responsibility,
         ) {
-            let half = 0.5 * m.bbox.h.max(1.0);
-            if slots
-                .iter()
-                .any(|s| s.center().distance(m.bbox.center()) <= half)
-            {
+            let pair = (row[m.between.0], row[m.between.1]);
+            if judged.contains(&pair) || judged.contains(&(pair.1, pair.0)) {
                 continue;
             }
-            slots.push(m.bbox);
-            let recover = tuning
-                .and_then(|t| t.recover_score)
-                .and_then(|min| recover_candidate(&m.bbox, reserve).filter(|c| c.score >= min));
-            if let Some(c) = recover {
-                if !out.recovered.iter().any(|r| r.bbox == c.bbox) {
-                    out.recovered.push(*c);
-                }
-                continue;
-            }
-            let ratio = evidence_ratio(img, &m, &row);
-            let report = match (ratio, tuning.and_then(|t| t.missing_evidence_ratio)) {
-                (Some(r), Some(max)) => r <= max,
-                _ => true,
+            consider_slot(&m, &row, img, reserve, tuning, &mut slots, out);
+        }
+        let row = match tuning.and_then(|t| t.recover_score) {
+            Some(min) => grow_row_ends(
+                model, img, line, vp, row, all_kept, scale, reserve, min, tuning, &mut slots, out,
+            ),
+            None => row,
+        };
+        let mut along: Vec<(f32, BBox)> = row
+            .iter()
+            .map(|b| (line.param_of(b.bottom_center()), *b))
+            .collect();
+        along.sort_by(|a, b| a.0.total_cmp(&b.0));
+        judged.extend(along.windows(2).map(|w| (w[0].1, w[1].1)));
+    }
+}
+
+/// Judges one missing post's slot: unless a slot near it was judged already,
+/// a candidate of `reserve` standing in it at the tuned recover score is kept
+/// as a post the detector missed; else it is a missing post, reported when
+/// its post evidence passes the detector's rule (see [`evidence_ratio`]).
+/// `row` holds the posts `m.between` indexes.
+fn consider_slot(
+    m: &railwatch_spacing::MissingPost,
+    row: &[BBox],
+    img: &RgbImage,
+    reserve: &[Detection],
+    tuning: Option<railwatch_spacing::DetectorTuning>,
+    slots: &mut Vec<BBox>,
+    out: &mut SpacingOutput,
+) {
+    let half = 0.5 * m.bbox.h.max(1.0);
+    if slots
+        .iter()
+        .any(|s| s.center().distance(m.bbox.center()) <= half)
+    {
+        return;
+    }
+    slots.push(m.bbox);
+    let recover = tuning
+        .and_then(|t| t.recover_score)
+        .and_then(|min| recover_candidate(&m.bbox, reserve).filter(|c| c.score >= min));
+    if let Some(c) = recover {
+        if !out.recovered.iter().any(|r| r.bbox == c.bbox) {
+            out.recovered.push(*c);
+        }
+        return;
+    }
+    let ratio = evidence_ratio(img, m, row);
+    let report = match (ratio, tuning.and_then(|t| t.missing_evidence_ratio)) {
+        (Some(r), Some(max)) => r <= max,
+        _ => true,
+    };
+    out.missing_candidates.push((m.bbox, ratio));
+    if report {
+        out.missing_posts.push(m.bbox);
+    }
+}
+
+/// At most this many posts are recovered beyond each end of a row.
+const MAX_END_STEPS: usize = 8;
+
+/// `row` grown beyond its ends by the detector's candidates below its
+/// threshold that continue it: a candidate of `reserve` scoring at least
+/// `min` standing one module beyond the row's end post is kept as a post the
+/// detector missed; one standing two modules beyond is kept too, and the slot
+/// between them is judged as a missing post ([`consider_slot`]). Growth stops
+/// at the image's edge, at a slot a kept post already stands in (the row goes
+/// on on another line, where it is searched), and when neither slot holds a
+/// candidate. A row that ends with the detector's last found post would hide a
+/// missing post just beyond it.
+#[allow(clippy::too_many_arguments)]
+fn grow_row_ends(
+    model: &SpacingModel,
+    img: &RgbImage,
+    line: &FloorLine,
+    vp: Option<&VanishingPoint>,
+    mut row: Vec<BBox>,
+    all_kept: &[BBox],
+    scale: LineScale,
+    reserve: &[Detection],
+    min: f32,
+    tuning: Option<railwatch_spacing::DetectorTuning>,
+    slots: &mut Vec<BBox>,
+    out: &mut SpacingOutput,
+) -> Vec<BBox> {
+    let (w, h) = (img.width() as f32, img.height() as f32);
+    let inside = |b: &BBox| b.x >= 0.0 && b.y >= 0.0 && b.x2() <= w && b.y2() <= h;
+    let taken = |b: &BBox| {
+        let (c, sh) = (b.bottom_center(), b.h.max(1.0));
+        all_kept.iter().any(|k| {
+            let kc = k.bottom_center();
+            (kc.x - c.x).abs() <= 0.5 * sh && (kc.y - c.y).abs() <= 0.33 * sh
+        })
+    };
+    for after in [false, true] {
+        for _ in 0..MAX_END_STEPS {
+            let ends = railwatch_spacing::end_slots(model, line, vp, &row, scale.module_px, 2);
+            let slot = |k: usize| {
+                ends.iter()
+                    .find(|s| s.after == after && s.modules == k)
+                    .filter(|s| inside(&s.bbox) && !taken(&s.bbox))
             };
-            out.missing_candidates.push((m.bbox, ratio));
-            if report {
-                out.missing_posts.push(m.bbox);
+            let found = |s: &railwatch_spacing::EndSlot| {
+                recover_candidate(&s.bbox, reserve)
+                    .filter(|c| c.score >= min && !out.recovered.iter().any(|r| r.bbox == c.bbox))
+                    .copied()
+            };
+            let (Some(one), two) = (slot(1), slot(2)) else {
+                break;
+            };
+            if let Some(c) = found(one) {
+                out.recovered.push(c);
+                row.push(c.bbox);
+                continue;
             }
+            let Some((two, c)) = two.and_then(|t| found(t).map(|c| (t, c))) else {
+                break;
+            };
+            out.recovered.push(c);
+            row.push(c.bbox);
+            let m = railwatch_spacing::MissingPost {
+                bbox: one.bbox,
+                between: (two.from, row.len() - 1),
+            };
+            consider_slot(&m, &row, img, reserve, tuning, slots, out);
         }
     }
+    row
 }
 
 /// The module and post height in pixels along one floor line: its kept posts'
@@ -1278,6 +1392,46 @@ mod tests {
         let c = recover_candidate(&slot, &reserve).unwrap();
         assert_eq!(c.score, -0.2);
         assert!(recover_candidate(&slot, &reserve[2..]).is_none());
+    }
+
+    #[test]
+    fn a_row_grows_beyond_its_end_by_weak_candidates_and_finds_the_gap_there() {
+        let img = RgbImage::new(1000, 400);
+        let line = FloorLine::new(Point::new(0.0, 300.0), Point::new(1000.0, 300.0), 1.0);
+        let dets: Vec<Detection> = [100.0, 140.0, 180.0, 220.0, 260.0]
+            .iter()
+            .map(|&x| det(x, 1.0))
+            .collect();
+        // One module beyond the last post, then two more (a post missing at
+        // 340), then a far one; before the first post one below the score.
+        let reserve = [
+            det(300.0, -0.5),
+            det(381.0, -0.3),
+            det(600.0, -0.1),
+            det(60.0, -2.0),
+        ];
+        let tol = FloorTolerance::default();
+        let near = |x: f32| move |b: &BBox| (b.bottom_center().x - x).abs() < 4.0;
+
+        let grown = run(
+            &model(Some(-1.0)),
+            &img,
+            &[line],
+            None,
+            &dets,
+            &reserve,
+            &tol,
+        );
+        assert_eq!(grown.recovered, vec![reserve[0], reserve[1]], "{grown:?}");
+        assert!(grown.missing_posts.iter().any(near(340.0)), "{grown:?}");
+        assert_eq!(grown.missing_posts.len(), 1, "{grown:?}");
+
+        // Without a recover score the detector's candidates are not looked at.
+        let plain = run(&model(None), &img, &[line], None, &dets, &reserve, &tol);
+        assert!(
+            plain.recovered.is_empty() && plain.missing_posts.is_empty(),
+            "{plain:?}"
+        );
     }
 
     #[test]
