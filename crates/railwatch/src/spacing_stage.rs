@@ -15,9 +15,10 @@
 //! detector missed and is kept ([`SpacingOutput::recovered`]); only an empty
 //! slot is reported as a missing post, and a slot where a kept post stands (on
 //! the slab's other edge line, or on no line) is not empty. The same candidates
-//! grow a row beyond its ends (one standing a module beyond the end post, or
-//! two modules beyond with an empty slot between), so that a missing post just
-//! past the detector's last found one is not hidden. Each pair of neighbouring
+//! first grow a row beyond its ends and into its long gaps (one standing a
+//! module or two from the growing end's post), so that a missing post just
+//! past the detector's last found one is not hidden, nor undetected posts
+//! taken for an open edge. Each pair of neighbouring
 //! posts is judged once, by the line with the most posts of its own.
 //!
 //! [`fit_spacing`] builds the training floors (labelled `floor_lines` when the
@@ -219,8 +220,13 @@ pub fn run(
         tuning,
         &mut out,
     );
-    // Open edges, with every kept post standing on the slab.
-    out.edge_candidates = edge_candidates(model, img, floors, vp, &all_kept, &line_posts);
+    // Open edges, with every kept or recovered post standing on the slab.
+    let with_recovered: Vec<BBox> = all_kept
+        .iter()
+        .copied()
+        .chain(out.recovered.iter().map(|d| d.bbox))
+        .collect();
+    out.edge_candidates = edge_candidates(model, img, floors, vp, &with_recovered, &line_posts);
     out.unprotected_edges = out
         .edge_candidates
         .iter()
@@ -251,8 +257,8 @@ pub fn run(
 /// so its module is the less reliable one; nor a pair of neighbouring posts
 /// already judged on such a line. A slot is then first checked for a post
 /// the detector missed (`reserve`, see [`recover_candidate`]) and for post
-/// evidence (see [`evidence_ratio`]), and the row is grown beyond its ends
-/// ([`grow_row_ends`]).
+/// evidence (see [`evidence_ratio`]); before its gaps are judged, the row is
+/// grown by the detector's candidates that continue it ([`grow_row`]).
 #[allow(clippy::too_many_arguments)]
 fn missing_in_rows(
     model: &SpacingModel,
@@ -289,6 +295,12 @@ fn missing_in_rows(
             slab_posts(line, all_kept, scale.post_h),
             scale.module_px * ROW_EXTENSION_MODULES,
         );
+        let row = match tuning.and_then(|t| t.recover_score) {
+            Some(min) => grow_row(
+                model, img, line, vp, row, all_kept, scale, reserve, min, out,
+            ),
+            None => row,
+        };
         for m in railwatch_spacing::missing_posts_with(
             model,
             line,
@@ -303,12 +315,6 @@ fn missing_in_rows(
             }
             consider_slot(&m, &row, img, reserve, tuning, &mut slots, out);
         }
-        let row = match tuning.and_then(|t| t.recover_score) {
-            Some(min) => grow_row_ends(
-                model, img, line, vp, row, all_kept, scale, reserve, min, tuning, &mut slots, out,
-            ),
-            None => row,
-        };
         let mut along: Vec<(f32, BBox)> = row
             .iter()
             .map(|b| (line.param_of(b.bottom_center()), *b))
@@ -360,20 +366,23 @@ fn consider_slot(
     }
 }
 
-/// At most this many posts are recovered beyond each end of a row.
-const MAX_END_STEPS: usize = 8;
+/// At most this many posts are recovered from each end of a row or of a long gap.
+const MAX_GROW_STEPS: usize = 8;
 
-/// `row` grown beyond its ends by the detector's candidates below its
-/// threshold that continue it: a candidate of `reserve` scoring at least
-/// `min` standing one module beyond the row's end post is kept as a post the
-/// detector missed; one standing two modules beyond is kept too, and the slot
-/// between them is judged as a missing post ([`consider_slot`]). Growth stops
-/// at the image's edge, at a slot a kept post already stands in (the row goes
-/// on on another line, where it is searched), and when neither slot holds a
-/// candidate. A row that ends with the detector's last found post would hide a
-/// missing post just beyond it.
+/// `row` grown by the detector's candidates below its threshold that continue
+/// it, from both its ends outwards and from both sides into its gaps too long
+/// to be missing posts: a candidate of `reserve` scoring at least `min`
+/// standing one module or, beyond the row's ends and when none does, two
+/// modules from the growing end's post is kept as a post the detector missed
+/// ([`SpacingOutput::recovered`]) and becomes the new end (a two-module step
+/// leaves a gap the caller judges as a missing post). A row that ends with the detector's last found post
+/// would hide a missing post just beyond it, and a long gap of undetected
+/// posts would be taken for an open edge. Growth stops at the image's edge, at
+/// a slot a kept post already stands in (the row goes on on another line),
+/// half a module before the other side of a gap, and when neither slot holds
+/// a candidate.
 #[allow(clippy::too_many_arguments)]
-fn grow_row_ends(
+fn grow_row(
     model: &SpacingModel,
     img: &RgbImage,
     line: &FloorLine,
@@ -383,10 +392,10 @@ fn grow_row_ends(
     scale: LineScale,
     reserve: &[Detection],
     min: f32,
-    tuning: Option<railwatch_spacing::DetectorTuning>,
-    slots: &mut Vec<BBox>,
     out: &mut SpacingOutput,
 ) -> Vec<BBox> {
+    let len = line.length().max(1e-6);
+    let along = |b: &BBox| line.param_of(b.bottom_center()) * len;
     let (w, h) = (img.width() as f32, img.height() as f32);
     let inside = |b: &BBox| b.x >= 0.0 && b.y >= 0.0 && b.x2() <= w && b.y2() <= h;
     let taken = |b: &BBox| {
@@ -396,39 +405,72 @@ fn grow_row_ends(
             (kc.x - c.x).abs() <= 0.5 * sh && (kc.y - c.y).abs() <= 0.33 * sh
         })
     };
-    for after in [false, true] {
-        for _ in 0..MAX_END_STEPS {
-            let ends = railwatch_spacing::end_slots(model, line, vp, &row, scale.module_px, 2);
-            let slot = |k: usize| {
-                ends.iter()
-                    .find(|s| s.after == after && s.modules == k)
-                    .filter(|s| inside(&s.bbox) && !taken(&s.bbox))
+    let half_module = 0.5 * scale.module_px;
+    // Grows from `front` in direction `after`, never within half a module of
+    // `limit` (a position along the line); returns the recovered boxes.
+    let grow_from = |front: BBox, after: bool, limit: Option<f32>, out: &mut SpacingOutput| {
+        let mut front = front;
+        let mut grown = Vec::new();
+        for _ in 0..MAX_GROW_STEPS {
+            let ends = railwatch_spacing::end_slots(model, line, vp, &[front], scale.module_px, 2);
+            let usable = |s: &&railwatch_spacing::EndSlot| {
+                let u = along(&s.bbox);
+                s.after == after
+                    && inside(&s.bbox)
+                    && !taken(&s.bbox)
+                    && limit.is_none_or(|l| {
+                        if after {
+                            u < l - half_module
+                        } else {
+                            u > l + half_module
+                        }
+                    })
             };
-            let found = |s: &railwatch_spacing::EndSlot| {
-                recover_candidate(&s.bbox, reserve)
+            let found = |k: usize| {
+                ends.iter()
+                    .filter(|s| s.modules == k)
+                    .find(usable)
+                    .and_then(|s| recover_candidate(&s.bbox, reserve))
                     .filter(|c| c.score >= min && !out.recovered.iter().any(|r| r.bbox == c.bbox))
                     .copied()
             };
-            let (Some(one), two) = (slot(1), slot(2)) else {
+            // A kept post in the one-module slot: the row goes on there, not here.
+            if !ends
+                .iter()
+                .any(|s| s.modules == 1 && s.after == after && !taken(&s.bbox))
+            {
                 break;
-            };
-            if let Some(c) = found(one) {
-                out.recovered.push(c);
-                row.push(c.bbox);
-                continue;
             }
-            let Some((two, c)) = two.and_then(|t| found(t).map(|c| (t, c))) else {
+            // Into a gap only by single modules: a two-module step there
+            // mostly made false missing posts.
+            let Some(c) = found(1).or_else(|| limit.is_none().then(|| found(2)).flatten()) else {
                 break;
             };
             out.recovered.push(c);
-            row.push(c.bbox);
-            let m = railwatch_spacing::MissingPost {
-                bbox: one.bbox,
-                between: (two.from, row.len() - 1),
-            };
-            consider_slot(&m, &row, img, reserve, tuning, slots, out);
+            grown.push(c.bbox);
+            front = c.bbox;
         }
+        grown
+    };
+    let mut order: Vec<BBox> = row.clone();
+    order.sort_by(|a, b| along(a).total_cmp(&along(b)));
+    let (Some(&first), Some(&last)) = (order.first(), order.last()) else {
+        return row;
+    };
+    let mut added = grow_from(first, false, None, out);
+    added.extend(grow_from(last, true, None, out));
+    let long = (model.hazards.max_missing as f32 + 1.5) * scale.module_px;
+    for pair in order.windows(2) {
+        let (a, b) = (pair[0], pair[1]);
+        if along(&b) - along(&a) <= long {
+            continue;
+        }
+        let from_a = grow_from(a, true, Some(along(&b)), out);
+        let reached = from_a.last().map_or(along(&a), along);
+        added.extend(from_a);
+        added.extend(grow_from(b, false, Some(reached), out));
     }
+    row.extend(added);
     row
 }
 
@@ -1432,6 +1474,32 @@ mod tests {
             plain.recovered.is_empty() && plain.missing_posts.is_empty(),
             "{plain:?}"
         );
+    }
+
+    #[test]
+    fn a_long_gap_is_grown_into_from_both_sides_by_single_modules() {
+        let img = RgbImage::new(1000, 400);
+        let line = FloorLine::new(Point::new(0.0, 300.0), Point::new(1000.0, 300.0), 1.0);
+        let dets: Vec<Detection> = [100.0, 140.0, 180.0, 420.0, 460.0]
+            .iter()
+            .map(|&x| det(x, 1.0))
+            .collect();
+        // A module in from each side of the six-module gap, and one two modules
+        // on from the first: inside a gap only single steps are taken.
+        let reserve = [det(220.0, -0.5), det(300.0, -0.5), det(380.0, -0.5)];
+        let tol = FloorTolerance::default();
+        // Every detection protected, as the tuned models protect theirs: the
+        // toy mixture's selection would drop one side of the gap.
+        let mut m = model(Some(-1.0));
+        let t = m.tuning_for(DetectorKind::Svm);
+        m.set_tuning(DetectorTuning {
+            keep_score: Some(0.5),
+            ..t
+        });
+        let out = run(&m, &img, &[line], None, &dets, &reserve, &tol);
+        assert_eq!(out.kept.len(), dets.len(), "{out:?}");
+        assert_eq!(out.recovered, vec![reserve[0], reserve[2]], "{out:?}");
+        assert!(out.missing_posts.is_empty(), "{out:?}");
     }
 
     #[test]
