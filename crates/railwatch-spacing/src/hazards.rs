@@ -4,10 +4,13 @@
 //!   the mixture explains as two or more modules (the components with a mean of
 //!   at least 1.5 modules hold at least `min_responsibility` of it, or it lies
 //!   beyond the mixture but within `max_missing + 1` modules) means `n - 1` posts
-//!   are missing, `n = round(gap / module)` and at least 2. Each is placed at the `j/n` point of
-//!   the gap in the rectified coordinate (so the placement is
-//!   perspective-correct), its size interpolated between the neighbours, its
+//!   are missing, `n = round(gap / module)` and at least 2. Each is placed at
+//!   the `j/n` point of the gap in the rectified coordinate (so the placement
+//!   is perspective-correct), its size interpolated between the neighbours, its
 //!   bottom centre on the floor line.
+//! * **End slots** ([`end_slots`]): where a row's next posts would stand, one
+//!   and more modules beyond its ends, for the caller to look for posts the
+//!   detector missed.
 //! * **Open spans** ([`open_spans`]): longer post-free gaps, and the stretches
 //!   between the line's ends and the first/last post, of at least
 //!   `end_min_modules`; a floor without posts is one span.

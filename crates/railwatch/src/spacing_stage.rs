@@ -18,8 +18,8 @@
 //! first grow a row beyond its ends and into its long gaps (one standing a
 //! module or two from the growing end's post), so that a missing post just
 //! past the detector's last found one is not hidden, nor undetected posts
-//! taken for an open edge. Each pair of neighbouring
-//! posts is judged once, by the line with the most posts of its own.
+//! taken for an open edge. Each pair of neighbouring posts is judged once, by
+//! the line with the most posts of its own.
 //!
 //! [`fit_spacing`] builds the training floors (labelled `floor_lines` when the
 //! data set has them, detected floors otherwise), fits the mixture, fits the
@@ -375,9 +375,9 @@ const MAX_GROW_STEPS: usize = 8;
 /// standing one module or, beyond the row's ends and when none does, two
 /// modules from the growing end's post is kept as a post the detector missed
 /// ([`SpacingOutput::recovered`]) and becomes the new end (a two-module step
-/// leaves a gap the caller judges as a missing post). A row that ends with the detector's last found post
-/// would hide a missing post just beyond it, and a long gap of undetected
-/// posts would be taken for an open edge. Growth stops at the image's edge, at
+/// leaves a gap the caller judges as a missing post). A row that ends with the
+/// detector's last found post would hide a missing post just beyond it, and a
+/// long gap of undetected posts would be taken for an open edge. Growth stops at the image's edge, at
 /// a slot a kept post already stands in (the row goes on on another line),
 /// half a module before the other side of a gap, and when neither slot holds
 /// a candidate.
