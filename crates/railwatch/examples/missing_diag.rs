@@ -17,7 +17,8 @@
 //! whose floor and both neighbours were detected (`SHOW=2` with the posts of
 //! their lines); `SHOW=gaps` gives, for each unfound one on a detected floor,
 //! the distance to the nearest kept post on each side in labelled modules. It
-//! also counts the posts the stage recovered in slots by what the slot holds.
+//! also counts the posts the stage recovered (in slots and growing rows) by
+//! what their place holds.
 //! `SHOW=nothing` lists the slots that hold neither a post nor a missing one.
 
 use std::path::PathBuf;

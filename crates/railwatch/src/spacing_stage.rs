@@ -96,9 +96,9 @@ pub struct SpacingOutput {
     /// Indices (into the detections given) of the posts kept.
     pub kept: Vec<usize>,
     pub missing_posts: Vec<BBox>,
-    /// Candidates below the detector's threshold found in a missing post's slot
-    /// and scoring at least the tuned recover score: posts the detector missed,
-    /// kept as posts (see [`recover_candidate`]).
+    /// Candidates below the detector's threshold scoring at least the tuned
+    /// recover score, found in a missing post's slot or continuing a row (see
+    /// [`recover_candidate`]): posts the detector missed, kept as posts.
     pub recovered: Vec<Detection>,
     /// Every missing post the spacing found in a slot no kept post stands in, with
     /// its slot's post evidence as a share of its neighbours' (before the
@@ -110,20 +110,21 @@ pub struct SpacingOutput {
     pub edge_candidates: Vec<railwatch_spacing::UnprotectedEdge>,
 }
 
+/// Whether box `b` stands in the slot `slot`: its bottom centre within half
+/// the slot's height of the slot's across and a third of it up or down.
+fn stands_in(slot: &BBox, b: &BBox) -> bool {
+    let (s, p, sh) = (slot.bottom_center(), b.bottom_center(), slot.h.max(1.0));
+    (p.x - s.x).abs() <= 0.5 * sh && (p.y - s.y).abs() <= 0.33 * sh
+}
+
 /// The best-scoring candidate of `reserve` standing in the slot `slot`: its
-/// bottom centre within half a post height of the slot's across and a third
-/// down, its height within a factor 1.45 of the slot's.
+/// bottom centre within half the slot's height of the slot's across and a
+/// third of it up or down, its height within a factor 1.45 of the slot's.
 pub fn recover_candidate<'a>(slot: &BBox, reserve: &'a [Detection]) -> Option<&'a Detection> {
-    let (sx, sy, sh) = (slot.x + 0.5 * slot.w, slot.y2(), slot.h.max(1.0));
+    let sh = slot.h.max(1.0);
     reserve
         .iter()
-        .filter(|c| {
-            let b = &c.bbox;
-            let r = b.h / sh;
-            (b.x + 0.5 * b.w - sx).abs() <= 0.5 * sh
-                && (b.y2() - sy).abs() <= 0.33 * sh
-                && (1.0 / 1.45..=1.45).contains(&r)
-        })
+        .filter(|c| stands_in(slot, &c.bbox) && (1.0 / 1.45..=1.45).contains(&(c.bbox.h / sh)))
         .max_by(|a, b| a.score.total_cmp(&b.score))
 }
 
@@ -398,13 +399,7 @@ fn grow_row(
     let along = |b: &BBox| line.param_of(b.bottom_center()) * len;
     let (w, h) = (img.width() as f32, img.height() as f32);
     let inside = |b: &BBox| b.x >= 0.0 && b.y >= 0.0 && b.x2() <= w && b.y2() <= h;
-    let taken = |b: &BBox| {
-        let (c, sh) = (b.bottom_center(), b.h.max(1.0));
-        all_kept.iter().any(|k| {
-            let kc = k.bottom_center();
-            (kc.x - c.x).abs() <= 0.5 * sh && (kc.y - c.y).abs() <= 0.33 * sh
-        })
-    };
+    let taken = |slot: &BBox| all_kept.iter().any(|k| stands_in(slot, k));
     let half_module = 0.5 * scale.module_px;
     // Grows from `front` in direction `after`, never within half a module of
     // `limit` (a position along the line); returns the recovered boxes.
