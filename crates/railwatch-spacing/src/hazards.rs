@@ -184,8 +184,6 @@ pub struct EndSlot {
     /// The slot: bottom centre on the floor line, sized like the end post
     /// (scaled by the perspective along the line).
     pub bbox: BBox,
-    /// Index (into the posts given) of the end post it continues.
-    pub from: usize,
     /// Modules from the end post.
     pub modules: usize,
     /// True beyond the row's last post along the line, false before its first.
@@ -234,7 +232,6 @@ pub fn end_slots(
             let (w, h) = (b.w * r, b.h * r);
             out.push(EndSlot {
                 bbox: BBox::new(p.x - 0.5 * w, p.y - h, w, h),
-                from: i,
                 modules: k,
                 after,
             });

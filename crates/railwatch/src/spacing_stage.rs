@@ -429,7 +429,8 @@ fn grow_row(
                     .filter(|c| c.score >= min && !out.recovered.iter().any(|r| r.bbox == c.bbox))
                     .copied()
             };
-            // A kept post in the one-module slot: the row goes on there, not here.
+            // No one-module slot, or a kept post stands in it (the row goes on
+            // there, on another line): stop.
             if !ends
                 .iter()
                 .any(|s| s.modules == 1 && s.after == after && !taken(&s.bbox))
