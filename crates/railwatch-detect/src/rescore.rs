@@ -38,7 +38,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::gbt::{Gbt, GbtConfig};
-use crate::nms::{nms, NmsConfig};
+use crate::nms::{nms, nms_voted, NmsConfig};
 
 /// Length of the vectors [`candidate_features`] returns.
 pub const N_FEATURES: usize = 34;
@@ -753,7 +753,9 @@ impl RescoreReport {
 /// [`crate::Detector::finish`] does for both detectors): NMS, then the
 /// second stage `second` when it has one; or, for a second stage trained
 /// [`RescoreConfig::before_nms`], the second stage on every candidate, then
-/// NMS by the rescored scores, then its threshold.
+/// NMS by the rescored scores with box voting on them
+/// ([`crate::nms::vote_boxes`], when `nms_cfg` asks for it), then its
+/// threshold.
 pub fn finish(
     second: Option<&Rescorer>,
     img: &RgbImage,
@@ -763,7 +765,7 @@ pub fn finish(
     match second {
         Some(r) if r.before_nms => {
             let rescored = r.rescore(img, &cands, &cands);
-            let mut kept = nms(rescored, nms_cfg);
+            let mut kept = nms_voted(rescored, nms_cfg);
             kept.retain(|d| d.score >= r.threshold);
             kept
         }
@@ -887,7 +889,7 @@ pub fn train_rescorer(
         .map(|(c, s)| {
             let rescored = c.iter().zip(s).map(|(d, &s)| Detection { score: s, ..*d });
             if cfg.before_nms {
-                nms(rescored.collect(), nms_cfg)
+                nms_voted(rescored.collect(), nms_cfg)
             } else {
                 rescored.collect()
             }
