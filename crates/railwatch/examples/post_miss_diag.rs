@@ -15,7 +15,9 @@
 //! Run it on the training images and on test images: a `rejected` share much
 //! larger on test than on training is the cascade not generalising, not the
 //! window grid missing the post. BINS are height edges in pixels (default
-//! `0,30,40,60,1e9`).
+//! `0,30,40,60,1e9`). A second table counts the rejected posts of each bin
+//! by the most stages any window covering them passed: rejections spread
+//! over every stage, or piling up at a few, say different things.
 
 use std::path::PathBuf;
 
@@ -50,6 +52,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let candidate = casc.candidate_threshold();
     // found, later, moved, rejected per bin
     let mut counts = vec![[0usize; 4]; edges.len().saturating_sub(1)];
+    // Rejected posts by the most stages a covering window passed, per bin.
+    let n_st = casc.cascade.stages.len();
+    let mut reached = vec![vec![0usize; n_st + 1]; edges.len().saturating_sub(1)];
     for li in &images {
         let pyr = FeaturePyramid::build(&li.image, casc.hog(), casc.pyramid_config());
         let raw = casc.raw_windows(&pyr, 0.0);
@@ -75,6 +80,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     2
                 }
             } else {
+                let best = raw
+                    .iter()
+                    .filter(|d| covers(d))
+                    .map(|d| d.score)
+                    .fold(f32::NEG_INFINITY, f32::max);
+                // A score's whole part is the stages passed (see `Cascade::score_of`).
+                let k = if best.is_finite() {
+                    (best.floor().max(0.0) as usize).min(n_st)
+                } else {
+                    0
+                };
+                reached[bin][k] += 1;
                 3
             };
             counts[bin][kind] += 1;
@@ -97,6 +114,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             share(2),
             share(3)
         );
+    }
+    println!();
+    println!("rejected posts by the most stages a window covering them passed (0, 1, ...):");
+    for (e, r) in edges.windows(2).zip(&reached) {
+        let cells: Vec<String> = r.iter().map(|c| c.to_string()).collect();
+        println!("{}-{}: {}", e[0], e[1], cells.join(" "));
     }
     Ok(())
 }
