@@ -147,6 +147,30 @@ impl Tree {
         })
     }
 
+    /// The same tree reading feature `map(f)` wherever it read `f`.
+    pub fn map_features(&self, map: impl Fn(u32) -> u32) -> Tree {
+        Tree {
+            nodes: self
+                .nodes
+                .iter()
+                .map(|n| match *n {
+                    Node::Split {
+                        feature,
+                        threshold,
+                        left,
+                        right,
+                    } => Node::Split {
+                        feature: map(feature),
+                        threshold,
+                        left,
+                        right,
+                    },
+                    leaf => leaf,
+                })
+                .collect(),
+        }
+    }
+
     /// Largest feature index read plus one (0 for a constant tree).
     pub fn feature_bound(&self) -> u32 {
         self.features().map(|f| f + 1).max().unwrap_or(0)

@@ -15,6 +15,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::features::FeatureSource;
+use crate::projection::{BlockProjection, Projected};
 use crate::stage::CascadeStage;
 
 /// A trained cascade over window descriptors of `n_features` values.
@@ -24,6 +25,11 @@ pub struct Cascade {
     pub n_features: u32,
     /// The stages, evaluated in this order.
     pub stages: Vec<CascadeStage>,
+    /// Features after the descriptor's: feature `n_features + p` is
+    /// projection `p` of the descriptor (see [`crate::projection`]). Empty
+    /// for cascades of single HOG values (and model files from before).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub projections: Vec<BlockProjection>,
 }
 
 /// How far a window got through the cascade.
@@ -46,7 +52,29 @@ impl Cascade {
         Self {
             n_features,
             stages: Vec::new(),
+            projections: Vec::new(),
         }
+    }
+
+    /// The cascade's stages `from..` with every projection (a projection's
+    /// feature index does not depend on the stage that fitted it).
+    pub fn stages_from(&self, from: usize) -> Cascade {
+        Cascade {
+            n_features: self.n_features,
+            stages: self.stages[from.min(self.stages.len())..].to_vec(),
+            projections: self.projections.clone(),
+        }
+    }
+
+    /// Number of features the trees may read: the descriptor's and the projections.
+    pub fn feature_count(&self) -> u32 {
+        self.n_features
+            .saturating_add(u32::try_from(self.projections.len()).unwrap_or(u32::MAX))
+    }
+
+    /// True when every projection reads within the descriptor.
+    pub fn projections_valid(&self) -> bool {
+        self.projections.iter().all(|p| p.is_valid(self.n_features))
     }
 
     /// Number of stages.
@@ -63,6 +91,20 @@ impl Cascade {
     /// a sample rejected by stage `k` reads only the features of stages `0..=k`.
     #[inline]
     pub fn evaluate<S: FeatureSource + ?Sized>(&self, x: &S) -> Evaluation {
+        if self.projections.is_empty() {
+            self.evaluate_features(x)
+        } else {
+            self.evaluate_features(&Projected {
+                x,
+                n_features: self.n_features,
+                projections: &self.projections,
+            })
+        }
+    }
+
+    /// [`Self::evaluate`] of a sample whose projections `x` reads itself.
+    #[inline]
+    fn evaluate_features<S: FeatureSource + ?Sized>(&self, x: &S) -> Evaluation {
         let mut margin = 0.0;
         for (k, st) in self.stages.iter().enumerate() {
             margin = st.score(x) - st.threshold;
@@ -181,6 +223,7 @@ mod tests {
     fn three_stages() -> Cascade {
         Cascade {
             n_features: 10,
+            projections: Vec::new(),
             stages: vec![
                 stage(&[0, 1], 1.5),
                 stage(&[2, 3, 4], 0.5),

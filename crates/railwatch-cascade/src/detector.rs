@@ -30,9 +30,22 @@ use crate::boost::Node;
 use crate::cascade::{Cascade, Evaluation};
 use crate::error::CascadeError;
 use crate::grid::OffsetTable;
+use crate::projection::block_dot_slice;
 
 /// The `left` of a [`FlatNode`] that is a leaf.
 const LEAF: u32 = u32::MAX;
+
+/// Marks an offset of a [`LevelCascade`] that is the index of a projection
+/// in [`LevelCascade::projections`], not a grid offset.
+const PROJECTION: u32 = 1 << 31;
+
+/// A block projection laid out for one grid width: the grid offset of each
+/// of its blocks from the window's base, and its weights.
+#[derive(Debug, Clone)]
+struct LevelProjection {
+    offsets: Vec<u32>,
+    weights: Vec<f32>,
+}
 
 /// A tree node of a [`LevelCascade`]: a split sends a window to `left`
 /// when the grid value at its base plus `offset` is below `threshold`, else
@@ -57,6 +70,13 @@ enum FlatTree {
         thresholds: [f32; 3],
         leaves: [f32; 4],
     },
+    /// The same, with a projection among its features (read by
+    /// [`LevelCascade::read`]).
+    Full2Projected {
+        offsets: [u32; 3],
+        thresholds: [f32; 3],
+        leaves: [f32; 4],
+    },
     /// Any other tree: walked from this root in [`LevelCascade::nodes`].
     Nodes(u32),
 }
@@ -67,6 +87,8 @@ pub(crate) struct LevelCascade {
     nodes: Vec<FlatNode>,
     /// Every tree, stage after stage.
     trees: Vec<FlatTree>,
+    /// The cascade's projections for this grid width.
+    projections: Vec<LevelProjection>,
     /// Per stage: its trees `trees[start..end]` and its threshold.
     stages: Vec<(usize, usize, f32)>,
     /// Grid values per block.
@@ -99,7 +121,12 @@ fn full2(nodes: &[Node], offset: impl Fn(u32) -> Option<u32>) -> Option<Option<F
     let leaves = [leaf(3)?, leaf(4)?, leaf(5)?, leaf(6)?];
     let offsets = [offset(a.0), offset(b.0), offset(c.0)];
     Some(match offsets {
-        [Some(x), Some(y), Some(z)] => Some(FlatTree::Full2 {
+        [Some(x), Some(y), Some(z)] if (x | y | z) & PROJECTION == 0 => Some(FlatTree::Full2 {
+            offsets: [x, y, z],
+            thresholds: [a.1, b.1, c.1],
+            leaves,
+        }),
+        [Some(x), Some(y), Some(z)] => Some(FlatTree::Full2Projected {
             offsets: [x, y, z],
             thresholds: [a.1, b.1, c.1],
             leaves,
@@ -117,7 +144,27 @@ impl LevelCascade {
             return None;
         }
         let (block_len, blocks_x) = table.block_layout();
-        let offset = |f: u32| table.offset(f);
+        let n = cascade.n_features;
+        let mut projections = Vec::with_capacity(cascade.projections.len());
+        for p in &cascade.projections {
+            let offsets = p
+                .starts
+                .iter()
+                .map(|&s| table.offset(s).filter(|o| o & PROJECTION == 0))
+                .collect::<Option<Vec<u32>>>()?;
+            projections.push(LevelProjection {
+                offsets,
+                weights: p.weights.clone(),
+            });
+        }
+        let offset = |f: u32| {
+            if f < n {
+                table.offset(f).filter(|o| o & PROJECTION == 0)
+            } else {
+                let p = f - n;
+                ((p as usize) < projections.len()).then_some(p | PROJECTION)
+            }
+        };
         let mut nodes = Vec::new();
         let mut trees = Vec::new();
         let mut stages = Vec::with_capacity(cascade.stages.len());
@@ -157,10 +204,28 @@ impl LevelCascade {
         Some(Self {
             nodes,
             trees,
+            projections,
             stages,
             block_len,
             blocks_x,
         })
+    }
+
+    /// The value at `offset` (a grid offset or a marked projection index) of
+    /// the window at `base`.
+    #[inline(always)]
+    fn read(&self, blocks: &[f32], base: usize, offset: u32) -> f32 {
+        if offset & PROJECTION == 0 {
+            return blocks[base + offset as usize];
+        }
+        let p = &self.projections[(offset & !PROJECTION) as usize];
+        let l = self.block_len;
+        let mut s = 0.0f32;
+        for (b, &o) in p.offsets.iter().enumerate() {
+            let at = base + o as usize;
+            s += block_dot_slice(&p.weights[b * l..(b + 1) * l], &blocks[at..at + l]);
+        }
+        s
     }
 
     /// [`Cascade::evaluate`] of the window whose top-left block is `(bx, by)`
@@ -181,6 +246,21 @@ impl LevelCascade {
                         let v = offsets.map(|o| blocks[base + o as usize]);
                         let left = v[0] < thresholds[0];
                         // The comparisons of `Tree::eval` (NaN goes right).
+                        let i = match (left, v[1] < thresholds[1], v[2] < thresholds[2]) {
+                            (true, true, _) => 0,
+                            (true, false, _) => 1,
+                            (false, _, true) => 2,
+                            (false, _, false) => 3,
+                        };
+                        leaves[i]
+                    }
+                    FlatTree::Full2Projected {
+                        offsets,
+                        thresholds,
+                        leaves,
+                    } => {
+                        let v = offsets.map(|o| self.read(blocks, base, o));
+                        let left = v[0] < thresholds[0];
                         let i = match (left, v[1] < thresholds[1], v[2] < thresholds[2]) {
                             (true, true, _) => 0,
                             (true, false, _) => 1,
@@ -211,7 +291,7 @@ impl LevelCascade {
     fn tree(&self, root: u32, blocks: &[f32], base: usize) -> f32 {
         let mut n = self.nodes[root as usize];
         while n.left != LEAF {
-            let i = if blocks[base + n.offset as usize] < n.threshold {
+            let i = if self.read(blocks, base, n.offset) < n.threshold {
                 n.left
             } else {
                 n.right
@@ -313,11 +393,16 @@ impl CascadeDetector {
             });
         }
         let bound = self.cascade.feature_bound();
-        if bound > self.cascade.n_features {
+        if bound > self.cascade.feature_count() {
             return Err(CascadeError::FeatureOutOfRange {
                 feature: bound - 1,
-                n_features: self.cascade.n_features,
+                n_features: self.cascade.feature_count(),
             });
+        }
+        if !self.cascade.projections_valid() {
+            return Err(CascadeError::Config(format!(
+                "a block projection reads past the window descriptor of {len} values or has non-finite weights"
+            )));
         }
         if !self.score_threshold.is_finite() {
             return Err(CascadeError::Config(format!(
@@ -512,6 +597,7 @@ mod tests {
     use crate::boost::{Node, Tree};
     use crate::cascade::Cascade;
     use crate::grid::OffsetTable;
+    use crate::projection::BlockProjection;
     use crate::stage::CascadeStage;
     use image::{Rgb, RgbImage};
     use railwatch_detect::hog::{HogGrid, HogParams};
@@ -546,6 +632,20 @@ mod tests {
         let g = HogGrid::compute(&img, &p);
         let w = WindowShape::default();
         let n = w.descriptor_len(&p) as u32;
+        // Two block projections after the descriptor's features: one block,
+        // and two blocks apart.
+        let l = p.block_len();
+        let projections = vec![
+            BlockProjection {
+                starts: vec![l as u32],
+                weights: (0..l).map(|j| (j as f32 * 0.37).sin()).collect(),
+            },
+            BlockProjection {
+                starts: vec![0, 3 * l as u32],
+                weights: (0..2 * l).map(|j| (j as f32 * 0.11).cos() * 0.5).collect(),
+            },
+        ];
+        let n_all = n + projections.len() as u32;
         // Pseudo-random features and thresholds; stages whose thresholds
         // let some windows through several of them.
         let mut k = 1u32;
@@ -557,7 +657,14 @@ mod tests {
             .map(|s| CascadeStage {
                 learners: (0..3 + s)
                     .map(|_| {
-                        let f = [next() % n, next() % n, next() % n];
+                        // Now and then a projection.
+                        let f = [0; 3].map(|_| {
+                            if next() % 5 == 0 {
+                                n + next() % (n_all - n)
+                            } else {
+                                next() % n
+                            }
+                        });
                         let t = [0.02, 0.05, 0.1].map(|x| x * (1 + next() % 4) as f32);
                         let v = [-0.7, 0.4, -0.2, 0.9].map(|x| x * (1 + next() % 3) as f32 / 2.0);
                         tree(f, t, v)
@@ -586,10 +693,28 @@ mod tests {
         stages[0].learners.push(stump.clone());
         stages[1].learners.insert(0, constant);
         stages[2].learners.insert(1, stump);
+        stages[3].learners.push(
+            Tree::from_nodes(vec![
+                Node::Split {
+                    feature: n + 1,
+                    threshold: 0.05,
+                    left: 1,
+                    right: 2,
+                },
+                Node::Leaf { value: -0.3 },
+                Node::Leaf { value: 0.5 },
+            ])
+            .unwrap(),
+        );
         let cascade = Cascade {
             n_features: n,
             stages,
+            projections,
         };
+        assert!(
+            cascade.feature_bound() > n,
+            "the test must read projections"
+        );
         let table = OffsetTable::new(&w, &g);
         let flat = LevelCascade::new(&cascade, &table).unwrap();
         let (nx, ny) = w.positions(&g);

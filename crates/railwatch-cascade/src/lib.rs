@@ -6,6 +6,7 @@
 //! | [`features`] | column-major sample matrices, quantile binning, [`features::FeatureSource`] |
 //! | [`boost`] | Gentle AdaBoost of stumps / depth-2 trees with weight trimming |
 //! | [`stage`] | one stage trained to a hit rate and a false-alarm rate |
+//! | [`projection`] | block projections (Fisher directions of whole blocks) as extra features |
 //! | [`cascade`] | the stage sequence with early rejection and its detection score |
 //! | [`train`] | the stage loop with negatives mined afresh per stage |
 
@@ -16,6 +17,7 @@ pub mod error;
 pub mod features;
 pub mod grid;
 pub mod mining;
+pub mod projection;
 pub mod stage;
 pub mod train;
 pub mod training;

@@ -514,10 +514,7 @@ impl<'a> PyramidNegatives<'a> {
             self.applied.clear();
             self.examined = vec![None; cached.len()];
         }
-        let new_stages = Cascade {
-            n_features: cascade.n_features,
-            stages: cascade.stages[self.applied.len()..].to_vec(),
-        };
+        let new_stages = cascade.stages_from(self.applied.len());
         let mut alive = std::mem::take(&mut self.alive);
         let this = &*self;
         let out: Vec<(Vec<WindowPos>, u64)> = cached

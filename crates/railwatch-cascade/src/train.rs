@@ -18,7 +18,8 @@ use serde::{Deserialize, Serialize};
 use crate::cascade::Cascade;
 use crate::error::CascadeError;
 use crate::features::FeatureMatrix;
-use crate::stage::{train_stage_with_holdout, StageConfig, StageError};
+use crate::projection::{self, BlockLayout, BlockProjection};
+use crate::stage::{train_stage_with_holdout, CascadeStage, StageConfig, StageError};
 
 /// The stage-loop parameters, named after MATLAB's `trainCascadeObjectDetector`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -37,6 +38,9 @@ pub struct StageLoopConfig {
     pub min_negatives: usize,
     /// Seed of every random draw.
     pub seed: u64,
+    /// Fit block projections for each stage (see [`crate::projection`]) on
+    /// descriptors made of these blocks; `None`: single HOG values only.
+    pub block_projections: Option<BlockLayout>,
 }
 
 impl Default for StageLoopConfig {
@@ -48,9 +52,13 @@ impl Default for StageLoopConfig {
             target_false_alarm_rate: 1e-7,
             min_negatives: 20,
             seed: 0x5EED_CA5C,
+            block_projections: None,
         }
     }
 }
+
+/// Samples per class the projections of a stage are fitted on at most.
+const PROJECTION_SAMPLES: usize = 6000;
 
 /// Negatives for one stage.
 #[derive(Debug, Clone, Default)]
@@ -245,11 +253,41 @@ pub fn train_stages(
         let mut rows: Vec<&[f32]> = pos.iter().map(|p| p.as_slice()).collect();
         rows.extend(mined.descriptors.iter().map(|d| d.as_slice()));
         let labels: Vec<bool> = (0..rows.len()).map(|i| i < pos.len()).collect();
-        let x =
-            FeatureMatrix::from_rows(&rows, n_features).ok_or(CascadeError::DescriptorLength {
-                expected: n_features,
-                got: 0,
-            })?;
+        // This stage's projections, as columns after the descriptor's.
+        let fitted: Vec<BlockProjection> = match cfg.block_projections {
+            Some(layout) if layout.len() == n_features => {
+                let (p, n) = rows.split_at(pos.len());
+                projection::fit(&layout, p, n, PROJECTION_SAMPLES)
+            }
+            _ => Vec::new(),
+        };
+        let extend = |r: &[f32]| -> Vec<f32> {
+            let mut v = Vec::with_capacity(n_features + fitted.len());
+            v.extend_from_slice(r);
+            v.extend(fitted.iter().map(|p| p.apply(r)));
+            v
+        };
+        let (ext_rows, ext_held): (Vec<Vec<f32>>, Vec<Vec<f32>>) = if fitted.is_empty() {
+            (Vec::new(), Vec::new())
+        } else {
+            (
+                rows.iter().map(|r| extend(r)).collect(),
+                held.iter().map(|r| extend(r)).collect(),
+            )
+        };
+        let (rows, held): (Vec<&[f32]>, Vec<&[f32]>) = if fitted.is_empty() {
+            (rows, held)
+        } else {
+            (
+                ext_rows.iter().map(Vec::as_slice).collect(),
+                ext_held.iter().map(Vec::as_slice).collect(),
+            )
+        };
+        let width = n_features + fitted.len();
+        let x = FeatureMatrix::from_rows(&rows, width).ok_or(CascadeError::DescriptorLength {
+            expected: width,
+            got: 0,
+        })?;
         let stage = match train_stage_with_holdout(&x, &labels, &held, &cfg.stage) {
             Ok(s) => s,
             Err(source) if k == 0 => return Err(CascadeError::Stage { stage: 1, source }),
@@ -276,6 +314,25 @@ pub fn train_stages(
             holdout_positives: held.len(),
             holdout_hit_rate: stage.holdout_hit_rate,
         };
+        // The stage's projection columns become the cascade's next projections.
+        let first = cascade.feature_count();
+        let stage = CascadeStage {
+            learners: stage
+                .learners
+                .iter()
+                .map(|t| {
+                    t.map_features(|f| {
+                        if f < n_features_u32 {
+                            f
+                        } else {
+                            first + (f - n_features_u32)
+                        }
+                    })
+                })
+                .collect(),
+            ..stage
+        };
+        cascade.projections.extend(fitted);
         cascade.stages.push(stage);
         let held_out = match report.holdout_hit_rate {
             Some(r) => format!(
@@ -368,6 +425,55 @@ mod tests {
                     .collect()
             })
             .collect()
+    }
+
+    #[test]
+    fn stages_with_block_projections_read_them_as_they_were_trained_on() {
+        // 12 features as 2 x 2 blocks of 3 values; the positives are high in
+        // every third value, so a block's projection separates them well.
+        let (pos, neg) = problem(5);
+        let cfg = StageLoopConfig {
+            num_cascade_stages: 3,
+            negative_samples_factor: 1e6,
+            block_projections: Some(BlockLayout {
+                block_len: 3,
+                blocks_w: 2,
+                blocks_h: 2,
+            }),
+            ..StageLoopConfig::default()
+        };
+        let mut pool = Pool(neg.clone());
+        let (c, report) = train_stages(&pos, &[], 12, &mut pool, &cfg, &NoProgress).unwrap();
+        assert_eq!(c.len(), 3);
+        // Four single blocks per stage (2 rows: no pairs two rows apart; 2
+        // columns: no width pairs), numbered after the descriptor's values.
+        assert_eq!(c.projections.len(), 4 * 3);
+        assert!(c.feature_bound() > 12, "no tree reads a projection");
+        assert!(c.feature_bound() <= c.feature_count());
+        // Stage k's trees, read through the cascade, pass exactly the share of
+        // the positives reaching it that the stage passed in training.
+        for (k, r) in report.stages.iter().enumerate() {
+            let reach: Vec<&Vec<f32>> = pos
+                .iter()
+                .filter(|p| c.evaluate(p.as_slice()).stages_passed >= k)
+                .collect();
+            let pass = reach
+                .iter()
+                .filter(|p| c.evaluate(p.as_slice()).stages_passed > k)
+                .count();
+            assert_eq!(reach.len(), r.positives, "stage {k}");
+            assert!(
+                (pass as f64 / reach.len() as f64 - r.hit_rate).abs() < 1e-12,
+                "stage {k}: {pass} of {} against {}",
+                reach.len(),
+                r.hit_rate
+            );
+        }
+        // And the model file keeps them.
+        let back: Cascade = serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert!(back.projections == c.projections, "projections changed");
+        let v = &pos[0];
+        assert_eq!(back.score(v.as_slice()), c.score(v.as_slice()));
     }
 
     #[test]

@@ -35,6 +35,7 @@ use serde::{Deserialize, Serialize};
 use crate::detector::CascadeDetector;
 use crate::error::CascadeError;
 use crate::mining::{NegativeRule, PyramidKeeping, PyramidNegatives};
+use crate::projection::BlockLayout;
 use crate::stage::StageConfig;
 use crate::train::{train_stages, StageLoopConfig, StagesReport};
 
@@ -107,6 +108,14 @@ pub struct CascadeTrainConfig {
     /// The second stage that rescores the cascade's candidates (windows
     /// reaching the last `calibration_depth + 1` stages; the margin is not used).
     pub rescore: RescoreConfig,
+    /// Offer each stage's trees block projections as features besides
+    /// single HOG values (see [`crate::projection`]). Off: on the d50m
+    /// draws of seeds 15 and 17 the cascade's strict F1 on four unseen sets
+    /// rose by 0.004 on average (-0.002 to +0.011), its training took 2.2x
+    /// as long and its window scoring 7.6x (a projection is a dot product of
+    /// 36 or 72 values, and the first stage's trees chose them for 12 of
+    /// their 15 splits).
+    pub block_projections: bool,
 }
 
 impl Default for CascadeTrainConfig {
@@ -172,6 +181,7 @@ impl Default for CascadeTrainConfig {
             // trees learn more of what only our renderer draws, and a false
             // post on an open edge hides it.
             rescore: RescoreConfig::default(),
+            block_projections: false,
         }
     }
 }
@@ -336,12 +346,20 @@ pub fn train_cascade(
         "cascade: {full} training pyramids kept whole, {cells} as cell histograms ({:.1} GB)",
         source.kept_bytes() as f64 / 1e9
     ));
+    let mut loop_cfg = cfg.stages;
+    if cfg.block_projections {
+        loop_cfg.block_projections = Some(BlockLayout {
+            block_len: cfg.hog.block_len(),
+            blocks_w: window.blocks_w(&cfg.hog),
+            blocks_h: window.blocks_h(&cfg.hog),
+        });
+    }
     let (cascade, stages) = train_stages(
         &positives,
         &holdout,
         n_features,
         &mut source,
-        &cfg.stages,
+        &loop_cfg,
         progress,
     )?;
     let mut det = CascadeDetector {
@@ -696,6 +714,7 @@ mod tests {
         let prefix = |k: usize| Cascade {
             n_features: n,
             stages: full[..k].to_vec(),
+            projections: Vec::new(),
         };
         // After its first stage few windows are left (kept as descriptors);
         // then a first stage that passes everything: all are back.

@@ -60,6 +60,9 @@ pub struct TrainOptions {
     /// thresholds (see
     /// `railwatch_cascade::CascadeTrainConfig::stage_holdout_fraction`).
     pub cascade_stage_holdout: f64,
+    /// Block projections as cascade features (see
+    /// `railwatch_cascade::CascadeTrainConfig::block_projections`).
+    pub cascade_block_projections: bool,
     /// Camera focal length in pixels, when known.
     pub focal_px: Option<f32>,
     /// Image decoding limits.
@@ -94,6 +97,8 @@ impl Default for TrainOptions {
                 .calibration_depth,
             cascade_stage_holdout: railwatch_cascade::CascadeTrainConfig::default()
                 .stage_holdout_fraction,
+            cascade_block_projections: railwatch_cascade::CascadeTrainConfig::default()
+                .block_projections,
             focal_px: None,
             limits: DecodeLimits::default(),
             enclosed_images: Vec::new(),
@@ -356,6 +361,7 @@ pub fn train(
         cfg.samples.photometric.copies = opts.degraded_copies;
         cfg.calibration_depth = opts.cascade_candidate_depth;
         cfg.stage_holdout_fraction = opts.cascade_stage_holdout;
+        cfg.block_projections = opts.cascade_block_projections;
         cfg.scales_per_octave = opts.scales_per_octave;
         let (cascade, mut report) =
             railwatch_cascade::train_cascade(&detector_images, &cfg, progress)

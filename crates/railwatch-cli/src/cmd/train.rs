@@ -47,6 +47,7 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         degraded_copies: a.degraded_copies,
         cascade_candidate_depth: a.cascade_candidate_depth.into(),
         cascade_stage_holdout: a.cascade_stage_holdout,
+        cascade_block_projections: a.cascade_block_projections,
         focal_px: a.focal_px,
         enclosed_images: a.enclosed_images.clone(),
         negative_images: a.negative_images.clone(),
