@@ -271,7 +271,7 @@ fn cholesky_solve(s: &mut [f64], d: usize, b: &[f64]) -> Option<Vec<f64>> {
         for k in 0..j {
             diag -= s[j * d + k] * s[j * d + k];
         }
-        if !(diag > 0.0) {
+        if diag.is_nan() || diag <= 0.0 {
             return None;
         }
         let ljj = diag.sqrt();

@@ -4,7 +4,7 @@
 //! - [`pyramid`]: HOG grids of an image at several scales;
 //! - [`cache`]: the training images' pyramids kept between training passes;
 //! - [`window`]: sliding-window geometry (window <-> image box at a level);
-//! - [`mod@nms`]: non-maximum suppression suited to thin vertical posts;
+//! - [`mod@nms`]: non-maximum suppression suited to thin vertical posts, and box voting;
 //! - [`regress`]: bounding-box regression from the window descriptor;
 //! - [`template`]: a linear template correlated with a block grid, vectorised
 //!   across windows (the SVM's score maps);

@@ -11,6 +11,10 @@
 //! The relation is symmetric, so the output is idempotent: running NMS on
 //! its own output returns it unchanged. Non-finite scores or invalid boxes
 //! are dropped.
+//!
+//! [`vote_boxes`] then moves each kept box to the score-weighted mean of the
+//! windows it suppressed (box voting): for a post a few pixels wide, the
+//! best-scoring window is often a cell off its axis.
 
 use railwatch_core::{BBox, Detection};
 use serde::{Deserialize, Serialize};
