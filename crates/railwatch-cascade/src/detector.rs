@@ -145,6 +145,16 @@ impl LevelCascade {
         }
         let (block_len, blocks_x) = table.block_layout();
         let n = cascade.n_features;
+        // A projection's blocks must lie within the descriptor, or its reads
+        // would run into the next window's values (or past the grid).
+        if !cascade.projections_valid()
+            || cascade
+                .projections
+                .iter()
+                .any(|p| p.block_len() != block_len)
+        {
+            return None;
+        }
         let mut projections = Vec::with_capacity(cascade.projections.len());
         for p in &cascade.projections {
             let offsets = p
@@ -732,6 +742,18 @@ mod tests {
         assert!(depth.iter().filter(|&&c| c > 0).count() >= 3, "{depth:?}");
         let tiny = HogGrid::compute(&RgbImage::new(12, 12), &p);
         assert!(LevelCascade::new(&cascade, &OffsetTable::new(&w, &tiny)).is_none());
+        // A projection reading past the descriptor (a corrupt or foreign model
+        // file) is refused, not read out of bounds.
+        let mut bad = cascade.clone();
+        bad.projections[0].starts = vec![n - 1];
+        assert!(!bad.projections_valid());
+        assert!(LevelCascade::new(&bad, &table).is_none());
+        // So is one whose blocks are not the grid's.
+        let mut other = cascade.clone();
+        other.projections[0].weights.truncate(l - 1);
+        other.projections[0].starts = vec![0];
+        assert!(other.projections_valid());
+        assert!(LevelCascade::new(&other, &table).is_none());
     }
 
     #[test]

@@ -89,18 +89,20 @@ impl BlockProjection {
         s
     }
 
-    /// True when every block lies within descriptors of `n_features` values
-    /// and every weight is finite.
+    /// True when every block starts at a multiple of the block length and
+    /// lies within descriptors of `n_features` values, and every weight is
+    /// finite.
     pub fn is_valid(&self, n_features: u32) -> bool {
         let n = self.starts.len();
-        n > 0
-            && self.weights.len() % n == 0
-            && !self.weights.is_empty()
-            && self.weights.iter().all(|w| w.is_finite())
+        if n == 0 || self.weights.is_empty() || self.weights.len() % n != 0 {
+            return false;
+        }
+        let l = (self.weights.len() / n) as u64;
+        self.weights.iter().all(|w| w.is_finite())
             && self
                 .starts
                 .iter()
-                .all(|&s| u64::from(s) + (self.weights.len() / n) as u64 <= u64::from(n_features))
+                .all(|&s| u64::from(s) % l == 0 && u64::from(s) + l <= u64::from(n_features))
     }
 }
 
@@ -381,5 +383,11 @@ mod tests {
         assert_eq!(s.value(4), 3.0 + 8.0);
         assert!(!proj[0].is_valid(3));
         assert!(proj[0].is_valid(4));
+        // Blocks start at multiples of their length.
+        let odd = BlockProjection {
+            starts: vec![1],
+            weights: vec![1.0, 2.0],
+        };
+        assert!(!odd.is_valid(4));
     }
 }
