@@ -97,6 +97,23 @@ pub(crate) struct LevelCascade {
     blocks_x: usize,
 }
 
+/// The output of a complete depth-2 tree whose three split values are `v`:
+/// the comparisons of `Tree::eval` (NaN goes right).
+#[inline(always)]
+fn full2_leaf(v: [f32; 3], thresholds: [f32; 3], leaves: [f32; 4]) -> f32 {
+    let i = match (
+        v[0] < thresholds[0],
+        v[1] < thresholds[1],
+        v[2] < thresholds[2],
+    ) {
+        (true, true, _) => 0,
+        (true, false, _) => 1,
+        (false, _, true) => 2,
+        (false, _, false) => 3,
+    };
+    leaves[i]
+}
+
 /// `Some(Some(tree))` when `nodes` are a complete depth-2 tree in the
 /// order training writes them, `Some(None)` when one of its features has no
 /// offset, `None` for any other shape.
@@ -252,33 +269,20 @@ impl LevelCascade {
                         offsets,
                         thresholds,
                         leaves,
-                    } => {
-                        let v = offsets.map(|o| blocks[base + o as usize]);
-                        let left = v[0] < thresholds[0];
-                        // The comparisons of `Tree::eval` (NaN goes right).
-                        let i = match (left, v[1] < thresholds[1], v[2] < thresholds[2]) {
-                            (true, true, _) => 0,
-                            (true, false, _) => 1,
-                            (false, _, true) => 2,
-                            (false, _, false) => 3,
-                        };
-                        leaves[i]
-                    }
+                    } => full2_leaf(
+                        offsets.map(|o| blocks[base + o as usize]),
+                        thresholds,
+                        leaves,
+                    ),
                     FlatTree::Full2Projected {
                         offsets,
                         thresholds,
                         leaves,
-                    } => {
-                        let v = offsets.map(|o| self.read(blocks, base, o));
-                        let left = v[0] < thresholds[0];
-                        let i = match (left, v[1] < thresholds[1], v[2] < thresholds[2]) {
-                            (true, true, _) => 0,
-                            (true, false, _) => 1,
-                            (false, _, true) => 2,
-                            (false, _, false) => 3,
-                        };
-                        leaves[i]
-                    }
+                    } => full2_leaf(
+                        offsets.map(|o| self.read(blocks, base, o)),
+                        thresholds,
+                        leaves,
+                    ),
                     FlatTree::Nodes(root) => self.tree(root, blocks, base),
                 };
             }
