@@ -259,6 +259,24 @@ impl LevelCascade {
     /// of `blocks` (the block array of the grid the cascade was laid out for).
     #[inline]
     pub(crate) fn evaluate(&self, blocks: &[f32], bx: usize, by: usize) -> Evaluation {
+        // Without projections the loop is compiled without their reads: the
+        // check of each offset's mark cost the plain cascade 16 % more
+        // instructions in this loop.
+        if self.projections.is_empty() {
+            self.evaluate_with::<false>(blocks, bx, by)
+        } else {
+            self.evaluate_with::<true>(blocks, bx, by)
+        }
+    }
+
+    /// [`Self::evaluate`]; `PROJECTED` false for a cascade without projections.
+    #[inline(always)]
+    fn evaluate_with<const PROJECTED: bool>(
+        &self,
+        blocks: &[f32],
+        bx: usize,
+        by: usize,
+    ) -> Evaluation {
         let base = (by * self.blocks_x + bx) * self.block_len;
         let mut margin = 0.0;
         for (k, &(start, end, threshold)) in self.stages.iter().enumerate() {
@@ -278,12 +296,14 @@ impl LevelCascade {
                         offsets,
                         thresholds,
                         leaves,
-                    } => full2_leaf(
+                    } if PROJECTED => full2_leaf(
                         offsets.map(|o| self.read(blocks, base, o)),
                         thresholds,
                         leaves,
                     ),
-                    FlatTree::Nodes(root) => self.tree(root, blocks, base),
+                    // Not made without projections (see `full2`).
+                    FlatTree::Full2Projected { .. } => 0.0,
+                    FlatTree::Nodes(root) => self.tree::<PROJECTED>(root, blocks, base),
                 };
             }
             margin = s - threshold;
@@ -302,14 +322,15 @@ impl LevelCascade {
 
     /// One tree's output for the window at `base`.
     #[inline(always)]
-    fn tree(&self, root: u32, blocks: &[f32], base: usize) -> f32 {
+    fn tree<const PROJECTED: bool>(&self, root: u32, blocks: &[f32], base: usize) -> f32 {
         let mut n = self.nodes[root as usize];
         while n.left != LEAF {
-            let i = if self.read(blocks, base, n.offset) < n.threshold {
-                n.left
+            let v = if PROJECTED {
+                self.read(blocks, base, n.offset)
             } else {
-                n.right
+                blocks[base + n.offset as usize]
             };
+            let i = if v < n.threshold { n.left } else { n.right };
             n = self.nodes[i as usize];
         }
         n.threshold
