@@ -112,7 +112,7 @@ pub struct CascadeTrainConfig {
     /// single HOG values (see [`crate::projection`]). Off: on the d50m
     /// draws of seeds 15 and 17 the cascade's strict F1 on four unseen sets
     /// rose by 0.004 on average (-0.002 to +0.011), its training took 2.2x
-    /// as long and its window scoring 7.6x (a projection is a dot product of
+    /// as long and its window scoring 9.7x (a projection is a dot product of
     /// 36 or 72 values, and the first stage's trees chose them for 12 of
     /// their 15 splits).
     pub block_projections: bool,

@@ -233,7 +233,7 @@ pub struct TrainArgs {
     /// discriminant of each HOG block (and of pairs of blocks) of the window, after Zhu et
     /// al.'s linear classifiers on blocks. Measured on 50 mixed-style 1080p scenes (two draws),
     /// strict F1 on four unseen sets +0.004 on average (-0.002 to +0.011) for 2.2x the training
-    /// time and 7.6x the cascade's window scoring, so it is off by default
+    /// time and 9.7x the cascade's window scoring, so it is off by default
     #[arg(long)]
     pub cascade_block_projections: bool,
     /// Focal length in pixels of the camera, when known (helps the vanishing points).
