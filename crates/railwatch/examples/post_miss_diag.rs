@@ -17,7 +17,12 @@
 //! window grid missing the post. BINS are height edges in pixels (default
 //! `0,30,40,60,1e9`). A second table counts the rejected posts of each bin
 //! by the most stages any window covering them passed: rejections spread
-//! over every stage, or piling up at a few, say different things.
+//! over every stage, or piling up at a few, say different things. With
+//! `MOVED=1` it also prints, for each `moved` post, how the reported box
+//! nearest it is off (IoU, centre offset in post widths, height ratio,
+//! foot offset in post heights): `moved` is judged by NMS on the cascade's
+//! own scores, while the pipeline's NMS ranks the second stage's scores, so
+//! a post may be `moved` here and simply scored below the threshold there.
 
 use std::path::PathBuf;
 
@@ -77,6 +82,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 if candidates.iter().any(covers) {
                     1
                 } else {
+                    if std::env::var_os("MOVED").is_some() {
+                        // The reported box nearest the post: how it is off.
+                        if let Some(r) = reported
+                            .iter()
+                            .max_by(|a, b| a.bbox.iou(p).total_cmp(&b.bbox.iou(p)))
+                        {
+                            let dx = (r.bbox.center().x - p.center().x) / p.w.max(1.0);
+                            println!(
+                                "MOVED h {:.0} iou {:.2} dx/w {:+.2} h ratio {:.2} dbottom/h {:+.2}",
+                                p.h,
+                                r.bbox.iou(p),
+                                dx,
+                                r.bbox.h / p.h,
+                                (r.bbox.y2() - p.y2()) / p.h
+                            );
+                        }
+                    }
                     2
                 }
             } else {
