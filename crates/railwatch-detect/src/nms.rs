@@ -54,10 +54,12 @@ pub struct BoxVote {
 }
 
 impl Default for BoxVote {
-    /// `tau` 1, `delta` 2, `min_iou` 0.3: of `tau` 0.5, 1, 2 and `delta` 1,
-    /// 2, 3 on the d50m model and the d1080t test set these gave about the
-    /// cascade's best strict F1 (0.688 unvoted; 0.698-0.701), and the four
-    /// test sets agreed; `min_iou` 0.3 instead of 0 kept those figures
+    /// `tau` 1, `delta` 2, `min_iou` 0.3. On the d50m model and the d1080t
+    /// test set the cascade's strict F1 (0.688 unvoted) was 0.698-0.701 for
+    /// (`tau`, `delta`) of (0.5, 1), (1, 1), (1, 2) and (2, 3); (1, 2) gave
+    /// 0.699 against 0.701 for (1, 1) and found more missing posts (recall
+    /// 0.358 against 0.331), and on the three other unseen sets (1, 3) and
+    /// (2, 2) did no better. `min_iou` 0.3 instead of 0 kept the four sets
     /// within 0.001 and raised the close-ups' (d1080c) 0.561 -> 0.566.
     fn default() -> Self {
         Self {
