@@ -11,6 +11,11 @@
 //! the cascade accepts reaches the overall target, or when a stage cannot be
 //! learnt. The reason is reported through [`Progress::message`] and stored in
 //! the [`StagesReport`].
+//!
+//! With [`StageLoopConfig::block_projections`], each stage first fits its
+//! block projections on its own positives and negatives
+//! ([`crate::projection::fit`]); they become columns after the descriptor's
+//! for that stage's boosting, and the cascade's next feature indices.
 
 use railwatch_core::Progress;
 use serde::{Deserialize, Serialize};
