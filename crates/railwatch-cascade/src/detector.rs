@@ -8,9 +8,12 @@
 //! (`LevelCascade`): every split holds the offset of its feature in the
 //! grid's block array instead of a descriptor index, so a window's feature
 //! read is one load from the window's base, with no offset table in
-//! between; the stages, trees and comparisons are the cascade's own, in the
-//! same order, so the scores are bit-identical to [`Cascade::score`] on the
-//! window (tested).
+//! between. A block projection (see [`crate::projection`]) is marked in its
+//! split's offset and read as the dot product of its blocks, in place; a
+//! cascade without projections runs a loop compiled without that check. The
+//! stages, trees and comparisons are the cascade's own, in the same order,
+//! so the scores are bit-identical to [`Cascade::score`] on the window
+//! (tested).
 //!
 //! This module does not train; see [`crate::training`].
 
@@ -48,7 +51,8 @@ struct LevelProjection {
 }
 
 /// A tree node of a [`LevelCascade`]: a split sends a window to `left`
-/// when the grid value at its base plus `offset` is below `threshold`, else
+/// when the value at `offset` (the grid value at the window's base plus
+/// `offset`, or a [`PROJECTION`]-marked projection) is below `threshold`, else
 /// to `right` (indices into [`LevelCascade::nodes`]); a leaf (`left ==
 /// LEAF`) outputs `threshold`.
 #[derive(Debug, Clone, Copy)]
@@ -436,7 +440,7 @@ impl CascadeDetector {
         }
         if !self.cascade.projections_valid() {
             return Err(CascadeError::Config(format!(
-                "a block projection reads past the window descriptor of {len} values or has non-finite weights"
+                "a block projection does not lie on whole blocks of the window descriptor of {len} values, or has non-finite weights"
             )));
         }
         if !self.score_threshold.is_finite() {

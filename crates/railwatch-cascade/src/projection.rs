@@ -128,6 +128,22 @@ impl<S: FeatureSource + ?Sized> FeatureSource for Projected<'_, S> {
     }
 }
 
+/// Each row of `rows` followed by its values of `projections` (the columns
+/// a stage's boosting sees); empty when there are no projections.
+pub fn with_projections(rows: &[&[f32]], projections: &[BlockProjection]) -> Vec<Vec<f32>> {
+    if projections.is_empty() {
+        return Vec::new();
+    }
+    rows.iter()
+        .map(|r| {
+            let mut v = Vec::with_capacity(r.len() + projections.len());
+            v.extend_from_slice(r);
+            v.extend(projections.iter().map(|p| p.apply(*r)));
+            v
+        })
+        .collect()
+}
+
 /// How a window descriptor is made of blocks: `blocks_w x blocks_h` blocks
 /// of `block_len` values, row after row.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -266,20 +266,10 @@ pub fn train_stages(
             }
             _ => Vec::new(),
         };
-        let extend = |r: &[f32]| -> Vec<f32> {
-            let mut v = Vec::with_capacity(n_features + fitted.len());
-            v.extend_from_slice(r);
-            v.extend(fitted.iter().map(|p| p.apply(r)));
-            v
-        };
-        let (ext_rows, ext_held): (Vec<Vec<f32>>, Vec<Vec<f32>>) = if fitted.is_empty() {
-            (Vec::new(), Vec::new())
-        } else {
-            (
-                rows.iter().map(|r| extend(r)).collect(),
-                held.iter().map(|r| extend(r)).collect(),
-            )
-        };
+        let (ext_rows, ext_held) = (
+            projection::with_projections(&rows, &fitted),
+            projection::with_projections(&held, &fitted),
+        );
         let (rows, held): (Vec<&[f32]>, Vec<&[f32]>) = if fitted.is_empty() {
             (rows, held)
         } else {
@@ -321,19 +311,18 @@ pub fn train_stages(
         };
         // The stage's projection columns become the cascade's next projections.
         let first = cascade.feature_count();
+        let renumber = |f: u32| {
+            if f < n_features_u32 {
+                f
+            } else {
+                first + (f - n_features_u32)
+            }
+        };
         let stage = CascadeStage {
             learners: stage
                 .learners
                 .iter()
-                .map(|t| {
-                    t.map_features(|f| {
-                        if f < n_features_u32 {
-                            f
-                        } else {
-                            first + (f - n_features_u32)
-                        }
-                    })
-                })
+                .map(|t| t.map_features(renumber))
                 .collect(),
             ..stage
         };
