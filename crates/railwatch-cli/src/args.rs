@@ -297,8 +297,10 @@ pub struct DetectArgs {
     #[arg(long, value_name = "OUT", default_value = "railwatch-out")]
     pub out: PathBuf,
     /// Report detections scoring at least this (default: the model's operating threshold).
-    /// Cascade scores are stages passed plus a margin term, from 0 to the number of stages;
-    /// SVM scores are signed margins (any finite number).
+    /// With the second stage `railwatch train` fits by default, scores are its log-odds (any
+    /// finite number; 0 is even odds). Without one, cascade scores are stages passed plus a
+    /// margin term, from 0 to the number of stages, and SVM scores are signed margins (any
+    /// finite number). `detections.json` holds the scores on this scale.
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub score_threshold: Option<f32>,
     /// Leave out posts shorter than this many pixels: the pyramid levels only such posts

@@ -623,6 +623,55 @@ fn score_threshold_out_of_range_is_a_usage_error() {
 }
 
 #[test]
+fn with_a_second_stage_the_cascade_takes_a_log_odds_threshold() {
+    // The second stage's scores are log-odds, negative below even odds: a
+    // cascade with one must take any finite threshold, and report by it.
+    let dir = tempfile::tempdir().unwrap();
+    let img = dir.path().join("a.png");
+    textured(96, 64, 8).save(&img).unwrap();
+    let mut m: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(trained_model()).unwrap()).unwrap();
+    // A constant second stage: every window the cascade scores at least 0 gets
+    // log-odds 0.5.
+    m["cascade"]["rescorer"] = serde_json::json!({
+        "candidate_threshold": 0.0,
+        "threshold": 0.0,
+        "config": {"trees": 0, "depth": 1, "learning_rate": 0.1, "bins": 8,
+                   "lambda": 1.0, "min_child_hessian": 1.0},
+        "features": "base",
+        "before_nms": false,
+        "model": {"n_features": 34, "base": 0.5, "trees": []}
+    });
+    let model = dir.path().join("m.json");
+    std::fs::write(&model, serde_json::to_vec(&m).unwrap()).unwrap();
+    let count = |t: &str, out: &str| {
+        let o = run([
+            "detect",
+            "--model",
+            s(&model),
+            "--detector",
+            "cascade",
+            "--stages",
+            "detector",
+            "--no-report",
+            &format!("--score-threshold={t}"),
+            s(&img),
+            "--out",
+            s(&dir.path().join(out)),
+        ]);
+        assert!(o.status.success(), "{t}: {}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(dir.path().join(out).join("detections.json")).unwrap(),
+        )
+        .unwrap();
+        v.as_array().unwrap().len()
+    };
+    assert!(count("-1", "low") > 0, "every window is at log-odds 0.5");
+    assert_eq!(count("0.75", "high"), 0);
+    assert_eq!(count("1000", "higher"), 0);
+}
+
+#[test]
 fn a_closed_stdout_ends_quietly_not_in_a_panic() {
     let dir = tempfile::tempdir().unwrap();
     let gt = gt_with_box(dir.path(), "gt.json", "[10, 10, 4, 20]");

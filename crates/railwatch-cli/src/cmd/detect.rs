@@ -35,13 +35,15 @@ pub fn cancel_flag() -> Arc<AtomicBool> {
 
 /// Refuses a `--score-threshold` outside the scores the chosen detector can give.
 ///
-/// Cascade scores are the stages passed plus a logistic margin term, in
-/// `[0, stages]`: a threshold outside that keeps nothing, or every window of the
-/// image before suppression. SVM scores are signed margins: any finite value.
+/// With a second stage (what `railwatch train` fits by default) a detector's
+/// scores are the second stage's log-odds: any finite value. A cascade without
+/// one scores the stages passed plus a logistic margin term, in `[0, stages]`:
+/// a threshold outside that keeps nothing, or every window of the image before
+/// suppression. SVM scores are signed margins: any finite value.
 fn check_threshold(model: &Model, detector: DetectorKind, t: f32) -> anyhow::Result<()> {
     if let (DetectorKind::Cascade, Some(c)) = (detector, &model.cascade) {
         let stages = c.cascade.stages.len() as f32;
-        if !(0.0..=stages).contains(&t) {
+        if c.rescorer.is_none() && !(0.0..=stages).contains(&t) {
             usage!(
                 "--score-threshold {t} is outside the cascade's score range 0 to {stages} \
                  (stages passed plus a margin term); this model's operating threshold is {:.3}",
