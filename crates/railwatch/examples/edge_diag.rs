@@ -1,0 +1,233 @@
+//! Where unprotected edges are missed or falsely reported: a length breakdown.
+//!
+//! `cargo run --release -p railwatch --example edge_diag -- MODEL TEST.json [cascade|svm]`
+//!
+//! Runs the whole pipeline on each labelled image of TEST and samples every
+//! labelled open span (of lines not marked don't-care) and every reported
+//! unprotected edge each pixel along its length, with `railwatch eval`'s
+//! tolerance (half the median labelled post height). A labelled open point
+//! no reported edge covers is *missed*, sorted by what the pipeline had
+//! there: no detected floor line within the tolerance; a line, and a kept
+//! post standing within a module along it (a false post, or a post of the
+//! slab's other edge, that breaks the open span); or a line and no post
+//! (the line was not searched, or its span was judged enclosed or too
+//! short). A reported point no labelled open span covers is *false*, sorted
+//! by what is labelled there: a slab edge guarded by posts, an enclosed slab
+//! edge, a labelled line's part off its open spans, or nothing (a rail, a
+//! crane, the ground). Lengths are in pixels, summed over the images.
+//! `SHOW=1` also prints the totals per image; `OFFSETS=1` prints, for each
+//! falsely reported pixel on no labelled line, its vertical offset from the
+//! nearest labelled line in post heights (positive: below it) and, for those
+//! 0.4-1.3 post heights below one, whether the floor stage found that line and
+//! whether an edge was reported on it there.
+
+use std::path::PathBuf;
+
+use railwatch::model::Model;
+use railwatch::pipeline::{Pipeline, PipelineOptions};
+use railwatch::training::load_labelled;
+use railwatch_core::dataset::EdgeState;
+use railwatch_core::image_io::DecodeLimits;
+use railwatch_core::{BBox, DetectorKind, FloorLine, NoProgress, Point};
+use railwatch_data::LoadOptions;
+
+/// Distance from `p` to the segment `a`-`b`.
+fn seg_dist(p: Point, a: Point, b: Point) -> f32 {
+    let (dx, dy) = (b.x - a.x, b.y - a.y);
+    let l2 = dx * dx + dy * dy;
+    let t = if l2 > 0.0 {
+        (((p.x - a.x) * dx + (p.y - a.y) * dy) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let (qx, qy) = (a.x + t * dx, a.y + t * dy);
+    ((p.x - qx).powi(2) + (p.y - qy).powi(2)).sqrt()
+}
+
+/// Points every pixel along `a`-`b`.
+fn samples(a: Point, b: Point) -> Vec<Point> {
+    let n = a.distance(b).ceil().max(1.0) as usize;
+    (0..=n)
+        .map(|i| {
+            let t = i as f32 / n as f32;
+            Point::new(a.x + t * (b.x - a.x), a.y + t * (b.y - a.y))
+        })
+        .collect()
+}
+
+/// Whether a kept post's foot stands within `reach` pixels along the floor
+/// line near `p` (within `tol` of it across).
+fn post_near(p: Point, posts: &[BBox], reach: f32, tol: f32) -> bool {
+    posts.iter().any(|b| {
+        let f = b.bottom_center();
+        (f.x - p.x).abs() <= reach && (f.y - p.y).abs() <= tol.max(0.3 * b.h)
+    })
+}
+
+fn line_near(p: Point, floors: &[FloorLine], tol: f32) -> bool {
+    floors.iter().any(|f| {
+        seg_dist(p, f.p1, f.p2) <= tol
+            || f.y_at(p.x).is_some_and(|y| {
+                (y - p.y).abs() <= tol && p.x >= f.p1.x - tol && p.x <= f.p2.x + tol
+            })
+    })
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.len() < 2 {
+        return Err("usage: edge_diag MODEL TEST.json [cascade|svm]".into());
+    }
+    let path = PathBuf::from(&args[0]);
+    let model = Model::load(&path)?;
+    let detector = match args.get(2).map(String::as_str) {
+        Some("svm") => DetectorKind::Svm,
+        _ => DetectorKind::Cascade,
+    };
+    let opts = PipelineOptions {
+        detector,
+        ..Default::default()
+    };
+    let pipe = Pipeline::new(&model, opts, &path)?;
+    let ds = railwatch_data::format::load_any(args[1].as_ref(), None, &LoadOptions::default())?;
+    let (images, failed) = load_labelled(&ds.dataset, &DecodeLimits::default(), &NoProgress);
+    for f in &failed {
+        eprintln!("skipped {}: {}", f.input, f.error);
+    }
+    let show = std::env::var_os("SHOW").is_some();
+    // Missed: [no line, line + post, line no post]; hit.
+    let (mut missed, mut hit) = ([0f32; 3], 0f32);
+    // False: [guarded line, enclosed line, labelled line off its spans, nothing]; right.
+    let (mut false_len, mut right) = ([0f32; 4], 0f32);
+    for li in &images {
+        let Some(rec) = ds.dataset.images.iter().find(|r| r.id == li.image_id) else {
+            continue;
+        };
+        let Some(lines) = rec.floor_lines() else {
+            continue;
+        };
+        let insp = pipe.inspect(&li.image);
+        let mut hs: Vec<f32> = li.posts.iter().chain(&li.ignored).map(|b| b.h).collect();
+        hs.sort_by(f32::total_cmp);
+        let post_h = hs
+            .get(hs.len() / 2)
+            .copied()
+            .unwrap_or(0.02 * li.image.height() as f32);
+        let tol = 0.5 * post_h;
+        let module = 2.1 * post_h;
+        let kept: Vec<BBox> = insp.detections.iter().map(|d| d.bbox).collect();
+        let counted: Vec<_> = lines.iter().filter(|l| !l.is_ignored()).collect();
+        let ignored_spans: Vec<[Point; 2]> = lines
+            .iter()
+            .filter(|l| l.is_ignored())
+            .flat_map(|l| l.open_spans.clone())
+            .collect();
+        let truth: Vec<[Point; 2]> = counted.iter().flat_map(|l| l.open_spans.clone()).collect();
+        let covered =
+            |p: Point, segs: &[[Point; 2]]| segs.iter().any(|s| seg_dist(p, s[0], s[1]) <= tol);
+        let reported: Vec<[Point; 2]> = insp.unprotected_edges.clone();
+        let (mut im_missed, mut im_hit, mut im_false, mut im_right) = (0f32, 0f32, 0f32, 0f32);
+        for s in &truth {
+            let pts = samples(s[0], s[1]);
+            let step = s[0].distance(s[1]) / pts.len().max(1) as f32;
+            for p in pts {
+                if covered(p, &reported) {
+                    hit += step;
+                    im_hit += step;
+                } else {
+                    im_missed += step;
+                    let k = if !line_near(p, &insp.floors, tol) {
+                        0
+                    } else if post_near(p, &kept, 0.5 * module, tol) {
+                        1
+                    } else {
+                        2
+                    };
+                    missed[k] += step;
+                }
+            }
+        }
+        for e in &reported {
+            let pts = samples(e[0], e[1]);
+            let step = e[0].distance(e[1]) / pts.len().max(1) as f32;
+            for p in pts {
+                if covered(p, &truth) {
+                    right += step;
+                    im_right += step;
+                } else if covered(p, &ignored_spans) {
+                    // Don't-care: neither right nor wrong.
+                } else {
+                    im_false += step;
+                    let on = counted.iter().find(|l| seg_dist(p, l.p1, l.p2) <= tol);
+                    if on.is_none() && std::env::var_os("OFFSETS").is_some() {
+                        // Signed vertical offset to the nearest labelled line, post heights (+: below it).
+                        let d = lines
+                            .iter()
+                            .filter_map(|l| {
+                                let f = FloorLine::new(l.p1, l.p2, 1.0);
+                                let y = f.y_at(p.x)?;
+                                (p.x >= l.p1.x.min(l.p2.x) - tol && p.x <= l.p1.x.max(l.p2.x) + tol)
+                                    .then_some((p.y - y) / post_h)
+                            })
+                            .min_by(|a, b| a.abs().total_cmp(&b.abs()));
+                        let d = d.unwrap_or(99.0);
+                        let upper = Point::new(p.x, p.y - d * post_h);
+                        let upper_found = (0.4..1.3).contains(&d)
+                            && line_near(upper, &insp.floors, tol.min(0.25 * post_h));
+                        let upper_reported = covered(upper, &reported);
+                        println!("OFF {d:.2} upper_line_detected {upper_found} upper_reported {upper_reported}");
+                    }
+                    let k = match on.map(|l| l.state) {
+                        Some(EdgeState::Guarded) => 0,
+                        Some(EdgeState::Enclosed) => 1,
+                        Some(_) => 2,
+                        None => 3,
+                    };
+                    false_len[k] += step;
+                }
+            }
+        }
+        if show {
+            println!(
+                "image {}: open {:.0} px, hit {im_hit:.0}, missed {im_missed:.0}; reported {:.0}, right {im_right:.0}, false {im_false:.0}",
+                li.image_id,
+                im_hit + im_missed,
+                im_right + im_false
+            );
+        }
+    }
+    let tm: f32 = missed.iter().sum();
+    let tf: f32 = false_len.iter().sum();
+    println!(
+        "labelled open length {:.0} px: found {hit:.0} (R {:.3}), missed {tm:.0}:",
+        hit + tm,
+        hit / (hit + tm).max(1.0)
+    );
+    for (name, v) in [
+        "no floor line there",
+        "a line, a kept post within half a module",
+        "a line, no post (not searched, judged enclosed or too short)",
+    ]
+    .iter()
+    .zip(missed)
+    {
+        println!("    {name}: {v:.0} ({:.0} %)", 100.0 * v / tm.max(1.0));
+    }
+    println!(
+        "reported length {:.0} px: right {right:.0} (P {:.3}), false {tf:.0}:",
+        right + tf,
+        right / (right + tf).max(1.0)
+    );
+    for (name, v) in [
+        "on a guarded slab edge",
+        "on an enclosed slab edge",
+        "on a labelled line off its open spans",
+        "on no labelled line",
+    ]
+    .iter()
+    .zip(false_len)
+    {
+        println!("    {name}: {v:.0} ({:.0} %)", 100.0 * v / tf.max(1.0));
+    }
+    Ok(())
+}
