@@ -570,8 +570,9 @@ fn is_rail(line: &FloorLine, kept: &[BBox]) -> bool {
 /// A line is searched when it is no rail ([`is_rail`]), looks like a slab edge
 /// (well supported, as rails and sills make weak lines, or with posts on its
 /// slab) and is not the twin of a line already searched a few pixels away;
-/// with the kept posts of its slab ([`slab_posts`]). `scales[i]` belongs to
-/// `floors[i]`.
+/// with the kept posts of its slab ([`slab_posts`]). Of a slab's lines the
+/// top one is searched ([`slab_top`]): the edge of the floor people stand on,
+/// where the posts' feet are. `scales[i]` belongs to `floors[i]`.
 fn edge_candidates(
     model: &SpacingModel,
     img: &RgbImage,
@@ -584,27 +585,73 @@ fn edge_candidates(
     // Floor lines already searched, to skip the other edge of the same slab.
     let mut searched: Vec<(FloorLine, f32)> = Vec::new();
     let mut out = Vec::new();
-    for (line, scale) in floors.iter().zip(scales) {
+    for (i, (line, scale)) in floors.iter().zip(scales).enumerate() {
         if is_rail(line, kept) {
             continue;
         }
         let post_h = scale.post_h;
-        let on_slab = slab_posts(line, kept, post_h);
-        let strong = line.support >= HAZARD_MIN_SUPPORT_SHARE * max_support || on_slab.len() >= 2;
-        if strong && !is_twin(&searched, line, post_h) {
-            searched.push((*line, post_h));
-            out.extend(railwatch_spacing::edge_candidates(
-                model,
-                img,
-                line,
-                vp,
-                &on_slab,
-                scale.module_px,
-                post_h,
-            ));
+        let strong = line.support >= HAZARD_MIN_SUPPORT_SHARE * max_support
+            || slab_posts(line, kept, post_h).len() >= 2;
+        if !strong || is_twin(&searched, line, post_h) {
+            continue;
         }
+        let top = slab_top(floors, i, post_h, kept, &searched);
+        let (line, scale) = (&floors[top], scales[top]);
+        searched.push((*line, post_h));
+        let on_slab = slab_posts(line, kept, post_h);
+        out.extend(railwatch_spacing::edge_candidates(
+            model,
+            img,
+            line,
+            vp,
+            &on_slab,
+            scale.module_px,
+            post_h,
+        ));
     }
     out
+}
+
+/// The top edge of the slab `floors[i]` belongs to: the highest line in the
+/// image within [`TWIN_LINE_POST_HEIGHTS`] post heights above it (at its
+/// midpoint), running along most of it, that is no rail and not yet
+/// `searched`; `i` itself when there is none.
+///
+/// A slab shows its top edge, the bottom of its front face and often an edge
+/// beam a fraction of a post height apart, and the lower ones are often the
+/// stronger lines (a lit face over a shadow). Searched on the lower line, an
+/// open span was reported half a post height or more below the labelled edge:
+/// on the d1080t scenes with the d50m model, 8.7 k of the 29.1 k pixels of
+/// falsely reported length lay 0.4-1.3 post heights below a labelled open edge
+/// whose own line the floor stage had found.
+fn slab_top(
+    floors: &[FloorLine],
+    i: usize,
+    post_h: f32,
+    kept: &[BBox],
+    searched: &[(FloorLine, f32)],
+) -> usize {
+    let line = &floors[i];
+    let mid = line.point_at(0.5);
+    let len = line.length().max(1e-6);
+    let mut best = (i, mid.y);
+    for (j, other) in floors.iter().enumerate() {
+        let Some(y) = other.y_at(mid.x) else {
+            continue;
+        };
+        let above = mid.y - y;
+        if j == i || above <= 0.0 || above >= TWIN_LINE_POST_HEIGHTS * post_h || y >= best.1 {
+            continue;
+        }
+        // Along most of the line: the other's ends projected on it.
+        let (t1, t2) = (line.param_of(other.p1), line.param_of(other.p2));
+        let overlap = (t1.max(t2).min(1.0) - t1.min(t2).max(0.0)).max(0.0);
+        if overlap * len < 0.5 * len || is_rail(other, kept) || is_twin(searched, other, post_h) {
+            continue;
+        }
+        best = (j, y);
+    }
+    best.0
 }
 
 /// The floor filter and then [`run`] on a detector's output for one image,
@@ -1570,6 +1617,46 @@ mod tests {
         // Without the posts, the rail's line is just another line.
         let bare = run(&m, &img, &[rail], None, &[], &[], &tol);
         assert!(edges_over(&bare, 262.0, 0.0, 1000.0) > 0);
+    }
+
+    #[test]
+    fn an_open_edge_is_reported_on_the_slabs_top_line() {
+        let img = RgbImage::new(1000, 400);
+        let mut m = model(None);
+        m.openness.threshold = 0.0;
+        // A bare slab: the bottom of its front face 24 px below its top edge
+        // (posts there would be 40 px tall), the stronger line, listed first.
+        let face = FloorLine::new(Point::new(0.0, 324.0), Point::new(1000.0, 324.0), 2.0);
+        let top = FloorLine::new(Point::new(0.0, 300.0), Point::new(1000.0, 300.0), 1.0);
+        let scales = [LineScale {
+            module_px: 84.0,
+            post_h: 40.0,
+        }; 2];
+        let edges = |floors: &[FloorLine]| {
+            edge_candidates(&m, &img, floors, None, &[], &scales)
+                .into_iter()
+                .map(|e| e.span.segment)
+                .collect::<Vec<_>>()
+        };
+        let on =
+            |segs: &[[Point; 2]], y: f32| segs.iter().filter(|e| (e[0].y - y).abs() < 1.0).count();
+        let both = edges(&[face, top]);
+        assert_eq!((on(&both, 300.0), on(&both, 324.0)), (1, 0), "{both:?}");
+        // A line a post height above is the next thing up (a rail, a sill), not
+        // the same slab; nor is a short piece above.
+        let far = FloorLine::new(Point::new(0.0, 284.0), Point::new(1000.0, 284.0), 1.0);
+        let piece = FloorLine::new(Point::new(0.0, 305.0), Point::new(300.0, 305.0), 1.0);
+        let apart = edges(&[face, far]);
+        assert_eq!(on(&apart, 324.0), 1, "{apart:?}");
+        let short = edges(&[face, piece]);
+        assert_eq!(on(&short, 324.0), 1, "{short:?}");
+        // A rail through kept posts above the line is never the slab's top.
+        let kept: Vec<BBox> = (0..4)
+            .map(|i| post(100.0 + 60.0 * i as f32, 324.0, 40.0))
+            .collect();
+        let rail = FloorLine::new(Point::new(0.0, 304.0), Point::new(1000.0, 304.0), 1.0);
+        assert_eq!(slab_top(&[face, rail], 0, 40.0, &kept, &[]), 0);
+        assert_eq!(slab_top(&[face, top], 0, 40.0, &[], &[]), 1);
     }
 
     #[test]
