@@ -2,16 +2,17 @@
 //!
 //! `cargo run --release -p railwatch --example edge_diag -- MODEL TEST.json [cascade|svm]`
 //!
-//! Runs the whole pipeline on each labelled image of TEST and samples every
+//! Runs the pipeline's stages on each labelled image of TEST as `detect` does
+//! (keeping the spacing stage's candidate spans) and samples every
 //! labelled open span (of lines not marked don't-care) and every reported
 //! unprotected edge each pixel along its length, with `railwatch eval`'s
 //! tolerance (half the median labelled post height). A labelled open point
 //! no reported edge covers is *missed*, sorted by what the pipeline had
 //! there: no detected floor line within the tolerance; a line, and a kept
-//! post standing within a module along it (a false post, or a post of the
-//! slab's other edge, that breaks the open span); or a line and no post
-//! (the line was not searched, or its span was judged enclosed or too
-//! short). A reported point no labelled open span covers is *false*, sorted
+//! post standing within half a module along it (a false post, or a post of
+//! the slab's other edge, that breaks the open span); a line and a candidate
+//! span the openness classifier judged enclosed; or a line and no candidate
+//! span (the line was not searched, or its span was too short). A reported point no labelled open span covers is *false*, sorted
 //! by what is labelled there: a slab edge guarded by posts, an enclosed slab
 //! edge, a labelled line's part off its open spans, or nothing (a rail, a
 //! crane, the ground). Lengths are in pixels, summed over the images.
@@ -24,7 +25,7 @@
 use std::path::PathBuf;
 
 use railwatch::model::Model;
-use railwatch::pipeline::{Pipeline, PipelineOptions};
+use railwatch::spacing_stage::{run_on_detections, split_reserve};
 use railwatch::training::load_labelled;
 use railwatch_core::dataset::EdgeState;
 use railwatch_core::image_io::DecodeLimits;
@@ -84,19 +85,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         Some("svm") => DetectorKind::Svm,
         _ => DetectorKind::Cascade,
     };
-    let opts = PipelineOptions {
-        detector,
-        ..Default::default()
-    };
-    let pipe = Pipeline::new(&model, opts, &path)?;
+    let spacing = model
+        .spacing
+        .as_ref()
+        .ok_or("the model has no spacing model")?;
+    let det = model.detector(detector, &path)?;
+    let all = model.candidate_detector(detector);
+    let tol_floor = model.floors.tolerance;
     let ds = railwatch_data::format::load_any(args[1].as_ref(), None, &LoadOptions::default())?;
     let (images, failed) = load_labelled(&ds.dataset, &DecodeLimits::default(), &NoProgress);
     for f in &failed {
         eprintln!("skipped {}: {}", f.input, f.error);
     }
     let show = std::env::var_os("SHOW").is_some();
-    // Missed: [no line, line + post, line no post]; hit.
-    let (mut missed, mut hit) = ([0f32; 3], 0f32);
+    // Missed: [no line, line + post, judged enclosed, no candidate span]; hit.
+    let (mut missed, mut hit) = ([0f32; 4], 0f32);
     // False: [guarded line, enclosed line, labelled line off its spans, nothing]; right.
     let (mut false_len, mut right) = ([0f32; 4], 0f32);
     for li in &images {
@@ -106,7 +109,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let Some(lines) = rec.floor_lines() else {
             continue;
         };
-        let insp = pipe.inspect(&li.image);
+        // The pipeline's stages, keeping the spacing stage's edge candidates.
+        let (dets, reserve) = match &all {
+            Some(a) => split_reserve(a.detect(&li.image), det.threshold()),
+            None => (det.detect(&li.image), Vec::new()),
+        };
+        let a = railwatch_floors::analyze(&li.image, &model.floors, None)?;
+        let (kept_dets, out) =
+            run_on_detections(spacing, &li.image, &a, &dets, &reserve, &tol_floor);
         let mut hs: Vec<f32> = li.posts.iter().chain(&li.ignored).map(|b| b.h).collect();
         hs.sort_by(f32::total_cmp);
         let post_h = hs
@@ -115,7 +125,20 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .unwrap_or(0.02 * li.image.height() as f32);
         let tol = 0.5 * post_h;
         let module = 2.1 * post_h;
-        let kept: Vec<BBox> = insp.detections.iter().map(|d| d.bbox).collect();
+        let kept: Vec<BBox> = out
+            .kept
+            .iter()
+            .map(|&i| kept_dets[i].bbox)
+            .chain(out.recovered.iter().map(|d| d.bbox))
+            .collect();
+        let floors = &a.floors;
+        // Candidate spans judged enclosed.
+        let closed: Vec<[Point; 2]> = out
+            .edge_candidates
+            .iter()
+            .filter(|e| !e.openness.open)
+            .map(|e| e.span.segment)
+            .collect();
         let counted: Vec<_> = lines.iter().filter(|l| !l.is_ignored()).collect();
         let ignored_spans: Vec<[Point; 2]> = lines
             .iter()
@@ -125,7 +148,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let truth: Vec<[Point; 2]> = counted.iter().flat_map(|l| l.open_spans.clone()).collect();
         let covered =
             |p: Point, segs: &[[Point; 2]]| segs.iter().any(|s| seg_dist(p, s[0], s[1]) <= tol);
-        let reported: Vec<[Point; 2]> = insp.unprotected_edges.clone();
+        let reported: Vec<[Point; 2]> = out.unprotected_edges.clone();
         let (mut im_missed, mut im_hit, mut im_false, mut im_right) = (0f32, 0f32, 0f32, 0f32);
         for s in &truth {
             let pts = samples(s[0], s[1]);
@@ -136,12 +159,14 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     im_hit += step;
                 } else {
                     im_missed += step;
-                    let k = if !line_near(p, &insp.floors, tol) {
+                    let k = if !line_near(p, floors, tol) {
                         0
                     } else if post_near(p, &kept, 0.5 * module, tol) {
                         1
-                    } else {
+                    } else if covered(p, &closed) {
                         2
+                    } else {
+                        3
                     };
                     missed[k] += step;
                 }
@@ -173,7 +198,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         let d = d.unwrap_or(99.0);
                         let upper = Point::new(p.x, p.y - d * post_h);
                         let upper_found = (0.4..1.3).contains(&d)
-                            && line_near(upper, &insp.floors, tol.min(0.25 * post_h));
+                            && line_near(upper, floors, tol.min(0.25 * post_h));
                         let upper_reported = covered(upper, &reported);
                         println!("OFF {d:.2} upper_line_detected {upper_found} upper_reported {upper_reported}");
                     }
@@ -206,7 +231,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (name, v) in [
         "no floor line there",
         "a line, a kept post within half a module",
-        "a line, no post (not searched, judged enclosed or too short)",
+        "a line and a candidate span judged enclosed",
+        "a line, no post, no candidate span (line not searched, span too short)",
     ]
     .iter()
     .zip(missed)
