@@ -32,7 +32,8 @@ pub use hazards::{
 };
 pub use model::{DetectorTuning, PlotData, SpacingConfig, SpacingError, SpacingModel};
 pub use openness::{
-    edge_openness, fit_openness, fit_openness_weighted, EdgeFeatures, Openness, OpennessModel,
+    edge_openness, fit_openness, fit_openness_trees, fit_openness_weighted, openness_trees_config,
+    EdgeFeatures, Openness, OpennessModel,
 };
 pub use select::{group_by_floor, select, select_fixed_module, SelectConfig, Selection};
 pub use tune::{evaluate, tune, tune_detector, DetectorGrid, TuneCase, TuneScore};

@@ -32,7 +32,9 @@
 //!   the slab above, darker than the face below it.
 //!
 //! A logistic model on the standardised features gives `P(open)`
-//! ([`OpennessModel`]); it is fitted from labelled floors with
+//! ([`OpennessModel`]), or, when the model holds them, shallow
+//! gradient-boosted trees on the same features ([`fit_openness_trees`]): the
+//! logistic model is fitted from labelled floors with
 //! [`fit_openness`] (floors of state guarded/partial/unprotected are open
 //! behind the edge, `enclosed` is not) and the default is such a fit on
 //! synthetic views. On 351 synthetic test floors it reaches a balanced
@@ -46,12 +48,17 @@
 //!
 //! `railwatch train` refits the model on the open spans the spacing stage
 //! considers on its training images (most lie on lines that are no slab edge
-//! at all), weighted by length ([`fit_openness_weighted`]).
+//! at all), weighted by length ([`fit_openness_weighted`]), and fits the trees
+//! on the same spans: a threshold on a weighted sum cannot say "dark, unless
+//! also grey and flat", and on the unseen synthetic test scenes the trees
+//! found more of the open length at a higher precision (see
+//! [`OpennessModel::trees`]).
 //!
 //! This module does not look at posts; [`crate::hazards`] combines the two.
 
 use image::RgbImage;
 use railwatch_core::FloorLine;
+use railwatch_detect::gbt::{Gbt, GbtConfig};
 use serde::{Deserialize, Serialize};
 
 /// Number of features in [`EdgeFeatures::to_array`].
@@ -120,7 +127,21 @@ pub struct OpennessModel {
     pub scale: [f32; N_FEATURES],
     pub weights: [f32; N_FEATURES],
     pub bias: f32,
+    /// `P(open)` at or above this is open.
     pub threshold: f32,
+    /// Gradient-boosted trees on the unstandardised features
+    /// ([`EdgeFeatures::to_array`]); when present `P(open)` is the logistic of
+    /// their log-odds and the linear model above is kept for the record. On
+    /// the d50m training scenes (`railwatch train` with its defaults) and the
+    /// unseen d1080t / d1080ht scenes, unprotected-edge F1 of the cascade
+    /// pipeline went 0.558 → 0.588 / 0.265 → 0.352 with 50 trees of depth 2
+    /// over the refitted linear model (seed 17: 0.532 → 0.548 / 0.316 → 0.427;
+    /// the SVM pipeline 0.623 → 0.617 / 0.349 → 0.367; `cargo run --release -p
+    /// railwatch --example edge_clf_eval -- MODEL TRAIN.json TEST.json`).
+    /// Deeper trees or more of them, and features of the line around the
+    /// span, fitted the training spans better and did worse on new scenes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trees: Option<Gbt>,
 }
 
 impl Default for OpennessModel {
@@ -149,6 +170,7 @@ impl Default for OpennessModel {
             ],
             bias: 0.8640,
             threshold: 0.5,
+            trees: None,
         }
     }
 }
@@ -357,6 +379,9 @@ impl OpennessModel {
     #[allow(clippy::needless_range_loop)] // parallel arrays indexed by feature
     pub fn p_open(&self, f: &EdgeFeatures) -> f32 {
         let x = f.to_array();
+        if let Some(t) = &self.trees {
+            return 1.0 / (1.0 + (-t.predict(&x)).exp());
+        }
         let mut z = self.bias;
         for i in 0..N_FEATURES {
             let s = if self.scale[i].abs() > 1e-9 {
@@ -533,6 +558,47 @@ pub fn fit_openness_weighted(
     out
 }
 
+/// Trees for [`fit_openness_trees`]: 50 of depth 2 (see [`OpennessModel::trees`]).
+pub fn openness_trees_config() -> GbtConfig {
+    GbtConfig {
+        trees: 50,
+        depth: 2,
+        ..GbtConfig::default()
+    }
+}
+
+/// `base` with [`OpennessModel::trees`] fitted to labelled samples
+/// `(features, open)` by [`Gbt::fit`] with `cfg` (every sample counts once);
+/// `base`'s threshold is kept, for the caller to choose. With no sample of
+/// one class the trees are a constant.
+pub fn fit_openness_trees(
+    base: &OpennessModel,
+    samples: &[(EdgeFeatures, bool)],
+    cfg: &GbtConfig,
+) -> OpennessModel {
+    let rows: Vec<Vec<f32>> = samples.iter().map(|s| s.0.to_array().to_vec()).collect();
+    let labels: Vec<bool> = samples.iter().map(|s| s.1).collect();
+    OpennessModel {
+        trees: Some(Gbt::fit(&rows, &labels, cfg)),
+        ..base.clone()
+    }
+}
+
+impl OpennessModel {
+    /// Why the model cannot score [`EdgeFeatures`], if it cannot: trees for
+    /// vectors of another length or reading a feature past them (a file
+    /// written by another version, or edited).
+    pub fn problem(&self) -> Option<String> {
+        let t = self.trees.as_ref()?;
+        (!t.is_valid_for(N_FEATURES)).then(|| {
+            format!(
+                "its trees are for {} features or read one past them; this version describes an edge by {N_FEATURES}",
+                t.n_features
+            )
+        })
+    }
+}
+
 /// Solves `a x = b` by Gaussian elimination with partial pivoting.
 #[allow(clippy::needless_range_loop)] // small dense matrix arithmetic
 fn solve<const D: usize>(mut a: [[f64; D]; D], mut b: [f64; D]) -> Option<[f64; D]> {
@@ -623,6 +689,46 @@ pub(crate) mod tests {
             ));
         }
         fit_openness(&base, &samples, 1.0)
+    }
+
+    #[test]
+    fn trees_fitted_on_toy_bands_decide_instead_of_the_linear_model() {
+        let line = FloorLine::new(Point::new(10.0, 190.0), Point::new(390.0, 190.0), 1.0);
+        let base = OpennessModel::default();
+        let mut samples = Vec::new();
+        for s in 0..12u64 {
+            let shade = 0.7 + 0.05 * s as f32;
+            let mut f = facade(400, 200);
+            for p in f.pixels_mut() {
+                p[0] = (f32::from(p[0]) * shade) as u8;
+            }
+            samples.push((base.features(&f, &line, 40.0).0, false));
+            samples.push((
+                base.features(&interior(400, 200, 10 + s), &line, 40.0).0,
+                true,
+            ));
+        }
+        let m = fit_openness_trees(&base, &samples, &openness_trees_config());
+        assert!(m.problem().is_none());
+        assert_eq!((m.weights, m.threshold), (base.weights, base.threshold));
+        // Each training band on its side (50 small steps of 0.1 and the leaves'
+        // L2 penalty keep the answers away from 0 and 1).
+        for (f, open) in &samples {
+            let p = m.p_open(f);
+            assert!(if *open { p > 0.7 } else { p < 0.3 }, "{open} {p}");
+        }
+        // The trees, not the weights, give the answer.
+        let mut no_weights = m.clone();
+        no_weights.weights = [0.0; N_FEATURES];
+        no_weights.bias = -50.0;
+        let f = samples[1].0;
+        assert_eq!(no_weights.p_open(&f), m.p_open(&f));
+        // Trees for vectors of another length cannot score these.
+        let mut other = m.clone();
+        if let Some(t) = &mut other.trees {
+            t.n_features = N_FEATURES + 2;
+        }
+        assert!(other.problem().is_some());
     }
 
     #[test]

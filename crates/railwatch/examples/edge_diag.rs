@@ -98,6 +98,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         eprintln!("skipped {}: {}", f.input, f.error);
     }
     let show = std::env::var_os("SHOW").is_some();
+    // Of the missed length judged enclosed, the false and the right reported
+    // length: how much lies on a line with two or more kept posts.
+    let (mut enclosed_with_posts, mut false_with_posts, mut right_with_posts) = (0f32, 0f32, 0f32);
+    let (mut closed_posts_open, mut closed_posts_not) = (0f32, 0f32);
     // Missed: [no line, line + post, judged enclosed, no candidate span]; hit.
     let (mut missed, mut hit) = ([0f32; 4], 0f32);
     // False: [guarded line, enclosed line, labelled line off its spans, nothing]; right.
@@ -132,6 +136,21 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             .chain(out.recovered.iter().map(|d| d.bbox))
             .collect();
         let floors = &a.floors;
+        // Kept posts standing on the extended line of segment `e`.
+        let posts_on = |e: &[Point; 2]| {
+            let f = FloorLine::new(e[0], e[1], 1.0);
+            kept.iter()
+                .filter(|b| {
+                    let c = b.bottom_center();
+                    f.y_at(c.x)
+                        .is_some_and(|y| (c.y - y).abs() < 0.75 * b.h.max(post_h))
+                })
+                .count()
+        };
+        let with_posts = |p: Point, segs: &[[Point; 2]]| {
+            segs.iter()
+                .any(|s| seg_dist(p, s[0], s[1]) <= tol && posts_on(s) >= 2)
+        };
         // Candidate spans judged enclosed.
         let closed: Vec<[Point; 2]> = out
             .edge_candidates
@@ -150,6 +169,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             |p: Point, segs: &[[Point; 2]]| segs.iter().any(|s| seg_dist(p, s[0], s[1]) <= tol);
         let reported: Vec<[Point; 2]> = out.unprotected_edges.clone();
         let (mut im_missed, mut im_hit, mut im_false, mut im_right) = (0f32, 0f32, 0f32, 0f32);
+        // Spans judged enclosed on lines with posts: length on open spans and off them.
+        for e in closed.iter().filter(|e| posts_on(e) >= 2) {
+            let pts = samples(e[0], e[1]);
+            let step = e[0].distance(e[1]) / pts.len().max(1) as f32;
+            for p in pts {
+                if covered(p, &truth) {
+                    closed_posts_open += step;
+                } else if !covered(p, &ignored_spans) {
+                    closed_posts_not += step;
+                }
+            }
+        }
         for s in &truth {
             let pts = samples(s[0], s[1]);
             let step = s[0].distance(s[1]) / pts.len().max(1) as f32;
@@ -164,6 +195,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     } else if post_near(p, &kept, 0.5 * module, tol) {
                         1
                     } else if covered(p, &closed) {
+                        if with_posts(p, &closed) {
+                            enclosed_with_posts += step;
+                        }
                         2
                     } else {
                         3
@@ -179,6 +213,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 if covered(p, &truth) {
                     right += step;
                     im_right += step;
+                    if with_posts(p, &reported) {
+                        right_with_posts += step;
+                    }
                 } else if covered(p, &ignored_spans) {
                     // Don't-care: neither right nor wrong.
                 } else {
@@ -209,6 +246,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                         None => 3,
                     };
                     false_len[k] += step;
+                    if with_posts(p, &reported) {
+                        false_with_posts += step;
+                    }
                 }
             }
         }
@@ -255,5 +295,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     {
         println!("    {name}: {v:.0} ({:.0} %)", 100.0 * v / tf.max(1.0));
     }
+    println!(
+        "on lines with two or more kept posts: {enclosed_with_posts:.0} px of the missed length judged enclosed, {right_with_posts:.0} of the right and {false_with_posts:.0} of the false reported length"
+    );
+    println!(
+        "candidate spans judged enclosed on lines with two or more kept posts: {closed_posts_open:.0} px on labelled open spans, {closed_posts_not:.0} off them"
+    );
     Ok(())
 }

@@ -221,6 +221,9 @@ impl Model {
         )?;
         if let Some(sp) = &self.spacing {
             non_finite(&serde_json::to_value(sp).unwrap_or_default(), "spacing")?;
+            if let Some(why) = sp.openness.problem() {
+                return Err(format!("spacing.openness: {why}"));
+            }
         }
         let f = &self.floors;
         let checks = [
@@ -477,6 +480,37 @@ mod tests {
         v["floors"]["segments"]["lsd_scale"] = serde_json::json!(-0.5);
         let e = Model::from_slice(&serde_json::to_vec(&v).unwrap(), path()).unwrap_err();
         assert!(e.to_string().contains("lsd_scale"), "{e}");
+    }
+
+    #[test]
+    fn edge_trees_for_another_feature_count_are_refused_naming_the_field() {
+        use railwatch_core::{BBox, FloorLine, Point};
+        use railwatch_spacing::{FloorPosts, SpacingConfig};
+        let floors: Vec<FloorPosts> = (0..10)
+            .map(|k| {
+                let y = 100.0 + 20.0 * k as f32;
+                FloorPosts {
+                    line: FloorLine::new(Point::new(0.0, y), Point::new(600.0, y), 1.0),
+                    vp: None,
+                    posts: (0..12)
+                        .map(|i| {
+                            BBox::new(50.0 + 40.0 * i as f32 + (i % 3) as f32, y - 18.0, 4.0, 18.0)
+                        })
+                        .collect(),
+                }
+            })
+            .collect();
+        let mut m = Model::new(FloorParams::default());
+        m.spacing = Some(SpacingModel::fit(&floors, &SpacingConfig::default()).unwrap());
+        let mut v = serde_json::to_value(&m).unwrap();
+        let trees = |n: usize| serde_json::json!({"n_features": n, "base": 0.25, "trees": []});
+        v["spacing"]["openness"]["trees"] = trees(railwatch_spacing::openness::N_FEATURES);
+        let ok = Model::from_slice(&serde_json::to_vec(&v).unwrap(), path()).unwrap();
+        let t = ok.spacing.unwrap().openness.trees.unwrap();
+        assert_eq!(t.base, 0.25);
+        v["spacing"]["openness"]["trees"] = trees(railwatch_spacing::openness::N_FEATURES + 1);
+        let e = Model::from_slice(&serde_json::to_vec(&v).unwrap(), path()).unwrap_err();
+        assert!(e.to_string().contains("spacing.openness"), "{e}");
     }
 
     #[test]

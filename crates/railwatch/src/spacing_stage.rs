@@ -39,11 +39,14 @@
 //! images. Last it refits the open/enclosed classifier on the spans the stage
 //! really considers on the training images (labelled by the open spans they lie
 //! on), with those of images known to hold no unprotected edge as negatives
-//! ([`EnclosedImages`]), and picks its threshold by length F1.
+//! ([`EnclosedImages`]): shallow boosted trees that decide and the linear model
+//! for the record; it picks their threshold by length F1.
 //!
 //! Unprotected edges are searched with every kept post standing on the slab
-//! (a line's own group may hold none of them), and never on a line that runs
-//! through kept posts above their feet: that is a rail of their guardrail.
+//! (a line's own group may hold none of them), on the slab's top line (not on
+//! the bottom of its front face, often the stronger line), and never on a line
+//! that runs through kept posts above their feet: that is a rail of their
+//! guardrail.
 
 use image::RgbImage;
 use rayon::prelude::*;
@@ -1236,7 +1239,7 @@ const ENCLOSED_WEIGHT: f32 = 0.5;
 const MIN_OPEN_SPANS: usize = 20;
 
 /// Thresholds of `P(open)` tried by [`fit_edge_classifier`].
-const EDGE_THRESHOLDS: [f32; 9] = [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9];
+const EDGE_THRESHOLDS: [f32; 11] = [0.2, 0.25, 0.3, 0.35, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9];
 
 /// The open/enclosed classifier refitted on the edges the spacing stage really
 /// considers: every open span of the detected floors of the training images
@@ -1246,7 +1249,8 @@ const EDGE_THRESHOLDS: [f32; 9] = [0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.85, 0.9]
 /// Fitted on labelled floor lines alone, the classifier never saw what most
 /// candidate spans lie on: lines that are no slab edge at all (rails, sills,
 /// the ground, other buildings; 91 % of the reported length on the d1080 test
-/// scenes before). Samples are weighted by length, and the threshold is the
+/// scenes before). The linear model weighs samples by length; the trees that
+/// decide (`OpennessModel::trees`) count each span once; the threshold is the
 /// one with the best length F1 on the training images. Returns the model and
 /// what it was fitted on, or why it was not refitted (too few spans on open
 /// spans, or no labelled floors).
@@ -1329,8 +1333,17 @@ fn fit_edge_classifier(
         let len = c.span.segment[0].distance(c.span.segment[1]);
         samples.push((c.openness.features, false, ENCLOSED_WEIGHT * len));
     }
-    let mut fitted =
+    let linear =
         railwatch_spacing::openness::fit_openness_weighted(&spacing.openness, &samples, 1.0);
+    // The trees decide (see `OpennessModel::trees`); the linear model stays
+    // in the file for the record.
+    let tree_samples: Vec<(railwatch_spacing::EdgeFeatures, bool)> =
+        samples.iter().map(|s| (s.0, s.1)).collect();
+    let mut fitted = railwatch_spacing::fit_openness_trees(
+        &linear,
+        &tree_samples,
+        &railwatch_spacing::openness_trees_config(),
+    );
     let f1_at = |t: f32| {
         let mut total = railwatch_data::eval::SegmentMatch::default();
         for (cands, truth, dont_care, tol_px) in &per_image {
