@@ -16,7 +16,7 @@
 //! from the final detectors, which score their own training images better
 //! than `railwatch train`'s out-of-fold candidates.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use railwatch::model::Model;
 use railwatch::spacing_stage::{run_on_detections, split_reserve};
@@ -39,7 +39,7 @@ struct ImageCands {
 fn collect(
     model: &Model,
     kind: DetectorKind,
-    path: &PathBuf,
+    path: &Path,
     data: &str,
 ) -> Result<Vec<ImageCands>, Box<dyn std::error::Error>> {
     let spacing = model.spacing.as_ref().ok_or("no spacing model")?;
