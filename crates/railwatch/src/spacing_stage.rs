@@ -1369,7 +1369,7 @@ fn fit_edge_classifier(
     );
     fitted.threshold = best.0;
     let what = format!(
-        "{} candidate spans of the training images ({n_open} on open spans){}",
+        "{} candidate spans of the training images ({n_open} on open spans){}; boosted trees decide",
         samples.len() - negatives.iter().map(Vec::len).sum::<usize>(),
         enclosed.map_or(String::new(), |e| format!(
             " and those of {} images without unprotected edges",
