@@ -671,8 +671,9 @@ pub(crate) mod tests {
         assert!(edge_openness(&toy, &interior(400, 200, 4), &line, 40.0).open);
     }
 
-    /// A classifier fitted on shaded toy facades and toy interiors.
-    pub(crate) fn toy_model() -> OpennessModel {
+    /// The bands of shaded toy facades (enclosed) and toy interiors (open)
+    /// above a level line at y = 190.
+    fn toy_samples() -> Vec<(EdgeFeatures, bool)> {
         let line = FloorLine::new(Point::new(10.0, 190.0), Point::new(390.0, 190.0), 1.0);
         let base = OpennessModel::default();
         let mut samples = Vec::new();
@@ -688,26 +689,18 @@ pub(crate) mod tests {
                 true,
             ));
         }
-        fit_openness(&base, &samples, 1.0)
+        samples
+    }
+
+    /// A classifier fitted on [`toy_samples`].
+    pub(crate) fn toy_model() -> OpennessModel {
+        fit_openness(&OpennessModel::default(), &toy_samples(), 1.0)
     }
 
     #[test]
     fn trees_fitted_on_toy_bands_decide_instead_of_the_linear_model() {
-        let line = FloorLine::new(Point::new(10.0, 190.0), Point::new(390.0, 190.0), 1.0);
         let base = OpennessModel::default();
-        let mut samples = Vec::new();
-        for s in 0..12u64 {
-            let shade = 0.7 + 0.05 * s as f32;
-            let mut f = facade(400, 200);
-            for p in f.pixels_mut() {
-                p[0] = (f32::from(p[0]) * shade) as u8;
-            }
-            samples.push((base.features(&f, &line, 40.0).0, false));
-            samples.push((
-                base.features(&interior(400, 200, 10 + s), &line, 40.0).0,
-                true,
-            ));
-        }
+        let samples = toy_samples();
         let m = fit_openness_trees(&base, &samples, &openness_trees_config());
         assert!(m.problem().is_none());
         assert_eq!((m.weights, m.threshold), (base.weights, base.threshold));
