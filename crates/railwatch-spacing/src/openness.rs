@@ -135,7 +135,8 @@ pub struct OpennessModel {
     /// the d50m training scenes (`railwatch train` with its defaults) and the
     /// unseen d1080t / d1080ht scenes, unprotected-edge F1 of the cascade
     /// pipeline went 0.558 → 0.588 / 0.265 → 0.352 with 50 trees of depth 2
-    /// over the refitted linear model (seed 17: 0.532 → 0.548 / 0.316 → 0.427;
+    /// against the linear model `railwatch train` had fitted on the same spans
+    /// (seed 17: 0.532 → 0.548 / 0.316 → 0.427;
     /// the SVM pipeline 0.623 → 0.617 / 0.349 → 0.367; `cargo run --release -p
     /// railwatch --example edge_clf_eval -- MODEL TRAIN.json TEST.json`).
     /// Deeper trees or more of them, and features of the line around the
