@@ -20,7 +20,11 @@
 //! falsely reported pixel on no labelled line, its vertical offset from the
 //! nearest labelled line in post heights (positive: below it) and, for those
 //! 0.4-1.3 post heights below one, whether the floor stage found that line and
-//! whether an edge was reported on it there.
+//! whether an edge was reported on it there. `RAILS=1` prints, for each
+//! reported edge, whether it lies mostly on a labelled open span, on a
+//! guarded line or elsewhere, and its rail response: the mean luma step
+//! across a line 0.9-1.1 post heights above it (the strongest of the three),
+//! and the same 1.4-1.6 post heights up for comparison.
 
 use std::path::PathBuf;
 
@@ -204,6 +208,62 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     };
                     missed[k] += step;
                 }
+            }
+        }
+        if std::env::var_os("RAILS").is_some() {
+            let img = &li.image;
+            let lum = |x: f32, y: f32| {
+                let (xi, yi) = (x.round() as i64, y.round() as i64);
+                if xi < 0 || yi < 0 || xi >= img.width() as i64 || yi >= img.height() as i64 {
+                    return None;
+                }
+                let q = img.get_pixel(xi as u32, yi as u32);
+                Some((f32::from(q[0]) + f32::from(q[1]) + f32::from(q[2])) / 3.0)
+            };
+            // Mean horizontal-edge response along `e` at `d` post heights above it.
+            let edge_at = |e: &[Point; 2], d: f32| {
+                let (mut s, mut n) = (0f32, 0usize);
+                for p in samples(e[0], e[1]).iter().step_by(2) {
+                    let y = p.y - d * post_h;
+                    if let (Some(a), Some(b)) = (lum(p.x, y - 2.0), lum(p.x, y + 2.0)) {
+                        s += (a - b).abs();
+                        n += 1;
+                    }
+                }
+                (n > 0).then(|| s / n as f32)
+            };
+            for e in &reported {
+                let pts = samples(e[0], e[1]);
+                let n = pts.len() as f32;
+                let on_truth = pts.iter().filter(|p| covered(**p, &truth)).count() as f32;
+                let guarded = pts
+                    .iter()
+                    .filter(|p| {
+                        counted.iter().any(|l| {
+                            l.state == EdgeState::Guarded && seg_dist(**p, l.p1, l.p2) <= tol
+                        })
+                    })
+                    .count() as f32;
+                let cat = if on_truth > 0.5 * n {
+                    "open"
+                } else if guarded > 0.5 * n {
+                    "guarded"
+                } else {
+                    "other"
+                };
+                let rail = [0.9f32, 1.0, 1.1]
+                    .iter()
+                    .filter_map(|&d| edge_at(e, d))
+                    .fold(0.0f32, f32::max);
+                let bg = [1.4f32, 1.6]
+                    .iter()
+                    .filter_map(|&d| edge_at(e, d))
+                    .sum::<f32>()
+                    / 2.0;
+                println!(
+                    "RAIL {cat} len {:.0} rail {rail:.1} above {bg:.1}",
+                    e[0].distance(e[1])
+                );
             }
         }
         for e in &reported {
