@@ -599,12 +599,8 @@ fn edge_candidates(
             continue;
         }
         let top = slab_top(floors, i, post_h, kept, &searched);
-        // The line itself is of the same slab: its own twins below are too.
-        searched.push((*line, post_h));
         let (line, scale) = (&floors[top], scales[top]);
-        if top != i {
-            searched.push((*line, post_h));
-        }
+        searched.push((*line, post_h));
         let on_slab = slab_posts(line, kept, post_h);
         out.extend(railwatch_spacing::edge_candidates(
             model,
@@ -640,6 +636,7 @@ fn slab_top(
 ) -> usize {
     let line = &floors[i];
     let mid = line.point_at(0.5);
+    let len = line.length().max(1e-6);
     let mut best = (i, mid.y);
     for (j, other) in floors.iter().enumerate() {
         let Some(y) = other.y_at(mid.x) else {
@@ -652,7 +649,7 @@ fn slab_top(
         // Along most of the line: the other's ends projected on it.
         let (t1, t2) = (line.param_of(other.p1), line.param_of(other.p2));
         let overlap = (t1.max(t2).min(1.0) - t1.min(t2).max(0.0)).max(0.0);
-        if overlap < 0.5 || is_rail(other, kept) || is_twin(searched, other, post_h) {
+        if overlap * len < 0.5 * len || is_rail(other, kept) || is_twin(searched, other, post_h) {
             continue;
         }
         best = (j, y);
