@@ -636,7 +636,6 @@ fn slab_top(
 ) -> usize {
     let line = &floors[i];
     let mid = line.point_at(0.5);
-    let len = line.length().max(1e-6);
     let mut best = (i, mid.y);
     for (j, other) in floors.iter().enumerate() {
         let Some(y) = other.y_at(mid.x) else {
@@ -649,7 +648,7 @@ fn slab_top(
         // Along most of the line: the other's ends projected on it.
         let (t1, t2) = (line.param_of(other.p1), line.param_of(other.p2));
         let overlap = (t1.max(t2).min(1.0) - t1.min(t2).max(0.0)).max(0.0);
-        if overlap * len < 0.5 * len || is_rail(other, kept) || is_twin(searched, other, post_h) {
+        if overlap < 0.5 || is_rail(other, kept) || is_twin(searched, other, post_h) {
             continue;
         }
         best = (j, y);
