@@ -107,7 +107,8 @@ pub struct Openness {
     pub features: EdgeFeatures,
 }
 
-/// The band geometry and the logistic classifier. Stored in the model file.
+/// The band geometry and the classifier: the logistic model, and the boosted
+/// trees that decide instead when present. Stored in the model file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct OpennessModel {
@@ -376,6 +377,18 @@ fn autocorr_peak(p: &[f32], lo: usize, hi: usize) -> f32 {
 }
 
 impl OpennessModel {
+    /// Why the model cannot score [`EdgeFeatures`], if it cannot: trees for
+    /// vectors of another length or reading a feature past them (a file
+    /// written by another version, or edited).
+    pub fn problem(&self) -> Option<String> {
+        let t = self.trees.as_ref()?;
+        (!t.is_valid_for(N_FEATURES)).then(|| {
+            format!(
+                "its trees are for {} features or read one past them; this version describes an edge by {N_FEATURES}",
+                t.n_features
+            )
+        })
+    }
     /// `P(open)` for the features.
     #[allow(clippy::needless_range_loop)] // parallel arrays indexed by feature
     pub fn p_open(&self, f: &EdgeFeatures) -> f32 {
@@ -582,21 +595,6 @@ pub fn fit_openness_trees(
     OpennessModel {
         trees: Some(Gbt::fit(&rows, &labels, cfg)),
         ..base.clone()
-    }
-}
-
-impl OpennessModel {
-    /// Why the model cannot score [`EdgeFeatures`], if it cannot: trees for
-    /// vectors of another length or reading a feature past them (a file
-    /// written by another version, or edited).
-    pub fn problem(&self) -> Option<String> {
-        let t = self.trees.as_ref()?;
-        (!t.is_valid_for(N_FEATURES)).then(|| {
-            format!(
-                "its trees are for {} features or read one past them; this version describes an edge by {N_FEATURES}",
-                t.n_features
-            )
-        })
     }
 }
 

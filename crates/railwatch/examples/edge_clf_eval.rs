@@ -223,13 +223,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     // The model's own classifier at its threshold.
     let own = model.spacing.as_ref().ok_or("no spacing")?.openness.clone();
     report(
-        "model's logistic",
+        "the model's classifier",
         &|c, _| own.p_open(&c.openness.features),
         own.threshold,
     );
     // Logistic refitted here, threshold of best training F1.
     let weighted: Vec<(EdgeFeatures, bool, f32)> = sm.iter().map(|s| (s.0, s.2, s.3)).collect();
-    let lr = fit_openness_weighted(&own, &weighted, 1.0);
+    // Without the model's trees, which would otherwise decide (a copy of `own`).
+    let linear_only = railwatch_spacing::OpennessModel {
+        trees: None,
+        ..own.clone()
+    };
+    let lr = fit_openness_weighted(&linear_only, &weighted, 1.0);
     let lr_score = |c: &UnprotectedEdge, _: &[f32]| lr.p_open(&c.openness.features);
     report(
         "logistic refitted",
@@ -237,7 +242,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         best_threshold(&train, &lr_score),
     );
     // Gradient-boosted trees, on the band features and with the context.
-    let rows_band: Vec<Vec<f32>> = sm.iter().map(|s| s.0.to_array().to_vec()).collect();
     let rows_ctx: Vec<Vec<f32>> = sm
         .iter()
         .map(|s| {
@@ -255,8 +259,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             depth,
             ..GbtConfig::default()
         };
-        let g = Gbt::fit(&rows_band, &labels, &cfg);
-        let gs = |c: &UnprotectedEdge, _: &[f32]| g.predict(&c.openness.features.to_array());
+        // The band trees as `railwatch train` fits them.
+        let band: Vec<(EdgeFeatures, bool)> = sm.iter().map(|s| (s.0, s.2)).collect();
+        let g = railwatch_spacing::fit_openness_trees(&linear_only, &band, &cfg);
+        let gs = |c: &UnprotectedEdge, _: &[f32]| g.p_open(&c.openness.features);
         report(
             &format!("trees {trees}x{depth}, band"),
             &gs,

@@ -593,15 +593,17 @@ fn edge_candidates(
             continue;
         }
         let post_h = scale.post_h;
-        let strong = line.support >= HAZARD_MIN_SUPPORT_SHARE * max_support
-            || slab_posts(line, kept, post_h).len() >= 2;
+        let mut on_slab = slab_posts(line, kept, post_h);
+        let strong = line.support >= HAZARD_MIN_SUPPORT_SHARE * max_support || on_slab.len() >= 2;
         if !strong || is_twin(&searched, line, post_h) {
             continue;
         }
         let top = slab_top(floors, i, post_h, kept, &searched);
         let (line, scale) = (&floors[top], scales[top]);
         searched.push((*line, post_h));
-        let on_slab = slab_posts(line, kept, post_h);
+        if top != i {
+            on_slab = slab_posts(line, kept, post_h);
+        }
         out.extend(railwatch_spacing::edge_candidates(
             model,
             img,
