@@ -175,7 +175,7 @@ impl Default for SvmTrainConfig {
             // positives it gives up are the jittered ones, which stand for the
             // misaligned windows detection actually sees.
             early_loss: 0.0,
-            // One template. Three templates by view (measured, README detector
+            // One template. Three templates by view (measured, docs/MEASUREMENTS.md detector
             // figures) raised held-out strict F1 on 30 synthetic 1080p training
             // scenes from 0.506 to 0.521 (default style) and 0.376 to 0.384
             // (hard style), recall on posts between rails slanting 20-30 degrees
