@@ -49,6 +49,10 @@ pub struct CascadeTrainConfig {
     pub window_cells_h: usize,
     /// Cells between the post box and the window's top and bottom.
     pub window_context: f32,
+    /// Cells added on every side of the window chosen from
+    /// `window_cells_h` and `window_context` (see
+    /// [`WindowShape::with_margin`]): more of the post's surroundings.
+    pub window_margin: usize,
     /// A fixed window instead of one derived from the posts.
     pub window: Option<WindowShape>,
     /// A fixed scale range instead of one derived from the post heights.
@@ -139,6 +143,14 @@ impl Default for CascadeTrainConfig {
             // `railwatch eval` with 30 training scenes (seed 11): 0.453 ->
             // 0.439 on the default style, 0.312 -> 0.268 on the hard style.
             window_context: 1.0,
+            // One cell more on every side (6 x 14 cells around the same
+            // 10-cell post): trained on 50 mixed-style scenes (three draws),
+            // strict F1 on four unseen sets (means, default / hard style)
+            // 0.690 / 0.562 -> 0.708 / 0.591, the full pipeline 0.700 /
+            // 0.575 -> 0.716 / 0.607, and false posts on 75 real frames of
+            // finished facades 231 -> 190, for about the same time per frame
+            // (session 23).
+            window_margin: 1,
             window: None,
             pyramid: None,
             scales_per_octave: 4,
@@ -259,6 +271,7 @@ pub fn train_cascade(
     let window = match cfg.window {
         Some(w) => w,
         None => WindowShape::from_boxes(&posts, cfg.window_cells_h, cfg.window_context)
+            .map(|w| w.with_margin(cfg.window_margin).for_blocks(&cfg.hog))
             .ok_or_else(|| {
                 CascadeError::Config(format!(
                     "no window of {} cells with {} cells of context fits the posts",
@@ -548,6 +561,8 @@ mod tests {
             },
             window_cells_h: 8,
             window_context: 1.0,
+            // The small scenes leave little room around their posts.
+            window_margin: 0,
             // Every post is 24 px tall, the window's object height: two
             // levels around it (what the derived range was when it also had
             // a slack below the shortest post), not a single one.

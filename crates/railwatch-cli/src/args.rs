@@ -148,6 +148,24 @@ pub struct SynthArgs {
     pub overwrite: bool,
 }
 
+/// The HOG features to train with.
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum HogArg {
+    /// Dalal and Triggs' blocks (the default).
+    DalalTriggs,
+    /// Felzenszwalb et al.'s 31-value cell features.
+    Felzenszwalb,
+}
+
+impl From<HogArg> for railwatch::detect::hog::HogFeatures {
+    fn from(a: HogArg) -> Self {
+        match a {
+            HogArg::DalalTriggs => railwatch::detect::hog::HogFeatures::DalalTriggs,
+            HogArg::Felzenszwalb => railwatch::detect::hog::HogFeatures::Felzenszwalb,
+        }
+    }
+}
+
 /// Which detector to train or run.
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DetectorArg {
@@ -239,6 +257,27 @@ pub struct TrainArgs {
     /// Focal length in pixels of the camera, when known (helps the vanishing points).
     #[arg(long, value_name = "F")]
     pub focal_px: Option<f32>,
+    /// The HOG features of both detectors: dalal-triggs (9 unsigned orientations per cell,
+    /// 2x2-cell blocks L2-Hys normalised, 36 values a block) or felzenszwalb (Felzenszwalb et
+    /// al.'s 31 values per cell: 18 signed and 9 unsigned orientations, each cell normalised by
+    /// the four 2x2-cell groups around it, and 4 texture values; the features of dlib's fhog).
+    /// A Felzenszwalb window is one cell larger on every side, so that its features describe
+    /// the cells a Dalal-Triggs window's blocks do. Measured with `--window-margin 0` against
+    /// Dalal-Triggs with the same margin, 50 mixed-style 1080p scenes (three draws), strict F1
+    /// on four unseen sets (default / hard style): cascade 0.690 / 0.562 -> 0.707 / 0.578, SVM
+    /// 0.660 / 0.542 -> 0.683 / 0.553; but false posts on 75 real frames of finished facades
+    /// rose (cascade 231 -> 410, SVM 242 -> 264) and the detector stages took about 1.5x as
+    /// long, so it is not the default
+    #[arg(long, value_enum, default_value_t = HogArg::DalalTriggs)]
+    pub hog: HogArg,
+    /// Cells of the post's surroundings added on every side of both detectors' windows, beyond
+    /// the cell of context each already has (0 to 4). Default: 1 for the cascade (a 6 x 14-cell
+    /// window around a 10-cell post), 0 for the SVM. Measured on 50 mixed-style 1080p scenes
+    /// (three draws), 0 -> 1 cell, strict F1 on four unseen sets (default / hard style): cascade
+    /// 0.690 / 0.562 -> 0.708 / 0.591, SVM 0.660 / 0.542 -> 0.665 / 0.556 (but more false posts
+    /// on real frames of finished facades)
+    #[arg(long, value_name = "CELLS", value_parser = clap::value_parser!(u8).range(0..=4))]
+    pub window_margin: Option<u8>,
     /// Images (files or folders of JPEG/PNG) known to hold no unprotected edge, such as
     /// finished facades or fully guarded floors of your own sites: every edge the spacing
     /// stage would flag in them teaches the unprotected-edge classifier what is not a hazard.

@@ -45,3 +45,53 @@ fn negative_images_join_the_detectors_training_and_a_bad_one_is_reported() {
         "the negative images add no posts"
     );
 }
+
+/// `--hog felzenszwalb`: the detector is trained on Felzenszwalb features
+/// (31 values per 3-cell block, on a window one cell larger on every side),
+/// the model is written as format version 3, and it loads and detects.
+#[test]
+fn felzenszwalb_features_are_trained_stored_and_used() {
+    let data = trained_model_data();
+    let dir = scratch("fhog");
+    let model = dir.join("m.json");
+    let o = run([
+        "train",
+        "--data",
+        data.to_str().unwrap(),
+        "--detector",
+        "svm",
+        "--folds",
+        "2",
+        "--hog",
+        "felzenszwalb",
+        "--out",
+        model.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&model).unwrap()).unwrap();
+    assert_eq!(m["format_version"], 3);
+    let hog = &m["svm"]["hog"];
+    assert_eq!(hog["features"], "felzenszwalb", "{hog}");
+    assert_eq!(
+        (hog["bins"].as_u64(), hog["block"].as_u64()),
+        (Some(18), Some(3))
+    );
+    assert_eq!(hog["signed"], true);
+    let out = dir.join("out");
+    let o = run([
+        "detect",
+        "--model",
+        model.to_str().unwrap(),
+        "--detector",
+        "svm",
+        "--data",
+        data.to_str().unwrap(),
+        "--no-report",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.join("detections.json").is_file());
+}

@@ -2,9 +2,11 @@
 //! `RAYON_NUM_THREADS=1 cargo run --release -p railwatch-detect --example hog_time [N] [WIDTH CELL]`
 //! (`WIDTH CELL`, e.g. `3840 4`, times only that 16:9 size and cell side).
 //! Prints the best wall time and, on Linux, the best process CPU time, which
-//! other processes on a loaded machine disturb less.
+//! other processes on a loaded machine disturb less. With `FHOG=1` each size
+//! and cell is also timed with Felzenszwalb features (18 signed bins, 3-cell
+//! blocks), right after the default Dalal-Triggs grid.
 use image::{Rgb, RgbImage};
-use railwatch_detect::hog::{HogGrid, HogParams};
+use railwatch_detect::hog::{HogFeatures, HogGrid, HogParams};
 use std::time::Instant;
 
 #[path = "../benches/support/cpu_time.rs"]
@@ -42,11 +44,24 @@ fn main() {
                 (120 + 2 * v) as u8,
             ])
         });
-        for &cell in &cells {
-            let p = HogParams {
-                cell,
-                ..HogParams::default()
-            };
+        let fhog = std::env::var("FHOG").is_ok_and(|v| v == "1");
+        let kinds: Vec<HogParams> = cells
+            .iter()
+            .flat_map(|&cell| {
+                let dt = HogParams {
+                    cell,
+                    ..HogParams::default()
+                };
+                let f = HogParams::felzenszwalb(cell);
+                if fhog {
+                    vec![dt, f]
+                } else {
+                    vec![dt]
+                }
+            })
+            .collect();
+        for p in kinds {
+            let cell = p.cell;
             let (mut best, mut best_cpu) = (f64::MAX, f64::MAX);
             for _ in 0..n {
                 let c0 = process_cpu_seconds();
@@ -58,7 +73,11 @@ fn main() {
                     best_cpu = best_cpu.min(b - a);
                 }
             }
-            print!("{w}x{h} cell {cell}: best {:.1} ms", best * 1e3);
+            let name = match p.features {
+                HogFeatures::DalalTriggs => "",
+                HogFeatures::Felzenszwalb => " felzenszwalb",
+            };
+            print!("{w}x{h} cell {cell}{name}: best {:.1} ms", best * 1e3);
             if best_cpu < f64::MAX {
                 print!(" (cpu {:.1} ms)", best_cpu * 1e3);
             }

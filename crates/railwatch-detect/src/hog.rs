@@ -17,6 +17,18 @@
 //! - each block vector `v` becomes `v / sqrt(|v|^2 + eps^2)`, is clipped at
 //!   [`HogParams::clip`] and renormalised (L2-Hys).
 //!
+//! With [`HogFeatures::Felzenszwalb`] the cells are the same (signed bins)
+//! but each "block" is Felzenszwalb, Girshick, McAllester and Ramanan's
+//! 31-value cell feature (PAMI 2010, the "fhog" of dlib and of the DPM
+//! code, written from the article): the `3 x 3`-cell block describes its
+//! centre cell, whose histogram is normalised by each of the four `2 x 2`
+//! cell groups around it (energies of the contrast-insensitive histogram),
+//! clipped at [`HogParams::clip`], and summed over the four normalisations
+//! into `bins` contrast-sensitive and `bins / 2` contrast-insensitive
+//! values, plus four texture values (the clipped signed histogram summed per
+//! normalisation). Blocks step by one cell as in Dalal and Triggs' layout,
+//! so windows, offsets and classifiers need nothing else.
+//!
 //! Pixels right of / below the last whole cell are ignored. The work is split
 //! into horizontal bands of cell rows run in parallel with rayon; one band is
 //! a handful of cache-friendly row passes (deinterleave, gradient, angle,
@@ -59,6 +71,46 @@ pub struct HogParams {
     /// near 2; coarser when `s` is near 1). Blocks are normalised as for
     /// `cell`. `None`, what model files without the field load as, upsamples.
     pub half_cells_from: Option<f32>,
+    /// What a block vector holds (see [`HogFeatures`]); model files without
+    /// the field hold Dalal and Triggs blocks.
+    pub features: HogFeatures,
+}
+
+/// What each block vector of a [`HogGrid`] holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HogFeatures {
+    /// Dalal and Triggs: the `block x block` cell histograms, L2-Hys
+    /// normalised together (`block * block * bins` values).
+    #[default]
+    DalalTriggs,
+    /// Felzenszwalb et al.'s cell feature (see the module documentation):
+    /// needs signed gradients, an even `bins` (18 in the article) and
+    /// `block` 3; `bins + bins / 2 + 4` values (31 for 18 bins).
+    Felzenszwalb,
+}
+
+impl HogParams {
+    /// Felzenszwalb et al.'s 31-value features on `cell`-pixel cells: 18
+    /// signed bins, 3-cell blocks, clip 0.2.
+    ///
+    /// ```
+    /// use railwatch_detect::hog::HogParams;
+    /// let p = HogParams::felzenszwalb(4);
+    /// assert_eq!(p.block_len(), 31);
+    /// assert!(p.is_valid());
+    /// ```
+    pub fn felzenszwalb(cell: usize) -> Self {
+        Self {
+            cell,
+            bins: 18,
+            signed: true,
+            block: 3,
+            clip: 0.2,
+            half_cells_from: None,
+            features: HogFeatures::Felzenszwalb,
+        }
+    }
 }
 
 impl Default for HogParams {
@@ -70,14 +122,19 @@ impl Default for HogParams {
             block: 2,
             clip: 0.2,
             half_cells_from: None,
+            features: HogFeatures::DalalTriggs,
         }
     }
 }
 
 impl HogParams {
-    /// Length of one block vector: `block * block * bins`.
+    /// Length of one block vector: `block * block * bins`, or for
+    /// [`HogFeatures::Felzenszwalb`] `bins + bins / 2 + 4`.
     pub fn block_len(&self) -> usize {
-        self.block * self.block * self.bins
+        match self.features {
+            HogFeatures::DalalTriggs => self.block * self.block * self.bins,
+            HogFeatures::Felzenszwalb => self.bins + self.bins / 2 + 4,
+        }
     }
 
     /// Side in pixels of the cells a grid of these parameters is computed
@@ -122,6 +179,14 @@ impl HogParams {
         }
         if !(self.clip.is_finite() && self.clip > 0.0) {
             return Some(format!("clip {} must be a positive number", self.clip));
+        }
+        if self.features == HogFeatures::Felzenszwalb
+            && !(self.signed && self.bins % 2 == 0 && self.block == 3)
+        {
+            return Some(format!(
+                "Felzenszwalb features need signed gradients, an even number of bins and 3-cell blocks, not signed {}, bins {}, block {}",
+                self.signed, self.bins, self.block
+            ));
         }
         match self.half_cells_from {
             Some(t) if !(t.is_finite() && t >= 1.0) => {
@@ -484,6 +549,20 @@ impl HogGrid {
             blocks = Vec::with_capacity(n);
             advise_huge_pages(blocks.as_mut_ptr() as *mut u8, n * 4);
         }
+        if p.features == HogFeatures::Felzenszwalb {
+            // The normaliser of a 2 x 2 cell group is the squared norm of
+            // its contrast-insensitive histograms: a Dalal-Triggs block's.
+            let eps = EPS_PER_PIXEL * (4 * p.cell * p.cell) as f32;
+            let norms = felzenszwalb_group_norms(cells, cells_x, self.cells_y, p.bins, eps * eps);
+            blocks.spare_capacity_mut()[..n]
+                .par_chunks_mut(bx_n * l)
+                .enumerate()
+                .for_each(|(by, row)| felzenszwalb_row(cells, cells_x, &p, by, &norms, row));
+            // SAFETY: every value of every row chunk was written above.
+            unsafe { blocks.set_len(n) };
+            self.blocks = blocks;
+            return;
+        }
         #[cfg(target_arch = "x86_64")]
         {
             if p.bins == 9 && p.block == 2 && crate::simd::has_avx2() {
@@ -519,6 +598,140 @@ impl HogGrid {
             .for_each(|(by, row)| block_row(cells, cells_x, &p, by, eps2, row));
         self.blocks = blocks;
     }
+}
+
+/// Texture weight of Felzenszwalb et al.'s features: `1 / sqrt(18)`.
+const FELZENSZWALB_TEXTURE: f32 = 0.2357;
+
+/// The inverse norms `1 / sqrt(energy + eps2)` of every 2 x 2 group of
+/// cells (`(cells_y - 1) * (cells_x - 1)`, row-major by the group's top-left
+/// cell), the energy being the squared norm of the group's
+/// contrast-insensitive histograms.
+fn felzenszwalb_group_norms(
+    cells: &[f32],
+    cells_x: usize,
+    cells_y: usize,
+    bins: usize,
+    eps2: f32,
+) -> Vec<f32> {
+    let half = bins / 2;
+    let energy: Vec<f32> = cells
+        .par_chunks(bins * cells_x)
+        .flat_map_iter(|row| {
+            row.chunks_exact(bins).map(move |h| {
+                let (a, b) = h.split_at(half);
+                a.iter().zip(b).map(|(x, y)| (x + y) * (x + y)).sum::<f32>()
+            })
+        })
+        .collect();
+    let gx_n = cells_x.saturating_sub(1);
+    (0..cells_y.saturating_sub(1))
+        .into_par_iter()
+        .flat_map_iter(|gy| {
+            let (up, down) = (&energy[gy * cells_x..], &energy[(gy + 1) * cells_x..]);
+            (0..gx_n)
+                .map(move |gx| 1.0 / (up[gx] + up[gx + 1] + down[gx] + down[gx + 1] + eps2).sqrt())
+        })
+        .collect()
+}
+
+/// Fills one row of Felzenszwalb blocks (block row `by`, centre cells in
+/// cell row `by + 1`) from the signed cell histograms and the inverse group
+/// norms of [`felzenszwalb_group_norms`]. `B` is the number of bins and `H`
+/// half of it when known at compile time (0 for any: then `p.bins`).
+#[inline(always)]
+fn felzenszwalb_row_impl<const B: usize, const H: usize>(
+    cells: &[f32],
+    cells_x: usize,
+    p: &HogParams,
+    by: usize,
+    norms: &[f32],
+    row: &mut [std::mem::MaybeUninit<f32>],
+) {
+    let bins = if B > 0 { B } else { p.bins };
+    let half = if H > 0 { H } else { bins / 2 };
+    let l = bins + half + 4;
+    let gx_n = cells_x - 1;
+    let (up, down) = (&norms[by * gx_n..], &norms[(by + 1) * gx_n..]);
+    let clip = p.clip;
+    let mut v = vec![0f32; l];
+    for (bx, out) in row.chunks_exact_mut(l).enumerate() {
+        let c = bx + 1;
+        let at = ((by + 1) * cells_x + c) * bins;
+        let h = &cells[at..at + bins];
+        let (lo, hi) = h.split_at(half);
+        // The four groups holding the centre cell: up-left, up-right,
+        // down-left, down-right.
+        let inv = [up[c - 1], up[c], down[c - 1], down[c]];
+        v.fill(0.0);
+        let (signed, rest) = v.split_at_mut(bins);
+        let (unsigned, texture) = rest.split_at_mut(half);
+        for (t, &n) in texture.iter_mut().zip(&inv) {
+            let mut sum = 0.0;
+            for (o, &x) in signed.iter_mut().zip(h) {
+                let a = (x * n).min(clip);
+                *o += 0.5 * a;
+                sum += a;
+            }
+            *t = FELZENSZWALB_TEXTURE * sum;
+            for ((o, &x), &y) in unsigned.iter_mut().zip(lo).zip(hi) {
+                *o += 0.5 * ((x + y) * n).min(clip);
+            }
+        }
+        for (o, &x) in out.iter_mut().zip(&v) {
+            o.write(x);
+        }
+    }
+}
+
+/// [`felzenszwalb_row_impl`] for 18 bins (the article's) or any.
+#[inline(always)]
+fn felzenszwalb_row_any(
+    cells: &[f32],
+    cells_x: usize,
+    p: &HogParams,
+    by: usize,
+    norms: &[f32],
+    row: &mut [std::mem::MaybeUninit<f32>],
+) {
+    if p.bins == 18 {
+        felzenszwalb_row_impl::<18, 9>(cells, cells_x, p, by, norms, row)
+    } else {
+        felzenszwalb_row_impl::<0, 0>(cells, cells_x, p, by, norms, row)
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn felzenszwalb_row_avx2(
+    cells: &[f32],
+    cells_x: usize,
+    p: &HogParams,
+    by: usize,
+    norms: &[f32],
+    row: &mut [std::mem::MaybeUninit<f32>],
+) {
+    felzenszwalb_row_any(cells, cells_x, p, by, norms, row);
+}
+
+/// [`felzenszwalb_row_impl`] compiled for AVX2+FMA when the CPU has them.
+fn felzenszwalb_row(
+    cells: &[f32],
+    cells_x: usize,
+    p: &HogParams,
+    by: usize,
+    norms: &[f32],
+    row: &mut [std::mem::MaybeUninit<f32>],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if crate::simd::has_avx2() {
+            // SAFETY: the CPU supports AVX2 and FMA (checked above).
+            unsafe { felzenszwalb_row_avx2(cells, cells_x, p, by, norms, row) };
+            return;
+        }
+    }
+    felzenszwalb_row_any(cells, cells_x, p, by, norms, row);
 }
 
 /// L2-Hys normalisation of one block vector in place.
@@ -1766,5 +1979,110 @@ mod tests {
         assert_eq!(run.len(), 3 * 36);
         assert_eq!(&run[36..72], g.block(3, 1));
         assert_eq!(g.block_row(1).len(), g.blocks_x() * 36);
+    }
+
+    /// Felzenszwalb et al.'s feature of the block at `(bx, by)`, straight
+    /// from the article's formulas on the grid's cell histograms.
+    fn felzenszwalb_reference(g: &HogGrid, bx: usize, by: usize, eps2: f32) -> Vec<f32> {
+        let p = g.params();
+        let half = p.bins / 2;
+        let energy = |cx: usize, cy: usize| -> f32 {
+            let h = g.cell(cx, cy);
+            (0..half).map(|b| (h[b] + h[b + half]).powi(2)).sum()
+        };
+        let (cx, cy) = (bx + 1, by + 1);
+        let mut norms = Vec::new();
+        for (dx, dy) in [(-1i64, -1i64), (0, -1), (-1, 0), (0, 0)] {
+            let (x0, y0) = ((cx as i64 + dx) as usize, (cy as i64 + dy) as usize);
+            let e =
+                energy(x0, y0) + energy(x0 + 1, y0) + energy(x0, y0 + 1) + energy(x0 + 1, y0 + 1);
+            norms.push(1.0 / (e + eps2).sqrt());
+        }
+        let h = g.cell(cx, cy);
+        let t = |v: f32| v.min(p.clip);
+        let mut out = Vec::new();
+        for &x in &h[..p.bins] {
+            out.push(norms.iter().map(|n| 0.5 * t(x * n)).sum());
+        }
+        for b in 0..half {
+            out.push(
+                norms
+                    .iter()
+                    .map(|n| 0.5 * t((h[b] + h[b + half]) * n))
+                    .sum(),
+            );
+        }
+        for n in &norms {
+            out.push(0.2357 * (0..p.bins).map(|b| t(h[b] * n)).sum::<f32>());
+        }
+        out
+    }
+
+    #[test]
+    fn felzenszwalb_blocks_follow_the_article() {
+        let p = HogParams::felzenszwalb(8);
+        let img = textured(80, 56, 3);
+        let g = HogGrid::compute(&img, &p);
+        // 10 x 7 cells: one feature per cell with a whole 3 x 3 neighbourhood.
+        assert_eq!((g.blocks_x(), g.blocks_y()), (8, 5));
+        assert_eq!(g.block_len(), 31);
+        assert_eq!(g.blocks().len(), 8 * 5 * 31);
+        let eps = EPS_PER_PIXEL * (4 * p.cell * p.cell) as f32;
+        for by in 0..g.blocks_y() {
+            for bx in 0..g.blocks_x() {
+                let want = felzenszwalb_reference(&g, bx, by, eps * eps);
+                let got = g.block(bx, by);
+                assert!(max_rel_diff(got, &want) < 1e-5, "block ({bx}, {by})");
+            }
+        }
+    }
+
+    #[test]
+    fn felzenszwalb_features_ignore_contrast_and_polarity_where_they_should() {
+        // A bright bar on dark and its negative: the contrast-insensitive
+        // values and the texture are the same, the signed values swap
+        // halves; halving the contrast changes little (far above eps).
+        let bar = |fg: u8, bg: u8| {
+            RgbImage::from_fn(48, 48, |x, y| {
+                if (20..26).contains(&x) && y > 4 {
+                    Rgb([fg; 3])
+                } else {
+                    Rgb([bg; 3])
+                }
+            })
+        };
+        let p = HogParams::felzenszwalb(8);
+        let a = HogGrid::compute(&bar(220, 20), &p);
+        let b = HogGrid::compute(&bar(20, 220), &p);
+        let c = HogGrid::compute(&bar(120, 20), &p);
+        let half = p.bins / 2;
+        for by in 0..a.blocks_y() {
+            for bx in 0..a.blocks_x() {
+                let (u, v, w) = (a.block(bx, by), b.block(bx, by), c.block(bx, by));
+                assert!(max_rel_diff(&u[p.bins..], &v[p.bins..]) < 1e-4);
+                for k in 0..p.bins {
+                    assert!((u[k] - v[(k + half) % p.bins]).abs() < 1e-4);
+                }
+                assert!(max_rel_diff(u, w) < 0.02, "{u:?} {w:?}");
+            }
+        }
+        // The bar's cells hold something.
+        assert!(a.block(1, 2).iter().sum::<f32>() > 0.1);
+    }
+
+    #[test]
+    fn felzenszwalb_needs_signed_even_bins_and_three_cell_blocks() {
+        let p = HogParams::felzenszwalb(4);
+        assert_eq!(p.problem(), None);
+        for bad in [
+            HogParams { signed: false, ..p },
+            HogParams { bins: 9, ..p },
+            HogParams { block: 2, ..p },
+        ] {
+            assert!(bad.problem().unwrap().contains("Felzenszwalb"), "{bad:?}");
+            assert!(HogGrid::compute(&textured(32, 32, 1), &bad)
+                .blocks()
+                .is_empty());
+        }
     }
 }

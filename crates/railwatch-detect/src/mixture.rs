@@ -55,6 +55,22 @@ pub fn slant(desc: &[f32], bins: usize, signed: bool) -> f32 {
     }
 }
 
+/// [`slant`] of a window descriptor of `hog`'s grid: for Felzenszwalb
+/// features, of the contrast-sensitive histogram that opens each block (the
+/// rest of a block is not laid out by orientation).
+pub fn descriptor_slant(desc: &[f32], hog: &crate::hog::HogParams) -> f32 {
+    match hog.features {
+        crate::hog::HogFeatures::DalalTriggs => slant(desc, hog.bins, hog.signed),
+        crate::hog::HogFeatures::Felzenszwalb => {
+            let oriented: Vec<f32> = desc
+                .chunks_exact(hog.block_len())
+                .flat_map(|b| b[..hog.bins].iter().copied())
+                .collect();
+            slant(&oriented, hog.bins, true)
+        }
+    }
+}
+
 /// Component of every sample: the samples sorted by `slants` are cut into
 /// `k` runs of equal length; the middle run (`k / 2`, the least slanted
 /// when slants are symmetric) is component 0, the runs below it 1, 2, ...

@@ -722,7 +722,7 @@ impl LevelBuffers {
         let cell = hog.computed_cell(half);
         let (cells_x, cells_y) = (rw as usize / cell, rh as usize / cell);
         let block = hog.block.max(1);
-        let row_bytes = (cells_x + 1).saturating_sub(block) * block * block * hog.bins * 4;
+        let row_bytes = (cells_x + 1).saturating_sub(block) * hog.block_len() * 4;
         let win_h = banding.window_cells_h.max(block);
         if row_bytes * (cells_y + 1).saturating_sub(block) <= banding.max_block_bytes
             || cells_y < win_h

@@ -37,7 +37,7 @@ use crate::hog::HogParams;
 use crate::mining::{
     mine_hard_negatives, positive_samples, random_negatives, SampleConfig, WindowSamples,
 };
-use crate::mixture::{assign_by_slant, slant};
+use crate::mixture::{assign_by_slant, descriptor_slant};
 use crate::nms::NmsConfig;
 use crate::pyramid::PyramidConfig;
 use crate::regress::{fit_box_regressor, BoxRegressor, RegressConfig};
@@ -58,6 +58,9 @@ pub struct SvmTrainConfig {
     pub window_cells_h: usize,
     /// Cells of context above and below the post when choosing the window.
     pub window_context: f32,
+    /// Cells added on every side of the chosen window (see
+    /// [`WindowShape::with_margin`]).
+    pub window_margin: usize,
     /// The pyramid; `None` derives it from the post heights.
     pub pyramid: Option<PyramidConfig>,
     /// Levels per octave of a derived pyramid.
@@ -143,6 +146,11 @@ impl Default for SvmTrainConfig {
             // (default style) and 0.486 -> 0.498 (hard style).
             window_cells_h: 12,
             window_context: 2.0,
+            // A cell more on every side, measured as the cascade's (session
+            // 23; three draws): strict F1 0.660 / 0.542 -> 0.665 / 0.556, but
+            // false posts on 75 real frames of finished facades 242 -> 292
+            // and the template twice as long to correlate.
+            window_margin: 0,
             pyramid: None,
             scales_per_octave: 4,
             max_upscale: 2.0,
@@ -265,6 +273,7 @@ pub fn train_svm(
     let window = match cfg.window {
         Some(w) => w,
         None => WindowShape::from_boxes(&usable, cfg.window_cells_h, cfg.window_context)
+            .map(|w| w.with_margin(cfg.window_margin).for_blocks(&hog))
             .ok_or_else(|| {
                 DetectError::InvalidConfig(format!(
                     "no window of {} cells with {} cells of context",
@@ -520,7 +529,7 @@ fn split_by_view(pos: &WindowSamples, hog: &HogParams, cfg: &SvmTrainConfig) -> 
     let per = cfg.min_component_positives.max(1);
     let k = cfg.components.clamp(1, (pos.len() / per).max(1));
     let slants: Vec<f32> = (0..pos.len())
-        .map(|i| slant(pos.row(i), hog.bins, hog.signed))
+        .map(|i| descriptor_slant(pos.row(i), hog))
         .collect();
     let assign = assign_by_slant(&slants, k);
     let mut parts = vec![WindowSamples::new(pos.dim); k];

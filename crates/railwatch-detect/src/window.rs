@@ -13,7 +13,7 @@
 use railwatch_core::BBox;
 use serde::{Deserialize, Serialize};
 
-use crate::hog::{HogGrid, HogParams};
+use crate::hog::{HogFeatures, HogGrid, HogParams};
 use crate::pyramid::PyramidLevel;
 
 /// The shape of the detection window. Stored in model files.
@@ -77,6 +77,47 @@ impl WindowShape {
             context,
             aspect,
         })
+    }
+
+    /// The window for blocks of `p` that describes what this one, chosen for
+    /// Dalal-Triggs blocks, describes: for [`HogFeatures::Felzenszwalb`]
+    /// (one feature per cell, its 3 x 3 block's centre) one more cell on
+    /// every side, so that its features are of the same cells; otherwise
+    /// itself.
+    ///
+    /// ```
+    /// use railwatch_detect::hog::HogParams;
+    /// use railwatch_detect::window::WindowShape;
+    /// let w = WindowShape { cells_w: 4, cells_h: 12, context: 1.0, aspect: 0.15 };
+    /// let f = w.for_blocks(&HogParams::felzenszwalb(4));
+    /// assert_eq!((f.cells_w, f.cells_h, f.context), (6, 14, 2.0));
+    /// assert_eq!(f.blocks_w(&HogParams::felzenszwalb(4)), 4);
+    /// assert_eq!(w.for_blocks(&HogParams::default()), w);
+    /// ```
+    pub fn for_blocks(self, p: &HogParams) -> WindowShape {
+        match p.features {
+            HogFeatures::DalalTriggs => self,
+            HogFeatures::Felzenszwalb => self.with_margin(1),
+        }
+    }
+
+    /// The window grown by `cells` cells on every side around the same
+    /// object box: more of the post's surroundings in its descriptor.
+    ///
+    /// ```
+    /// use railwatch_detect::window::WindowShape;
+    /// let w = WindowShape { cells_w: 4, cells_h: 12, context: 1.0, aspect: 0.15 };
+    /// let m = w.with_margin(1);
+    /// assert_eq!((m.cells_w, m.cells_h, m.context, m.aspect), (6, 14, 2.0, 0.15));
+    /// assert_eq!(m.object_height_px(4), w.object_height_px(4));
+    /// ```
+    pub fn with_margin(self, cells: usize) -> WindowShape {
+        WindowShape {
+            cells_w: self.cells_w + 2 * cells,
+            cells_h: self.cells_h + 2 * cells,
+            context: self.context + cells as f32,
+            aspect: self.aspect,
+        }
     }
 
     /// True when the window holds at least one block and a positive object box.

@@ -22,10 +22,15 @@ use railwatch_spacing::SpacingModel;
 
 /// The `format` field of every railwatch model file.
 pub const FORMAT_NAME: &str = "railwatch-model";
-/// The format version this build writes. Version 2 added
+/// The newest format version this build writes and reads. Version 2 added
 /// `hog.half_cells_from`, which version-1 readers would ignore (and so
-/// compute other features than the model was trained on).
-pub const FORMAT_VERSION: u32 = 2;
+/// compute other features than the model was trained on); version 3 added
+/// `hog.features`, and is written only for a model with Felzenszwalb
+/// features (see [`Model::required_format_version`]), so that other models
+/// still load in builds that read version 2.
+pub const FORMAT_VERSION: u32 = 3;
+/// The version a model without Felzenszwalb features is written as.
+const PLAIN_FORMAT_VERSION: u32 = 2;
 /// The oldest format version this build reads: a version-1 file loads with
 /// the defaults of the fields added since, which are what version 1 meant.
 pub const OLDEST_FORMAT_VERSION: u32 = 1;
@@ -115,7 +120,7 @@ impl Model {
     pub fn new(floors: FloorParams) -> Self {
         Model {
             format: FORMAT_NAME.to_string(),
-            format_version: FORMAT_VERSION,
+            format_version: PLAIN_FORMAT_VERSION,
             railwatch_version: crate::VERSION.to_string(),
             training: TrainingRecord::default(),
             cascade: None,
@@ -250,8 +255,35 @@ impl Model {
 
     /// Writes the model atomically as JSON.
     pub fn save(&self, path: &Path) -> Result<(), ModelError> {
-        railwatch_core::fsutil::write_json_atomic(path, self)?;
+        let need = self.required_format_version();
+        if self.format_version == need {
+            railwatch_core::fsutil::write_json_atomic(path, self)?;
+        } else {
+            let mut m = self.clone();
+            m.format_version = need;
+            railwatch_core::fsutil::write_json_atomic(path, &m)?;
+        }
         Ok(())
+    }
+
+    /// The format version this model is written as: 3 when a detector uses
+    /// Felzenszwalb features (which builds reading version 2 would take for
+    /// Dalal-Triggs blocks), else 2.
+    pub fn required_format_version(&self) -> u32 {
+        use railwatch_detect::hog::HogFeatures;
+        let fhog = self
+            .cascade
+            .as_ref()
+            .is_some_and(|c| c.hog.features == HogFeatures::Felzenszwalb)
+            || self
+                .svm
+                .as_ref()
+                .is_some_and(|d| d.hog.features == HogFeatures::Felzenszwalb);
+        if fhog {
+            FORMAT_VERSION
+        } else {
+            PLAIN_FORMAT_VERSION
+        }
     }
 
     /// Whether `kind`'s detector has a second stage (so that every candidate it
@@ -564,7 +596,8 @@ mod tests {
         let m = Model::new(FloorParams::default());
         let bytes = serde_json::to_vec(&m).unwrap();
         let back = Model::from_slice(&bytes, path()).unwrap();
-        assert_eq!(back.format_version, FORMAT_VERSION);
+        assert_eq!(back.format_version, PLAIN_FORMAT_VERSION);
+        assert_eq!(back.required_format_version(), PLAIN_FORMAT_VERSION);
         assert!(back.cascade.is_none() && back.svm.is_none());
         assert!(matches!(
             back.detector(DetectorKind::Svm, path()),

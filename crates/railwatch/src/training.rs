@@ -34,6 +34,23 @@ use railwatch_floors::{FloorAnalysis, FloorParams};
 use crate::inputs::Failure;
 use crate::model::Model;
 
+/// `hog` with its blocks holding `features`: for Felzenszwalb features, 18
+/// signed bins and 3-cell blocks on the same cells (and the same pyramid
+/// levels with half-size cells).
+fn with_features(
+    hog: railwatch_detect::hog::HogParams,
+    features: railwatch_detect::hog::HogFeatures,
+) -> railwatch_detect::hog::HogParams {
+    use railwatch_detect::hog::{HogFeatures, HogParams};
+    match features {
+        HogFeatures::DalalTriggs => hog,
+        HogFeatures::Felzenszwalb => HogParams {
+            half_cells_from: hog.half_cells_from,
+            ..HogParams::felzenszwalb(hog.cell)
+        },
+    }
+}
+
 /// What to train.
 #[derive(Debug, Clone)]
 pub struct TrainOptions {
@@ -65,6 +82,15 @@ pub struct TrainOptions {
     pub cascade_block_projections: bool,
     /// Camera focal length in pixels, when known.
     pub focal_px: Option<f32>,
+    /// What both detectors' HOG blocks hold (see
+    /// `railwatch_detect::hog::HogFeatures`); Felzenszwalb features take
+    /// 18 signed bins and 3-cell blocks on the detectors' own cells.
+    pub hog_features: railwatch_detect::hog::HogFeatures,
+    /// Cells added on every side of both detectors' windows; `None` keeps
+    /// each detector's own default (see `window_margin` in
+    /// `railwatch_cascade::CascadeTrainConfig` and
+    /// `railwatch_detect::SvmTrainConfig`).
+    pub window_margin: Option<usize>,
     /// Image decoding limits.
     pub limits: DecodeLimits,
     /// Images known to hold no unprotected edge (finished facades, fully
@@ -100,6 +126,8 @@ impl Default for TrainOptions {
             cascade_block_projections: railwatch_cascade::CascadeTrainConfig::default()
                 .block_projections,
             focal_px: None,
+            hog_features: railwatch_detect::hog::HogFeatures::DalalTriggs,
+            window_margin: None,
             limits: DecodeLimits::default(),
             enclosed_images: Vec::new(),
             negative_images: Vec::new(),
@@ -337,6 +365,8 @@ pub fn train(
         cfg.samples.seed = opts.seed;
         cfg.samples.photometric.copies = opts.degraded_copies;
         cfg.rescore.enabled = opts.second_stage;
+        cfg.hog = with_features(cfg.hog, opts.hog_features);
+        cfg.window_margin = opts.window_margin.unwrap_or(cfg.window_margin);
         let (svm, mut report) = railwatch_detect::train_svm(&detector_images, &cfg, progress)
             .map_err(|e| TrainError::Svm(e.to_string()))?;
         out_of_fold.push((
@@ -363,6 +393,8 @@ pub fn train(
         cfg.stage_holdout_fraction = opts.cascade_stage_holdout;
         cfg.block_projections = opts.cascade_block_projections;
         cfg.scales_per_octave = opts.scales_per_octave;
+        cfg.hog = with_features(cfg.hog, opts.hog_features);
+        cfg.window_margin = opts.window_margin.unwrap_or(cfg.window_margin);
         let (cascade, mut report) =
             railwatch_cascade::train_cascade(&detector_images, &cfg, progress)
                 .map_err(|e| TrainError::Cascade(e.to_string()))?;

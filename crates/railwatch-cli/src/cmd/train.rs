@@ -49,6 +49,8 @@ pub fn run(a: TrainArgs, bars: &Bars) -> anyhow::Result<Outcome> {
         cascade_stage_holdout: a.cascade_stage_holdout,
         cascade_block_projections: a.cascade_block_projections,
         focal_px: a.focal_px,
+        hog_features: a.hog.into(),
+        window_margin: a.window_margin.map(usize::from),
         enclosed_images: a.enclosed_images.clone(),
         negative_images: a.negative_images.clone(),
         ..Default::default()
