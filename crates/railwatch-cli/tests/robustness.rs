@@ -186,7 +186,7 @@ fn truncated_and_foreign_model_files_are_named() {
     assert_eq!(o.status.code(), Some(1));
     let e = stderr(&o);
     assert!(
-        e.contains("future.json") && e.contains("99") && e.contains("versions 1 to 2"),
+        e.contains("future.json") && e.contains("99") && e.contains("versions 1 to 3"),
         "{e}"
     );
 

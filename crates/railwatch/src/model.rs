@@ -618,7 +618,7 @@ mod tests {
         let other = text.replace("\"format_version\":2", "\"format_version\":7");
         let e = Model::from_slice(other.as_bytes(), path()).unwrap_err();
         assert!(matches!(e, ModelError::Version { found: 7, .. }), "{e}");
-        assert!(e.to_string().contains("version 7") && e.to_string().contains("versions 1 to 2"));
+        assert!(e.to_string().contains("version 7") && e.to_string().contains("versions 1 to 3"));
         // Version 1 files still load.
         let old = text.replace("\"format_version\":2", "\"format_version\":1");
         assert_eq!(
