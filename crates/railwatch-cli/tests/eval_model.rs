@@ -53,11 +53,6 @@ fn eval_model_by_height_splits_each_rows_recall_over_the_bins() {
     assert!(eval_rows(&[])[0].get("recall_by_height").is_none());
 }
 
-/// F1 of the cascade's detector row of `railwatch eval --model MODEL --data DATA`.
-fn cascade_f1(model: &std::path::Path, data: &std::path::Path) -> f64 {
-    eval_json(model, data, &[])[0]["f1"].as_f64().unwrap()
-}
-
 #[test]
 fn frames_taller_than_the_training_frames_are_shrunk_for_detection() {
     let model = trained_model();
@@ -125,18 +120,34 @@ fn frames_taller_than_the_training_frames_are_shrunk_for_detection() {
     let old_model = dir.join("old_model.json");
     std::fs::write(&old_model, serde_json::to_string(&old).unwrap()).unwrap();
 
-    let at_size = cascade_f1(model, &src);
-    let shrunk = cascade_f1(model, &big_data);
-    let unshrunk = cascade_f1(&old_model, &big_data);
-    // The small model is weak (F1 about 0.2 on its own scenes); shrunk frames
-    // keep most of it (0.77 of it here; the upscale and shrink blur them a
-    // little), frames at 2x lose most of it (0.44 of it).
-    assert!(
-        shrunk >= 0.6 * at_size,
-        "2x frames shrunk: F1 {shrunk:.3} against {at_size:.3} at the training size"
-    );
-    assert!(
-        shrunk >= 1.4 * unshrunk,
-        "2x frames shrunk: F1 {shrunk:.3}, detected at 2x: {unshrunk:.3}"
-    );
+    // The shrinking is the pipeline's, before either detector. The tiny
+    // model's SVM (F1 about 0.4 on its own scenes) shows it clearly; its
+    // cascade (about 0.2) less so since its window grew in session 23
+    // (2x frames shrunk 0.151, detected at 2x 0.126).
+    for name in ["cascade", "linear SVM"] {
+        let at = |m: &std::path::Path, d: &std::path::Path| {
+            eval_json(m, d, &[])
+                .iter()
+                .find(|r| r["name"] == name)
+                .unwrap()["f1"]
+                .as_f64()
+                .unwrap()
+        };
+        let at_size = at(model, &src);
+        let shrunk = at(model, &big_data);
+        // Shrunk frames keep most of it (the upscale and shrink blur them
+        // a little).
+        assert!(
+            shrunk >= 0.6 * at_size,
+            "{name}: 2x frames shrunk: F1 {shrunk:.3} against {at_size:.3} at the training size"
+        );
+        if name == "linear SVM" {
+            // Frames detected at 2x lose most of it (0.121 against 0.395).
+            let unshrunk = at(&old_model, &big_data);
+            assert!(
+                shrunk >= 2.0 * unshrunk,
+                "{name}: 2x frames shrunk: F1 {shrunk:.3}, detected at 2x: {unshrunk:.3}"
+            );
+        }
+    }
 }
