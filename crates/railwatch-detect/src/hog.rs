@@ -156,7 +156,8 @@ impl HogParams {
 
     /// True when the parameters can make a grid (positive cell, bins and
     /// block; an even cell and a finite threshold of at least 1 when
-    /// [`Self::half_cells_from`] is set).
+    /// [`Self::half_cells_from`] is set; for [`HogFeatures::Felzenszwalb`]
+    /// signed gradients, even bins and 3-cell blocks).
     pub fn is_valid(&self) -> bool {
         self.problem().is_none()
     }
@@ -267,8 +268,10 @@ pub(crate) fn resize_without_clearing<T: Copy + Default>(v: &mut Vec<T>, n: usiz
 /// A dense grid of HOG cells and L2-Hys normalised blocks of one image.
 ///
 /// Layout: block `(bx, by)` occupies `block_len` consecutive `f32` starting
-/// at `(by * blocks_x + bx) * block_len`; inside a block, cells are
-/// row-major (`cy` outer, `cx` inner) and each cell holds `bins` values.
+/// at `(by * blocks_x + bx) * block_len`; inside a Dalal-Triggs block, cells
+/// are row-major (`cy` outer, `cx` inner) and each cell holds `bins` values;
+/// a Felzenszwalb block holds the features of its centre cell (see the
+/// module documentation).
 #[derive(Debug, Clone, PartialEq)]
 pub struct HogGrid {
     params: HogParams,
@@ -684,7 +687,10 @@ fn felzenszwalb_row_impl<const B: usize, const H: usize>(
     }
 }
 
-/// [`felzenszwalb_row_impl`] for 18 bins (the article's) or any.
+/// [`felzenszwalb_row_impl`] for 18 bins (the article's) or any: the
+/// 18-bin loops known at compile time take the 1080p grid with 4-px cells
+/// from 2.9x to 2.2-2.3x the Dalal-Triggs grid's time (`FHOG=1 hog_time`,
+/// best of 7, one thread, both measured in the same run).
 #[inline(always)]
 fn felzenszwalb_row_any(
     cells: &[f32],
