@@ -1,8 +1,32 @@
-//! `railwatch train` options that bring other images into training.
+//! `railwatch train` options: other images brought into training, and the
+//! detectors' features.
 
 mod common;
 
 use common::*;
+
+/// `railwatch train --detector svm --folds 2` on `data` into `model`, with
+/// `extra` arguments.
+fn train_svm(
+    data: &std::path::Path,
+    model: &std::path::Path,
+    extra: &[&str],
+) -> std::process::Output {
+    let mut args = vec![
+        "train",
+        "--data",
+        data.to_str().unwrap(),
+        "--detector",
+        "svm",
+        "--folds",
+        "2",
+        "--out",
+        model.to_str().unwrap(),
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    run(args)
+}
 
 /// `--negative-images`: every readable image joins the detectors' training
 /// set as an image without posts; an unreadable one is reported by name,
@@ -20,20 +44,11 @@ fn negative_images_join_the_detectors_training_and_a_bad_one_is_reported() {
     }
     write(&negs, "broken.jpg", b"\xff\xd8\xff\xe0 not a jpeg");
     let model = dir.join("m.json");
-    let o = run([
-        "train",
-        "--data",
-        data.to_str().unwrap(),
-        "--detector",
-        "svm",
-        "--folds",
-        "2",
-        "--negative-images",
-        negs.to_str().unwrap(),
-        "--out",
-        model.to_str().unwrap(),
-        "--quiet",
-    ]);
+    let o = train_svm(
+        &data,
+        &model,
+        &["--negative-images", negs.to_str().unwrap()],
+    );
     assert_fails(&o, 1, &["broken.jpg"]);
     let m: serde_json::Value =
         serde_json::from_slice(&std::fs::read(&model).expect("the model is written")).unwrap();
@@ -54,20 +69,7 @@ fn felzenszwalb_features_are_trained_stored_and_used() {
     let data = trained_model_data();
     let dir = scratch("fhog");
     let model = dir.join("m.json");
-    let o = run([
-        "train",
-        "--data",
-        data.to_str().unwrap(),
-        "--detector",
-        "svm",
-        "--folds",
-        "2",
-        "--hog",
-        "felzenszwalb",
-        "--out",
-        model.to_str().unwrap(),
-        "--quiet",
-    ]);
+    let o = train_svm(&data, &model, &["--hog", "felzenszwalb"]);
     assert!(o.status.success(), "{}", stderr(&o));
     let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&model).unwrap()).unwrap();
     assert_eq!(m["format_version"], 3);
